@@ -1,0 +1,26 @@
+# Agent -> supervisor, on /etoc/agent_<i>/telemetry, once per completed tick.
+# In lockstep it is the acknowledgement of tick `tick`; READY is the report at t = 0.
+int64 READY=-1
+uint32 agent_id
+# The tick just completed (the agent is now at t_{tick+1}), or READY.
+int64 tick
+# Simulated time the state below refers to.
+builtin_interfaces/Time stamp
+# This agent's latest broadcast sequence number (after this tick's trigger).
+uint64 latest_seq
+float64[] x
+float64 y
+float64 z
+float64 v
+float64 u
+bool comm_fired
+bool control_fired
+# Trigger quantities at this tick: error and threshold.
+float64 comm_error
+float64 comm_threshold
+float64 control_error
+float64 control_threshold
+uint64 comm_events
+uint64 control_events
+# Wall-clock time the agent spent on this tick, seconds.
+float64 compute_seconds

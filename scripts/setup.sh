@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Set up etoc: .venv (Python 3.11, pinned requirements.txt), the CMake path fix the ROS
+# wheels need, and the etoc_msgs interface package built by colcon in ros_ws/.
+# Idempotent: a second run with nothing changed only checks stamps and exits.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+venv="$root/.venv"
+log="$root/ros_ws/log/setup.log"
+
+die() { echo "setup.sh: $*" >&2; exit 2; }
+
+python_bin="${ETOC_PYTHON:-$(command -v python3.11 || true)}"
+[ -n "$python_bin" ] || die "missing system tool: python3.11 (install Python 3.11 or set ETOC_PYTHON)"
+for tool in cmake cc c++ make; do
+  command -v "$tool" >/dev/null 2>&1 || die "missing system tool: $tool (e.g. apt-get install cmake build-essential)"
+done
+
+hash_of() { cat "$@" | sha256sum | cut -d' ' -f1; }
+req_hash=$(hash_of requirements.txt pyproject.toml)
+build_hash=$(hash_of etoc_msgs_schema/msg/*.msg ros_ws/src/etoc_msgs/CMakeLists.txt ros_ws/src/etoc_msgs/package.xml requirements.txt)
+did=()
+
+if [ ! -x "$venv/bin/python" ]; then
+  "$python_bin" -m venv "$venv"
+  did+=("created .venv")
+fi
+if [ "$(cat "$venv/.etoc-requirements" 2>/dev/null)" != "$req_hash" ]; then
+  mkdir -p "$(dirname "$log")"
+  "$venv/bin/python" -m pip install --disable-pip-version-check -q -r requirements.txt >"$log" 2>&1 \
+    || { tail -5 "$log" >&2; die "pip install -r requirements.txt failed (full log: $log)"; }
+  "$venv/bin/python" -m pip install --disable-pip-version-check -q --no-deps -e . >>"$log" 2>&1 \
+    || { tail -5 "$log" >&2; die "pip install -e . failed (full log: $log)"; }
+  # The wheels' exported CMake targets name the include paths of the machine they were
+  # built on; point them at this interpreter's (DESIGN.md 5).
+  py_inc=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
+  np_inc=$("$venv/bin/python" -c 'import numpy; print(numpy.get_include())')
+  grep -rlZ '/opt/python/cp311-cp311' --include='*.cmake' "$venv/share" 2>/dev/null \
+    | xargs -0 -r sed -i \
+        -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$np_inc#g" \
+        -e "s#/opt/python/cp311-cp311/include/python3.11#$py_inc#g"
+  echo "$req_hash" >"$venv/.etoc-requirements"
+  rm -f "$root/ros_ws/install/.etoc-build"
+  did+=("installed requirements.txt")
+fi
+
+if [ "$(cat "$root/ros_ws/install/.etoc-build" 2>/dev/null)" != "$build_hash" ]; then
+  mkdir -p "$(dirname "$log")"
+  (
+    cd "$root/ros_ws"
+    # shellcheck disable=SC1091
+    source "$venv/bin/activate"
+    export AMENT_PREFIX_PATH="$venv" CMAKE_PREFIX_PATH="$venv"
+    colcon --log-base log build --base-paths src --build-base build --install-base install \
+      --event-handlers console_direct- \
+      --cmake-args -DPython3_EXECUTABLE="$venv/bin/python" -DBUILD_TESTING=OFF
+  ) >>"$log" 2>&1 || { tail -20 "$log" >&2; die "colcon build of ros_ws failed (full log: $log)"; }
+  echo "$build_hash" >"$root/ros_ws/install/.etoc-build"
+  did+=("built etoc_msgs in ros_ws")
+fi
+
+if [ ${#did[@]} -eq 0 ]; then
+  echo "setup.sh: up to date (.venv and ros_ws/install match requirements.txt and the .msg files)"
+else
+  summary=$(IFS=,; echo "${did[*]}")
+  echo "setup.sh: ${summary//,/, }; source scripts/env.sh to use it"
+fi
