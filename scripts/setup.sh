@@ -35,7 +35,7 @@ if [ "$(cat "$venv/.etoc-requirements" 2>/dev/null)" != "$req_hash" ]; then
   # built on; point them at this interpreter's (DESIGN.md 5).
   py_inc=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
   np_inc=$("$venv/bin/python" -c 'import numpy; print(numpy.get_include())')
-  grep -rlZ '/opt/python/cp311-cp311' --include='*.cmake' "$venv/share" 2>/dev/null \
+  { grep -rlZ '/opt/python/cp311-cp311' --include='*.cmake' "$venv/share" 2>/dev/null || true; } \
     | xargs -0 -r sed -i \
         -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$np_inc#g" \
         -e "s#/opt/python/cp311-cp311/include/python3.11#$py_inc#g"
