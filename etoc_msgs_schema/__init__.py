@@ -7,6 +7,7 @@ folder links here) and the MCAP schemas are made from them by :func:`definition`
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import sys
@@ -26,6 +27,7 @@ __all__ = [
     "message_types",
     "state_topic",
     "telemetry_topic",
+    "type_hash",
 ]
 
 PACKAGE = "etoc_msgs"
@@ -99,6 +101,18 @@ def _msg_text(package: str, name: str) -> str:
         if path.is_file():
             return path.read_text()
     raise FileNotFoundError(f"no definition of {package}/msg/{name} under AMENT_PREFIX_PATH")
+
+
+@cache
+def type_hash(type_name: str) -> str:
+    """The RIHS01 type hash of ``type_name`` from the built interface (``""`` if not built)."""
+    package, name = type_name.split("/")[0], type_name.split("/")[-1]
+    for share in _share_dirs():
+        path = share / package / "msg" / f"{name}.json"
+        if path.is_file():
+            hashes = json.loads(path.read_text())["type_hashes"]
+            return next(h["hash_string"] for h in hashes if h["type_name"].endswith(f"/{name}"))
+    return ""
 
 
 def _field_types(text: str, package: str) -> list[tuple[str, str]]:

@@ -6,6 +6,9 @@ uint32 agent_id
 int64 tick
 # Simulated time the state below refers to.
 builtin_interfaces/Time stamp
+# The agent's own ROS clock (use_sim_time) when it made this report: the supervisor
+# compares it with its clock to measure each agent's lag and the clock skew.
+builtin_interfaces/Time clock_seen
 # This agent's latest broadcast sequence number (after this tick's trigger).
 uint64 latest_seq
 float64[] x

@@ -1,0 +1,214 @@
+"""Cost functions given as math strings in ``s``: whitelisted parse, symbolic f', f''.
+
+A cost string is data. It is parsed with :mod:`ast` and every node is checked against a
+whitelist *before* anything is built; the sympy expression is then constructed from the
+checked tree by hand, so no string is ever passed to ``eval``/``sympify``.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+import sympy
+
+from .errors import ScenarioError
+
+__all__ = ["ALLOWED_FUNCTIONS", "Cost", "parse_cost", "validate_cost_text", "y_star"]
+
+S = sympy.Symbol("s", real=True)
+
+ALLOWED_FUNCTIONS: dict[str, Callable[[sympy.Expr], sympy.Expr]] = {
+    "log": sympy.log,
+    "exp": sympy.exp,
+    "sqrt": sympy.sqrt,
+    "abs": sympy.Abs,
+    "sin": sympy.sin,
+    "cos": sympy.cos,
+    "tanh": sympy.tanh,
+    "cosh": sympy.cosh,
+    "sinh": sympy.sinh,
+    "atan": sympy.atan,
+}
+_BINOPS: dict[type, Callable[[sympy.Expr, sympy.Expr], sympy.Expr]] = {
+    ast.Add: lambda a, b: a + b,
+    ast.Sub: lambda a, b: a - b,
+    ast.Mult: lambda a, b: a * b,
+    ast.Div: lambda a, b: a / b,
+    ast.Pow: lambda a, b: a**b,
+}
+MAX_COST_LENGTH = 2000
+MAX_EXPONENT = 64  # keeps 9**9**9-style strings from exhausting memory in sympy
+
+
+def _sign(x: float) -> float:
+    return math.copysign(1.0, x) if x != 0.0 else 0.0
+
+
+_MATH_EXTRAS = {"sign": _sign, "DiracDelta": lambda x: 0.0, "Heaviside": lambda x: float(x > 0)}
+_NUMPY_EXTRAS = {"DiracDelta": lambda x: np.zeros_like(x), "Heaviside": lambda x: 1.0 * (x > 0)}
+
+
+def _reject(field: str, text: str, why: str) -> ScenarioError:
+    return ScenarioError(
+        f"{field}: expected a cost in s using numbers, + - * / **, and "
+        f"{', '.join(sorted(ALLOWED_FUNCTIONS))}; got {text!r} ({why})"
+    )
+
+
+def _to_sympy(node: ast.AST, field: str, text: str) -> sympy.Expr:
+    """Translate one whitelisted node; anything not listed here is rejected."""
+    if isinstance(node, ast.Expression):
+        return _to_sympy(node.body, field, text)
+    if isinstance(node, ast.Constant):
+        if isinstance(node.value, bool) or not isinstance(node.value, int | float):
+            raise _reject(field, text, f"literal {node.value!r} is not a real number")
+        if isinstance(node.value, float):
+            return sympy.Float(repr(node.value))
+        return sympy.Integer(node.value)
+    if isinstance(node, ast.Name):
+        if node.id != "s":
+            raise _reject(field, text, f"unknown name {node.id!r}")
+        return S
+    if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
+        left = _to_sympy(node.left, field, text)
+        right = _to_sympy(node.right, field, text)
+        if isinstance(node.op, ast.Pow) and right.is_number and abs(float(right)) > MAX_EXPONENT:
+            raise _reject(field, text, f"numeric exponent above {MAX_EXPONENT}")
+        return _BINOPS[type(node.op)](left, right)
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub | ast.UAdd):
+        operand = _to_sympy(node.operand, field, text)
+        return -operand if isinstance(node.op, ast.USub) else operand
+    if isinstance(node, ast.Call):
+        if not isinstance(node.func, ast.Name) or node.func.id not in ALLOWED_FUNCTIONS:
+            what = node.func.id if isinstance(node.func, ast.Name) else type(node.func).__name__
+            raise _reject(field, text, f"call of {what!r} not allowed")
+        if node.keywords or len(node.args) != 1:
+            raise _reject(field, text, f"{node.func.id} takes exactly one positional argument")
+        return ALLOWED_FUNCTIONS[node.func.id](_to_sympy(node.args[0], field, text))
+    raise _reject(field, text, f"{type(node).__name__} not allowed")
+
+
+def validate_cost_text(text: object, field: str = "cost") -> sympy.Expr:
+    """Check a cost string against the whitelist and return its sympy expression.
+
+    Raises ``ScenarioError`` before anything is evaluated if the string holds any name
+    other than ``s``, attributes, subscripts, lambdas, comprehensions or other calls.
+    """
+    if not isinstance(text, str):
+        raise ScenarioError(f"{field}: expected a string in s, got {type(text).__name__}")
+    if len(text) > MAX_COST_LENGTH:
+        raise _reject(field, text[:40] + "...", f"longer than {MAX_COST_LENGTH} characters")
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as exc:
+        raise _reject(field, text, f"syntax error: {exc.msg}") from None
+    expr = _to_sympy(tree, field, text)
+    if expr.free_symbols - {S}:
+        raise _reject(field, text, "unexpected symbols")
+    return expr
+
+
+@dataclass(frozen=True, eq=False)
+class Cost:
+    """A cost ``f(s)`` with derived gradient and Hessian, as math and numpy callables.
+
+    ``quadratic`` is ``(q2, q1)`` when ``f = q2 s^2 + q1 s + q0`` (so ``f' = 2 q2 s + q1``),
+    which lets the vectorised twin treat whole groups of agents with array arithmetic.
+    """
+
+    text: str
+    expr: sympy.Expr
+    grad_expr: sympy.Expr
+    hess_expr: sympy.Expr
+    f: Callable[[float], float]
+    grad: Callable[[float], float]
+    hess: Callable[[float], float]
+    f_np: Callable[[np.ndarray], np.ndarray]
+    grad_np: Callable[[np.ndarray], np.ndarray]
+    hess_np: Callable[[np.ndarray], np.ndarray]
+    quadratic: tuple[float, float] | None
+
+
+def _lambdify_math(expr: sympy.Expr) -> Callable[[float], float]:
+    fn = sympy.lambdify(S, expr, modules=[_MATH_EXTRAS, "math"])
+
+    def scalar(s: float) -> float:
+        return float(fn(s))
+
+    return scalar
+
+
+def _lambdify_np(expr: sympy.Expr) -> Callable[[np.ndarray], np.ndarray]:
+    fn = sympy.lambdify(S, expr, modules=[_NUMPY_EXTRAS, "numpy"])
+
+    def vector(s: np.ndarray) -> np.ndarray:
+        s = np.asarray(s, dtype=float)
+        return np.broadcast_to(np.asarray(fn(s), dtype=float), s.shape).copy()
+
+    return vector
+
+
+def _quadratic_coeffs(expr: sympy.Expr) -> tuple[float, float] | None:
+    try:
+        poly = sympy.Poly(sympy.expand(expr), S)
+    except sympy.PolynomialError:
+        return None
+    if poly.degree() > 2:
+        return None
+    coeffs = [*poly.all_coeffs()[::-1], 0, 0, 0]
+    try:
+        return float(coeffs[2]), float(coeffs[1])
+    except TypeError:
+        return None
+
+
+def parse_cost(text: str, field: str = "cost") -> Cost:
+    """Validate, differentiate symbolically and compile one cost string."""
+    expr = validate_cost_text(text, field)
+    grad = sympy.diff(expr, S)
+    hess = sympy.diff(grad, S)
+    return Cost(
+        text=text,
+        expr=expr,
+        grad_expr=grad,
+        hess_expr=hess,
+        f=_lambdify_math(expr),
+        grad=_lambdify_math(grad),
+        hess=_lambdify_math(hess),
+        f_np=_lambdify_np(expr),
+        grad_np=_lambdify_np(grad),
+        hess_np=_lambdify_np(hess),
+        quadratic=_quadratic_coeffs(expr),
+    )
+
+
+def y_star(costs: Sequence[Cost], start: float = 0.0, xtol: float = 1e-14) -> float:
+    """Minimiser of ``sum f_i``: root of ``sum f_i'`` by bracketed Brent, expanding the bracket.
+
+    Independent of the generator, so it can serve as the oracle for convergence.
+    """
+
+    def g(s: float) -> float:
+        return math.fsum(c.grad(s) for c in costs)
+
+    lo, hi, width = start - 1.0, start + 1.0, 1.0
+    glo, ghi = g(lo), g(hi)
+    while glo * ghi > 0.0:
+        width *= 2.0
+        if width > 1e12:
+            raise ScenarioError(
+                "costs: expected sum of f_i' to change sign (strongly convex sum); "
+                f"no sign change within +-{width / 2:.3g} of {start}"
+            )
+        lo, hi = start - width, start + width
+        glo, ghi = g(lo), g(hi)
+    if glo == 0.0:
+        return lo
+    if ghi == 0.0:
+        return hi
+    return float(scipy.optimize.brentq(g, lo, hi, xtol=xtol, rtol=4 * np.finfo(float).eps))

@@ -1,0 +1,74 @@
+"""Shared fixtures: the paper example as a dict, small scenario builders."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "scenarios" / "paper_example.yaml"
+
+
+@pytest.fixture
+def paper_dict() -> dict:
+    """A fresh copy of scenarios/paper_example.yaml as a dict."""
+    return copy.deepcopy(yaml.safe_load(PAPER.read_text()))
+
+
+@pytest.fixture
+def root() -> Path:
+    """Repository root."""
+    return ROOT
+
+
+@pytest.fixture
+def two_agent():
+    """Factory for a two-agent scenario dict; keyword arguments override params."""
+    return _two_agent_dict
+
+
+def _two_agent_dict(**params) -> dict:
+    """Two first-order agents 1 <-> 2 with quadratic costs (minimiser 1.5)."""
+    p = {
+        "alpha": 1,
+        "beta": 2,
+        "c0": 0,
+        "c1": 1,
+        "gamma": 0.1,
+        "c0_comm": 0,
+        "c1_comm": 1,
+        "gamma_comm": 0.1,
+        "h": 0.01,
+        "duration": 1.0,
+        "modes": {"communication": "event", "control": "event"},
+    }
+    p.update(params)
+    return {
+        "agents": [
+            {
+                "id": 1,
+                "A": [[-1]],
+                "B": [1],
+                "C": [1],
+                "cost": "(s - 1)**2",
+                "x0": [0.5],
+                "z0": 0.0,
+                "v0": 0.0,
+            },
+            {
+                "id": 2,
+                "A": [[0]],
+                "B": [1],
+                "C": [1],
+                "cost": "(s - 2)**2",
+                "x0": [-0.5],
+                "z0": 1.0,
+                "v0": 0.0,
+            },
+        ],
+        "graph": {"edges": ["1 -> 2", "2 -> 1"]},
+        "params": p,
+    }
