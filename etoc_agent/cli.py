@@ -62,6 +62,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", type=Path, help="directory for events.csv, trajectory.csv, summary.json"
     )
     sim.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    ins = sub.add_parser("inspect", help="summarise a bag recorded by scripts/launch.sh")
+    ins.add_argument("bag", help="bag directory (or its .mcap file)")
+    ins.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    ins.add_argument(
+        "--twin",
+        action="store_true",
+        help="also run the in-process twin on the recorded scenario and compare the counts",
+    )
     aud = sub.add_parser("audit", help="check Assumptions 1-3 and Lemma 1 / Theorem 1 conditions")
     aud.add_argument("scenario", help="scenario YAML file")
     aud.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -176,6 +184,57 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         )
     if args.out is not None:
         print(f"wrote {args.out}/events.csv, trajectory.csv, summary.json")
+    return 0
+
+
+@_command("inspect")
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from .recording import inspect_summary, read_bag
+
+    summary = inspect_summary(read_bag(args.bag))
+    twin = None
+    if args.twin:
+        run = read_bag(args.bag).run
+        twin = run_twin(
+            load_scenario(run["scenario_file"]),
+            duration=run["duration"],
+            h=run["h"],
+            sample_every=0,
+            record_events=False,
+        ).summary()
+        summary["twin"] = twin
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(
+        f"bag {args.bag}: scenario {summary['scenario']}, clock {summary['clock_mode']}, "
+        f"ended {summary['ended']} ({summary['detail']})"
+    )
+    error = summary["max_abs_error"]
+    print(
+        f"y* = {summary['y_star']:.12g}, t_final = {summary['t_final']:g} s, max |y_i - y*| = "
+        + ("-" if error is None else f"{error:.3g}")
+    )
+    twin_agents = {a["id"]: a for a in twin["agents"]} if twin else {}
+    header = f"{'agent':>5} {'broadcasts':>10} {'controls':>9} {'y':>14} {'z':>14}"
+    print(header + (f" {'twin bc':>8} {'twin ctl':>8} {'same':>5}" if twin else ""))
+    for a in summary["agents"]:
+        y = "-" if a["y"] is None else f"{a['y']:.8g}"
+        z = "-" if a["z"] is None else f"{a['z']:.8g}"
+        row = f"{a['id']:>5} {a['comm_events']:>10} {a['control_events']:>9} {y:>14} {z:>14}"
+        if twin:
+            t = twin_agents[a["id"]]
+            same = (t["comm_events"], t["control_events"]) == (
+                a["comm_events"],
+                a["control_events"],
+            )
+            row += f" {t['comm_events']:>8} {t['control_events']:>8} {'yes' if same else 'NO':>5}"
+        print(row)
+    print("messages per topic:")
+    for topic, count in summary["topics"].items():
+        print(f"  {topic:<28} {count:>7}")
+    if not summary["file_complete"]:
+        print("the recording was cut short: this is what it holds up to its last chunk")
     return 0
 
 

@@ -1,0 +1,151 @@
+"""Read an etoc bag back: one sequential pass with the ``mcap`` stream reader.
+
+The pass needs no summary section, so a bag whose writer was killed still reads up to
+its last complete chunk; ``Recording.complete`` says whether the file was finished.
+Messages are decoded with ``mcap-ros2-support`` from the schemas in the file itself.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass, field
+from itertools import pairwise
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap_ros2.decoder import DecoderFactory
+
+from etoc_msgs_schema import agent_topic_id
+from etoc_plant_sim.errors import EtocError
+
+from .bag import RESULT_METADATA, RUN_METADATA
+
+__all__ = ["Recording", "inspect_summary", "read_bag"]
+
+
+@dataclass
+class Recording:
+    """Everything in one bag, decoded; ``messages[topic]`` in file order."""
+
+    path: Path
+    run: dict[str, Any]
+    result: dict[str, Any] | None
+    messages: dict[str, list[Any]] = field(default_factory=lambda: defaultdict(list))
+    types: dict[str, str] = field(default_factory=dict)
+    complete: bool = False
+    read_error: str | None = None
+
+    @property
+    def ended_normally(self) -> bool:
+        return self.complete and bool(self.result) and self.result.get("ended") == "normal"
+
+    def per_agent(self, kind: str) -> dict[int, list[Any]]:
+        """``{agent id: [messages]}`` of the per-agent topics of one kind."""
+        found: dict[int, list[Any]] = {i: [] for i in self.run.get("agent_ids", [])}
+        for topic, msgs in self.messages.items():
+            parsed = agent_topic_id(topic)
+            if parsed and parsed[1] == kind:
+                found.setdefault(parsed[0], []).extend(msgs)
+        return found
+
+
+def _mcap_file(path: Path) -> Path:
+    if path.is_file():
+        return path
+    files = sorted(path.glob("*.mcap"))
+    if not files:
+        raise EtocError(f"{path}: not a bag: no .mcap file in it")
+    return files[0]
+
+
+def read_bag(path: str | Path) -> Recording:
+    """Decode every message of the bag at ``path`` (a bag directory or an .mcap file)."""
+    path = Path(path)
+    if not path.exists():
+        raise EtocError(f"{path}: no such bag")
+    mcap_path = _mcap_file(path)
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    decoders: dict[int, Any] = {}
+    factory = DecoderFactory()
+    meta: dict[str, dict[str, Any]] = {}
+    rec = Recording(path=path, run={}, result=None)
+    with open(mcap_path, "rb") as stream:
+        try:
+            for record in StreamReader(stream, validate_crcs=True).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                    rec.types[record.topic] = schemas[record.schema_id].name
+                    rec.messages.setdefault(record.topic, [])
+                elif isinstance(record, Message):
+                    channel = channels[record.channel_id]
+                    if record.channel_id not in decoders:
+                        decoders[record.channel_id] = factory.decoder_for(
+                            channel.message_encoding, schemas[channel.schema_id]
+                        )
+                    rec.messages[channel.topic].append(decoders[record.channel_id](record.data))
+                elif isinstance(record, Metadata):
+                    meta[record.name] = {k: json.loads(v) for k, v in record.metadata.items()}
+                elif isinstance(record, Footer):
+                    rec.complete = True
+        except (McapError, EOFError, ValueError, KeyError) as exc:
+            # A writer killed mid-chunk leaves a torn last record: keep what came before.
+            rec.complete = False
+            rec.read_error = f"{type(exc).__name__}: {exc}"
+    if RUN_METADATA not in meta:
+        raise EtocError(f"{mcap_path}: not an etoc bag: no {RUN_METADATA} metadata record")
+    rec.run = meta[RUN_METADATA]
+    rec.result = meta.get(RESULT_METADATA)
+    return rec
+
+
+def inspect_summary(rec: Recording) -> dict[str, Any]:
+    """The ``etoc simulate --json`` shape for a recorded run, plus what only a bag knows."""
+    h = float(rec.run["h"])
+    y_star = float(rec.run["y_star"])
+    states, controls, telemetry = (rec.per_agent(k) for k in ("state", "control", "telemetry"))
+    agents = []
+    last_tick = 0
+    for i in rec.run["agent_ids"]:
+        reports = [m for m in telemetry.get(i, []) if m.tick >= 0]
+        final = max(reports, key=lambda m: m.tick) if reports else None
+        if final is not None:
+            last_tick = max(last_tick, final.tick + 1)
+        agents.append(
+            {
+                "id": i,
+                "comm_events": len(states.get(i, [])),
+                "control_events": len(controls.get(i, [])),
+                "y": final.y if final else None,
+                "z": final.z if final else None,
+                "min_comm_interval": _min_interval([m.tick for m in states.get(i, [])], h),
+                "min_control_interval": _min_interval([m.tick for m in controls.get(i, [])], h),
+            }
+        )
+    errors = [abs(a["y"] - y_star) for a in agents if a["y"] is not None]
+    result = rec.result or {}
+    return {
+        "scenario": rec.run["scenario"],
+        "y_star": y_star,
+        "t_final": last_tick * h,
+        "max_abs_error": max(errors) if errors else None,
+        "agents": agents,
+        "topics": {topic: len(msgs) for topic, msgs in sorted(rec.messages.items())},
+        "clock_mode": rec.run["clock_mode"],
+        "ended_normally": rec.ended_normally,
+        "ended": result.get("ended", "cut short"),
+        "detail": result.get("detail", "the recording stops without a result record"),
+        "file_complete": rec.complete,
+    }
+
+
+def _min_interval(ticks: list[int], h: float) -> float | None:
+    ticks = sorted(ticks)
+    gaps = [b - a for a, b in pairwise(ticks)]
+    return min(gaps) * h if gaps else None

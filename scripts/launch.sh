@@ -1,0 +1,104 @@
+#!/usr/bin/env bash
+# Start a distributed etoc run: the supervisor and one process per agent (or K agent
+# nodes per process), each with its own log, on a ROS domain of its own; stop every
+# child by pid on exit, error or Ctrl-C; exit with the supervisor's status.
+#
+#   scripts/launch.sh SCENARIO [--out DIR] [--clock lockstep|realtime] [--duration T]
+#                     [--h H] [--domain-id N] [--agents-per-process K]
+#                     [--real-time-factor F] [--agent-timeout S]
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+usage() { sed -n '6,8p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
+die() { echo "launch.sh: error: $*" >&2; exit 2; }
+
+[ $# -ge 1 ] || usage
+scenario="$1"; shift
+[ -f "$scenario" ] || die "$scenario: no such scenario file"
+out="" clock=lockstep duration=0 h=0 domain="" per_process=1 rtf=1.0 agent_timeout=5.0
+while [ $# -gt 0 ]; do
+  [ $# -ge 2 ] || die "$1: needs a value"
+  case "$1" in
+    --out) out="$2" ;;
+    --clock) clock="$2" ;;
+    --duration) duration="$2" ;;
+    --h) h="$2" ;;
+    --domain-id) domain="$2" ;;
+    --agents-per-process) per_process="$2" ;;
+    --real-time-factor) rtf="$2" ;;
+    --agent-timeout) agent_timeout="$2" ;;
+    *) die "unknown option $1" ;;
+  esac
+  shift 2
+done
+case "$clock" in lockstep|realtime) ;; *) die "--clock: expected lockstep or realtime, got $clock" ;; esac
+
+# shellcheck disable=SC1091
+source "$root/scripts/env.sh"
+scenario="$(cd "$(dirname "$scenario")" && pwd)/$(basename "$scenario")"
+mapfile -t groups < <(python -m etoc_agent.launch_plan "$scenario" "$per_process") || exit 2
+[ ${#groups[@]} -gt 0 ] || exit 2
+
+if [ -z "$out" ]; then
+  out="$root/runs/$(basename "$scenario" .yaml)-$(date +%Y%m%d-%H%M%S)-$$"
+fi
+[ -e "$out/bag" ] && die "--out: $out/bag exists already"
+mkdir -p "$out/logs"
+out="$(cd "$out" && pwd)"
+
+# A domain id of our own: hold a lock on it for as long as the run lasts.
+exec {domain_lock}>/dev/null
+if [ -z "$domain" ]; then
+  for offset in $(seq 0 199); do
+    candidate=$(( ( $$ + offset ) % 200 + 1 ))
+    exec {domain_lock}>"/tmp/etoc-ros-domain-$candidate.lock"
+    if flock -n "$domain_lock"; then domain=$candidate; break; fi
+  done
+  [ -n "$domain" ] || die "no free ROS_DOMAIN_ID in 1..200"
+fi
+export ROS_DOMAIN_ID="$domain"
+
+params=(-p "scenario_file:=$scenario" -p "clock_mode:=$clock" -p "duration:=$duration"
+        -p "h:=$h" -p "real_time_factor:=$rtf" -p "agent_timeout:=$agent_timeout")
+pids=()
+stop_children() {
+  local pid
+  for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
+  for _ in $(seq 50); do
+    local alive=0
+    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
+    [ "$alive" = 0 ] && break
+    sleep 0.1
+  done
+  for pid in "${pids[@]}"; do kill -KILL "$pid" 2>/dev/null || true; done
+  for pid in "${pids[@]}"; do wait "$pid" 2>/dev/null || true; done
+  pids=()
+}
+on_signal() {
+  echo "launch.sh: $1: stopping the run" >&2
+  # The supervisor first, so that it finishes the bag, then everyone else.
+  kill -INT "$supervisor" 2>/dev/null || true
+  wait "$supervisor" 2>/dev/null || true
+  stop_children
+  exit 130
+}
+trap stop_children EXIT
+trap 'on_signal SIGINT' INT
+trap 'on_signal SIGTERM' TERM
+
+etoc-supervisor --ros-args -r __node:=etoc_supervisor "${params[@]}" -p "bag_dir:=$out/bag" \
+  >"$out/logs/supervisor.log" 2>&1 &
+supervisor=$!
+pids+=("$supervisor")
+for group in "${groups[@]}"; do
+  etoc-agent --agent-ids "$group" --ros-args "${params[@]}" \
+    >"$out/logs/agent_${group//,/_}.log" 2>&1 &
+  pids+=("$!")
+done
+echo "launch.sh: ${#groups[@]} agent processes and the supervisor on ROS_DOMAIN_ID=$domain ($clock); logs in $out/logs" >&2
+echo "$supervisor ${pids[*]:1}" >"$out/pids"
+
+status=0
+wait "$supervisor" || status=$?
+grep -h "etoc-supervisor: error" "$out/logs/supervisor.log" >&2 || true
+echo "launch.sh: bag: $out/bag"
+exit "$status"

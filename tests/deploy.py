@@ -1,0 +1,82 @@
+"""Start ``scripts/launch.sh`` the way a user does, and read what it leaves behind."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+from .rosenv import fresh_domain_id, wait_until
+
+ROOT = Path(__file__).resolve().parents[1]
+LAUNCH = ROOT / "scripts" / "launch.sh"
+PAPER = ROOT / "scenarios" / "paper_example.yaml"
+FAST = ROOT / "tests" / "data" / "fast_consensus.yaml"
+
+
+def start(scenario: Path, out: Path, *options: str) -> subprocess.Popen:
+    """``launch.sh SCENARIO --out OUT --domain-id <fresh> OPTIONS`` in the background."""
+    return subprocess.Popen(
+        [
+            "bash",
+            str(LAUNCH),
+            str(scenario),
+            "--out",
+            str(out),
+            "--domain-id",
+            str(fresh_domain_id()),
+            *options,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env=dict(os.environ),
+    )
+
+
+def launch(scenario: Path, out: Path, *options: str, timeout: float = 240) -> tuple[int, str]:
+    """Run to the end; returns (exit status, stdout + stderr)."""
+    proc = start(scenario, out, *options)
+    stdout, stderr = proc.communicate(timeout=timeout)
+    return proc.returncode, stdout + stderr
+
+
+def pids(out: Path) -> list[int]:
+    """The supervisor's pid, then each agent process's, as launch.sh wrote them."""
+    path = out / "pids"
+    wait_until(path.exists, 60)
+    return [int(p) for p in path.read_text().split()]
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie (exited, not yet reaped) counts as gone.
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().split()[2] != "Z"
+
+
+def wait_running(out: Path, timeout: float = 60) -> None:
+    """Until the supervisor logs that every agent is ready and ticks have started."""
+    log = out / "logs" / "supervisor.log"
+    wait_until(lambda: log.exists() and "agents ready" in log.read_text(), timeout)
+
+
+def recorded_clock_ticks(out: Path) -> int:
+    """How many /clock messages the (still growing) bag holds so far."""
+    from etoc_agent.recording import read_bag
+    from etoc_plant_sim.errors import EtocError
+
+    try:
+        return len(read_bag(out / "bag").messages.get("/clock", []))
+    except (EtocError, OSError):
+        return 0
+
+
+def wait_mid_run(out: Path, ticks: int = 20, timeout: float = 60) -> None:
+    """Until the run is under way: every agent ready and ``ticks`` clock steps recorded."""
+    wait_running(out, timeout)
+    wait_until(lambda: recorded_clock_ticks(out) > ticks, timeout)

@@ -1,0 +1,208 @@
+"""The distributed deployment, started through scripts/launch.sh: real processes, real DDS.
+
+Every test runs on a ROS domain of its own and reads the bag the run recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from etoc_agent.recording import inspect_summary, read_bag
+from etoc_plant_sim.scenario import load_scenario
+from etoc_plant_sim.step import threshold
+from etoc_plant_sim.twin import run_twin
+
+from .deploy import FAST, PAPER, alive, launch, pids, start, wait_mid_run
+from .rosenv import wait_until
+
+pytestmark = pytest.mark.ros
+
+DURATION = 3.0
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory) -> tuple[Path, object]:
+    """One lockstep run of the paper example, and the twin over the same ticks."""
+    out = tmp_path_factory.mktemp("lockstep") / "run"
+    status, output = launch(PAPER, out, "--duration", str(DURATION))
+    assert status == 0, output
+    twin = run_twin(load_scenario(PAPER), duration=DURATION)
+    return out / "bag", twin
+
+
+def test_message_counts_per_agent_equal_the_twin(lockstep_run):
+    bag, twin = lockstep_run
+    rec = read_bag(bag)
+    states, controls = rec.per_agent("state"), rec.per_agent("control")
+    for i in twin.agent_ids:
+        assert len(states[i]) == twin.comm_counts[i], f"agent {i} broadcasts"
+        assert len(controls[i]) == twin.control_counts[i], f"agent {i} control updates"
+        twin_comm = [e["tick"] for e in twin.events if e["agent"] == i and e["kind"] == "comm"]
+        twin_ctrl = [e["tick"] for e in twin.events if e["agent"] == i and e["kind"] == "control"]
+        assert sorted(m.tick for m in states[i]) == twin_comm
+        assert sorted(m.tick for m in controls[i]) == twin_ctrl
+        assert [m.seq for m in sorted(states[i], key=lambda m: m.seq)] == list(
+            range(1, len(twin_comm) + 1)
+        )
+
+
+def test_final_states_agree_with_the_twin_to_1e_9(lockstep_run):
+    bag, twin = lockstep_run
+    telemetry = read_bag(bag).per_agent("telemetry")
+    for i in twin.agent_ids:
+        last = max(telemetry[i], key=lambda m: m.tick)
+        assert last.tick + 1 == twin.n_ticks
+        final = twin.final[i]
+        mine = [*last.x, last.z, last.v, last.y, last.u]
+        theirs = [*final["x"], final["z"], final["v"], final["y"], final["u"]]
+        assert max(abs(a - b) for a, b in zip(mine, theirs, strict=True)) <= 1e-9
+
+
+def test_every_broadcast_is_a_communication_event_and_nothing_else_is(lockstep_run):
+    bag, _ = lockstep_run
+    rec = read_bag(bag)
+    p = load_scenario(PAPER).with_params(duration=DURATION).params
+    states, telemetry = rec.per_agent("state"), rec.per_agent("telemetry")
+    for i, reports in telemetry.items():
+        fired = {m.tick + 1 for m in reports if m.tick >= 0 and m.comm_fired}
+        broadcast_ticks = {m.tick for m in states[i]}
+        assert broadcast_ticks == fired | {0}, f"agent {i} published between events"
+        for m in reports:
+            if m.tick < 0:
+                continue
+            t = (m.tick + 1) * p.h
+            expected = threshold(p.c0_comm, p.c1_comm, p.gamma_comm, t)
+            assert math.isclose(m.comm_threshold, expected, rel_tol=1e-12)
+            assert (m.comm_error >= m.comm_threshold) == m.comm_fired
+        # The broadcast value is the state at that tick, recomputed from the report.
+        by_tick = {m.tick + 1: m for m in reports if m.tick >= 0}
+        for s in states[i]:
+            if s.tick:
+                assert (s.z, s.v) == (by_tick[s.tick].z, by_tick[s.tick].v)
+
+
+def test_the_bag_opens_with_mcap_ros2_and_rosbags_and_every_message_decodes(lockstep_run):
+    bag, _ = lockstep_run
+    summary = inspect_summary(read_bag(bag))
+    total = sum(summary["topics"].values())
+    mcap_file = next(bag.glob("*.mcap"))
+    with open(mcap_file, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        decoded = sum(1 for _ in reader.iter_decoded_messages())
+        stats = reader.get_summary().statistics
+        schemas = reader.get_summary().schemas
+    assert decoded == total == stats.message_count
+    assert all(s.encoding == "ros2msg" and b"MSG: builtin_interfaces/Time" in s.data
+               for s in schemas.values())  # fmt: skip
+
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        count = 0
+        for conn, _, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            count += 1
+        assert count == total
+        assert all(c.ext.offered_qos_profiles for c in reader.connections)
+    assert summary["ended_normally"] and summary["clock_mode"] == "lockstep"
+    assert summary["topics"]["/clock"] == round(DURATION / 0.01) + 1
+
+
+def test_realtime_mode_converges_and_counts_stay_near_the_twin(tmp_path):
+    out = tmp_path / "rt"
+    status, output = launch(FAST, out, "--clock", "realtime", "--real-time-factor", "2")
+    assert status == 0, output
+    rec = read_bag(out / "bag")
+    summary = inspect_summary(rec)
+    twin = run_twin(load_scenario(FAST))
+    assert summary["clock_mode"] == "realtime" and summary["ended_normally"]
+    assert summary["max_abs_error"] < 0.1 and twin.max_abs_error < 0.1
+    # Realtime receivers use whatever broadcasts have arrived: totals stay within 30 %.
+    comm = sum(a["comm_events"] for a in summary["agents"])
+    assert abs(comm - sum(twin.comm_counts.values())) <= 0.3 * sum(twin.comm_counts.values())
+    assert set(rec.result["lag_seconds"]) == {"1", "2", "3"}
+
+
+def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):
+    out = tmp_path / "kill"
+    proc = start(PAPER, out, "--duration", "60", "--agent-timeout", "2")
+    wait_mid_run(out)
+    supervisor, *agents = pids(out)
+    victim = agents[1]  # agent 2's process
+    killed_at = time.monotonic()
+    os.kill(victim, signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=60)
+    took = time.monotonic() - killed_at
+    assert proc.returncode == 1, stdout + stderr
+    assert took < 2 + 8, f"took {took:.1f} s to notice"
+    assert "agent 2 stopped answering" in stderr
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["ended"] == "fault" and "agent 2" in summary["detail"]
+    assert summary["file_complete"] and not summary["ended_normally"]
+    # Every message up to the fault: each telemetry stream is gapless from READY on.
+    rec = read_bag(out / "bag")
+    for i, reports in rec.per_agent("telemetry").items():
+        ticks = [m.tick for m in reports]
+        assert ticks == list(range(-1, len(ticks) - 1)), f"agent {i}"
+    assert not any(alive(p) for p in [supervisor, *agents])
+
+
+def test_ctrl_c_stops_every_child_and_finishes_the_bag(tmp_path):
+    out = tmp_path / "int"
+    proc = start(PAPER, out, "--duration", "60")
+    wait_mid_run(out)
+    children = pids(out)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stdout + stderr
+    wait_until(lambda: not any(alive(p) for p in children), 10)
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["file_complete"] and summary["ended"] == "interrupted"
+    assert summary["topics"]["/clock"] > 1
+
+
+def test_etoc_inspect_prints_the_simulate_shape_with_topic_counts(lockstep_run):
+    bag, twin = lockstep_run
+    done = subprocess.run(
+        ["etoc", "inspect", str(bag), "--json", "--twin"], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    simulated = twin.summary()
+    assert set(simulated) <= set(summary)
+    for mine, theirs in zip(summary["agents"], simulated["agents"], strict=True):
+        assert mine["id"] == theirs["id"]
+        assert mine["comm_events"] == theirs["comm_events"]
+        assert mine["control_events"] == theirs["control_events"]
+        assert mine["min_comm_interval"] == pytest.approx(theirs["min_comm_interval"])
+        assert mine["y"] == pytest.approx(theirs["y"], abs=1e-9)
+    assert [a["comm_events"] for a in summary["twin"]["agents"]] == [
+        a["comm_events"] for a in summary["agents"]
+    ]
+    assert summary["topics"]["/etoc/agent_1/state"] == twin.comm_counts[1]
+    assert summary["ended_normally"] is True
+
+
+@pytest.mark.parametrize("target", ["missing", "empty_dir", "not_mcap"])
+def test_etoc_inspect_rejects_what_is_not_a_bag_in_one_line(tmp_path, target):
+    path = tmp_path / target
+    if target == "empty_dir":
+        path.mkdir()
+    elif target == "not_mcap":
+        path.mkdir()
+        (path / "x_0.mcap").write_bytes(b"this is not mcap")
+    done = subprocess.run(["etoc", "inspect", str(path)], capture_output=True, text=True)
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert str(path) in done.stderr
