@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# CI keeps the benchmarks working: each runs its tiny --smoke version into a temp folder
+# (bench/results/ holds the real figures and is left alone).
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+# shellcheck disable=SC1091
+source "$root/scripts/env.sh"
+tmp="$(mktemp -d)"
+trap 'rm -rf "$tmp"' EXIT
+for bench in twin_throughput deployment; do
+  python "$root/bench/$bench.py" --smoke --out "$tmp/$bench.json" >"$tmp/$bench.log" 2>&1 \
+    || { tail -20 "$tmp/$bench.log" >&2; echo "bench smoke: $bench failed" >&2; exit 1; }
+  echo "bench smoke: $bench ok"
+done
