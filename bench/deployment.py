@@ -41,9 +41,11 @@ def round_trip(samples: int) -> dict:
     from etoc_msgs.msg import StateBroadcast
 
     from etoc_agent.qos import EVENT_QOS
+    from etoc_agent.run_config import make_executor
 
     echo = subprocess.Popen([sys.executable, str(ROOT / "bench" / "rtt_echo.py")])
     rclpy.init()
+    executor = make_executor()
     node = rclpy.create_node("etoc_bench_rtt")
     ping = node.create_publisher(StateBroadcast, "/etoc_bench/ping", EVENT_QOS)
     stop = node.create_publisher(StateBroadcast, "/etoc_bench/stop", EVENT_QOS)
@@ -51,9 +53,10 @@ def round_trip(samples: int) -> dict:
     node.create_subscription(
         StateBroadcast, "/etoc_bench/pong", lambda m: got.append(m.seq), EVENT_QOS
     )
+    executor.add_node(node)
     deadline = time.monotonic() + 60
     while ping.get_subscription_count() == 0 or node.count_publishers("/etoc_bench/pong") == 0:
-        rclpy.spin_once(node, timeout_sec=0.05)
+        executor.spin_once(timeout_sec=0.05)
         if time.monotonic() > deadline:
             raise RuntimeError("echo peer never matched")
     times = []
@@ -61,7 +64,7 @@ def round_trip(samples: int) -> dict:
         began = time.perf_counter()
         ping.publish(StateBroadcast(seq=seq))
         while not got or got[-1] != seq:
-            rclpy.spin_once(node, timeout_sec=1.0)
+            executor.spin_once(timeout_sec=1.0)
         if seq > 20:  # the first round trips warm up discovery and allocation
             times.append(time.perf_counter() - began)
     stop.publish(StateBroadcast(seq=0))

@@ -9,11 +9,14 @@ from etoc_msgs.msg import StateBroadcast
 
 sys.path.insert(0, __file__.rsplit("/", 2)[0])
 from etoc_agent.qos import EVENT_QOS
+from etoc_agent.run_config import make_executor
 
 
 def main() -> None:
     rclpy.init()
+    executor = make_executor()
     node = rclpy.create_node("etoc_bench_echo")
+    executor.add_node(node)
     pub = node.create_publisher(StateBroadcast, "/etoc_bench/pong", EVENT_QOS)
     done = []
 
@@ -26,7 +29,7 @@ def main() -> None:
     node.create_subscription(StateBroadcast, "/etoc_bench/ping", echo, EVENT_QOS, raw=True)
     node.create_subscription(StateBroadcast, "/etoc_bench/stop", stop, EVENT_QOS)
     while rclpy.ok() and not done:
-        rclpy.spin_once(node, timeout_sec=0.5)
+        executor.spin_once(timeout_sec=0.5)
     node.destroy_node()
     rclpy.shutdown()
 

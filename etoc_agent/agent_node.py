@@ -23,7 +23,9 @@ from collections.abc import Sequence
 
 import rclpy
 from etoc_msgs.msg import ControlUpdate, StateBroadcast, Telemetry, Tick
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.clock import Clock as RclClock
+from rclpy.clock import ClockType
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -40,7 +42,7 @@ from etoc_plant_sim.step import AgentStep, StepOutput
 
 from .convert import control_msg, seconds, state_msg, telemetry_msg
 from .qos import CLOCK_QOS, EVENT_QOS, TICK_QOS
-from .run_config import declare_run_parameters, peak_rss_mib, scenario_for_run
+from .run_config import declare_run_parameters, make_executor, peak_rss_mib, scenario_for_run
 
 __all__ = ["AgentNode", "main"]
 
@@ -90,7 +92,10 @@ class AgentNode(Node):
         self.create_subscription(Tick, TICK_TOPIC, self._on_tick, TICK_QOS)
         if self.clock_mode == "realtime":
             self.create_subscription(Clock, CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
-        self.create_timer(1.0, self._watch_supervisor)
+        # Wall time: /clock stops when the supervisor does, and this must still fire.
+        self.create_timer(
+            1.0, self._watch_supervisor, clock=RclClock(clock_type=ClockType.STEADY_TIME)
+        )
 
         self._publish(self.step.start(), ready=False)
         self._report_ready()
@@ -213,7 +218,7 @@ def main(args: Sequence[str] | None = None) -> int:
     parser.add_argument("--agent-ids", type=_agent_ids, default=None)
     options = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     nodes: list[AgentNode] = []
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     status = 0
     try:
         for agent_id in options.agent_ids or [None]:

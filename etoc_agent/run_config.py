@@ -6,6 +6,7 @@ import resource
 from dataclasses import dataclass
 
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 
 from etoc_plant_sim.errors import EtocError
@@ -16,6 +17,7 @@ __all__ = [
     "DEFAULTS",
     "RunConfig",
     "declare_run_parameters",
+    "make_executor",
     "peak_rss_mib",
     "scenario_for_run",
 ]
@@ -82,6 +84,16 @@ def scenario_for_run(config: RunConfig) -> Scenario:
     scenario = load_scenario(config.scenario_file)
     changes = {k: getattr(config, k) for k in ("duration", "h") if getattr(config, k) > 0}
     return scenario.with_params(**changes) if changes else scenario
+
+
+def make_executor() -> Executor:
+    """rclpy's C++ events executor: several times less overhead per callback than the
+    Python ``SingleThreadedExecutor``, which dominates the lockstep tick cost."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:  # an rclpy without it
+        return SingleThreadedExecutor()
+    return EventsExecutor()
 
 
 def peak_rss_mib() -> float:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import rclpy
 from etoc_msgs.msg import ControlUpdate, RunStatus, StateBroadcast, Telemetry, Tick
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
@@ -42,7 +42,7 @@ from etoc_plant_sim.errors import EtocError
 from .bag import RESULT_METADATA, RUN_METADATA, BagWriter
 from .convert import seconds, time_msg
 from .qos import CLOCK_QOS, EVENT_QOS, TICK_QOS, qos_dict
-from .run_config import declare_run_parameters, peak_rss_mib, scenario_for_run
+from .run_config import declare_run_parameters, make_executor, peak_rss_mib, scenario_for_run
 
 __all__ = ["EXIT_FAULT", "EXIT_INTERRUPTED", "SupervisorNode", "main"]
 
@@ -349,7 +349,7 @@ def main(args: Sequence[str] | None = None) -> int:
     node = None
     try:
         node = SupervisorNode()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         while node.exit_code is None and not interrupted:
             executor.spin_once(timeout_sec=0.2)
