@@ -1,4 +1,5 @@
-"""``etoc`` command line: ``simulate`` and ``audit`` over the ROS-free core.
+"""``etoc`` command line: ``simulate``, ``audit``, ``compare`` over the ROS-free core;
+``inspect``, ``plot``, ``report`` over a recorded bag or a ``simulate --out`` folder.
 
 Every expected failure (``EtocError``, YAML errors, unreadable file) becomes one line
 ``etoc: error: <message>`` on stderr and exit status 2, never a traceback.
@@ -10,10 +11,7 @@ import argparse
 import csv
 import json
 import math
-import os
-import shutil
 import sys
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -23,6 +21,8 @@ from etoc_plant_sim.audit import audit
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.scenario import Scenario, load_scenario
 from etoc_plant_sim.twin import TwinResult, run_twin
+
+from .outdir import atomic_dir
 
 __all__ = ["EXIT_ERROR", "build_parser", "main", "write_outputs"]
 
@@ -70,6 +70,21 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also run the in-process twin on the recorded scenario and compare the counts",
     )
+    ins.add_argument(
+        "--csv", type=Path, metavar="DIR", help="also write one CSV per topic into DIR"
+    )
+    source_help = "bag directory (or its .mcap file, or launch.sh's --out) or simulate --out folder"
+    plo = sub.add_parser("plot", help="figures of a recorded or twin run (PNG, paper column)")
+    plo.add_argument("source", help=source_help)
+    plo.add_argument("--out", type=Path, required=True, help="directory for the PNG files")
+    rep = sub.add_parser("report", help="report.md with figures, audit, counts vs the baseline")
+    rep.add_argument("source", help=source_help)
+    rep.add_argument("--out", type=Path, required=True, help="directory for report.md and figures")
+    cmp_ = sub.add_parser("compare", help="the twin in all four trigger modes, one table")
+    cmp_.add_argument("scenario", help="scenario YAML file")
+    cmp_.add_argument("--duration", type=_positive, help="override params.duration (s)")
+    cmp_.add_argument("--h", type=_positive, help="override params.h, the tick (s)")
+    cmp_.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     aud = sub.add_parser("audit", help="check Assumptions 1-3 and Lemma 1 / Theorem 1 conditions")
     aud.add_argument("scenario", help="scenario YAML file")
     aud.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -80,12 +95,38 @@ def _load(path: str) -> Scenario:
     return load_scenario(path)
 
 
-def write_outputs(result: TwinResult, out: Path) -> None:
-    """Write events.csv, trajectory.csv, summary.json atomically (temp dir, then rename)."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+def _run_record(result: TwinResult, scenario: Scenario | None, scenario_file: str | None) -> dict:
+    """``run.json`` of a twin output folder: what a reader needs without the scenario file."""
+    run = {
+        "source": "twin",
+        "scenario": result.scenario,
+        "scenario_file": str(Path(scenario_file).resolve()) if scenario_file else None,
+        "h": result.h,
+        "duration": scenario.params.duration if scenario else result.n_ticks * result.h,
+        "n_ticks": result.n_ticks,
+        "agent_ids": list(result.agent_ids),
+        "y_star": result.y_star,
+    }
+    if scenario is not None:
+        run["modes"] = {
+            "communication": scenario.params.comm_mode,
+            "control": scenario.params.control_mode,
+        }
+    return run
+
+
+def write_outputs(
+    result: TwinResult,
+    out: Path,
+    scenario: Scenario | None = None,
+    scenario_file: str | Path | None = None,
+) -> None:
+    """Write events.csv, trajectory.csv, summary.json, run.json atomically (temp dir, rename).
+
+    ``scenario`` is the scenario the twin ran (with any h/duration overrides applied) and
+    ``scenario_file`` its path; run.json records both so the folder describes itself.
+    """
+    with atomic_dir(out) as tmp:
         with open(tmp / "events.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["tick", "t", "agent", "kind", "z", "v", "u"])
@@ -122,17 +163,8 @@ def write_outputs(result: TwinResult, out: Path) -> None:
                     ]
                 )
         (tmp / "summary.json").write_text(json.dumps(result.summary(), indent=2) + "\n")
-        if out.exists():
-            backup = out.with_name(f".{out.name}.old")
-            shutil.rmtree(backup, ignore_errors=True)
-            os.replace(out, backup)
-            os.replace(tmp, out)
-            shutil.rmtree(backup, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        run = _run_record(result, scenario, None if scenario_file is None else str(scenario_file))
+        (tmp / "run.json").write_text(json.dumps(run, indent=2) + "\n")
 
 
 def _progress_printer() -> Callable[[int, int], None]:
@@ -145,25 +177,32 @@ def _progress_printer() -> Callable[[int, int], None]:
     return show
 
 
+def _with_overrides(sc: Scenario, duration: float | None, h: float | None) -> Scenario:
+    changes = {}
+    if duration is not None:
+        changes["duration"] = duration
+    if h is not None:
+        changes["h"] = h
+    return sc.with_params(**changes) if changes else sc
+
+
 def _fmt_interval(x: float | None) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
 @_command("simulate")
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    sc = _load(args.scenario)
+    sc = _with_overrides(_load(args.scenario), args.duration, args.h)
     progress = _progress_printer() if (not args.json and sys.stderr.isatty()) else None
     record = args.out is not None
     result = run_twin(
         sc,
-        duration=args.duration,
-        h=args.h,
         progress=progress,
         sample_every=1 if record else 0,
         record_events=record,
     )
     if args.out is not None:
-        write_outputs(result, args.out)
+        write_outputs(result, args.out, sc, args.scenario)
     summary = result.summary()
     if args.json:
         print(json.dumps(summary))
@@ -183,7 +222,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             f"{_fmt_interval(a['min_control_interval']):>12}"
         )
     if args.out is not None:
-        print(f"wrote {args.out}/events.csv, trajectory.csv, summary.json")
+        print(f"wrote {args.out}/events.csv, trajectory.csv, summary.json, run.json")
     return 0
 
 
@@ -191,7 +230,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .recording import inspect_summary, read_bag
 
-    summary = inspect_summary(read_bag(args.bag))
+    rec = read_bag(args.bag)
+    summary = inspect_summary(rec)
+    if args.csv is not None:
+        from .frames import export_csv, from_recording
+
+        export_csv(from_recording(rec), args.csv)
     twin = None
     if args.twin:
         run = read_bag(args.bag).run
@@ -235,6 +279,88 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         print(f"  {topic:<28} {count:>7}")
     if not summary["file_complete"]:
         print("the recording was cut short: this is what it holds up to its last chunk")
+    if args.csv is not None:
+        print(f"wrote one CSV per topic into {args.csv}")
+    return 0
+
+
+@_command("plot")
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .report import plot
+
+    written = plot(args.source, args.out)
+    print(f"wrote {', '.join(p.name for p in written)} into {args.out}")
+    return 0
+
+
+@_command("report")
+def _cmd_report(args: argparse.Namespace) -> int:
+    from .report import report
+
+    path = report(args.source, args.out)
+    print(f"wrote {path}, report.json, the figures and csv/ into {args.out}")
+    return 0
+
+
+def _fmt_per_agent(values: list) -> str:
+    return " / ".join(str(v) for v in values)
+
+
+def _fmt_time(x: float | None) -> str:
+    return "not reached" if x is None else f"{x:.4g}"
+
+
+@_command("compare")
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from etoc_plant_sim.metrics import compare_modes
+
+    progress = None
+    if not args.json and sys.stderr.isatty():
+
+        def progress(label: str, k: int, n: int) -> None:
+            sys.stderr.write(f"\retoc: {label:<17} tick {k}/{n} ({100 * k // max(n, 1)}%)")
+            if k == n:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+    table = compare_modes(_load(args.scenario), args.duration, args.h, progress=progress)
+    if args.json:
+        print(json.dumps(table))
+        return 0
+    ids = "/".join(str(i) for i in table["agent_ids"])
+    print(
+        f"scenario {table['scenario']}: y* = {table['y_star']:.12g}, h = {table['h']:g} s, "
+        f"{table['duration']:g} s, periodic baseline {table['baseline_per_agent']} events per agent"
+    )
+    rows = [
+        (
+            "communication",
+            "control",
+            f"broadcasts ({ids})",
+            f"control updates ({ids})",
+            "max|y-y*|",
+            "t to 1e-3 (s)",
+        )
+    ]
+    for m in table["modes"]:
+        rows.append(
+            (
+                m["communication"],
+                m["control"],
+                _fmt_per_agent([a["broadcasts"] for a in m["agents"]]),
+                _fmt_per_agent([a["control_updates"] for a in m["agents"]]),
+                f"{m['max_abs_error']:.3g}",
+                _fmt_time(m["time_to_0.001"]),
+            )
+        )
+    widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
+    for r in rows:
+        print(
+            "  ".join(
+                cell.ljust(w) if c < 2 else cell.rjust(w)
+                for c, (cell, w) in enumerate(zip(r, widths, strict=True))
+            ).rstrip()
+        )
     return 0
 
 

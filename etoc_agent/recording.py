@@ -149,3 +149,21 @@ def _min_interval(ticks: list[int], h: float) -> float | None:
     ticks = sorted(ticks)
     gaps = [b - a for a, b in pairwise(ticks)]
     return min(gaps) * h if gaps else None
+
+
+def read(path: str | Path):
+    """The run at ``path`` (bag or ``etoc simulate --out`` folder) as pandas tables.
+
+    A thin re-export of :func:`etoc_agent.frames.read`, imported lazily so that reading a bag
+    with :func:`read_bag` does not pull in pandas.
+    """
+    from .frames import read as read_frames
+
+    return read_frames(path)
+
+
+def export_csv(run_or_path, out_dir: str | Path) -> list[Path]:
+    """One CSV per topic of a bag (or events/trajectory of a twin run): see ``frames``."""
+    from .frames import export_csv as export
+
+    return export(run_or_path, out_dir)

@@ -54,7 +54,12 @@ def test_simulate_out_and_table(root, tmp_path, capsys):
     )
     out, _ = capsys.readouterr()
     assert rc == 0 and "agent" in out
-    assert sorted(os.listdir(out_dir)) == ["events.csv", "summary.json", "trajectory.csv"]
+    assert sorted(os.listdir(out_dir)) == [
+        "events.csv",
+        "run.json",
+        "summary.json",
+        "trajectory.csv",
+    ]
     summary = json.loads((out_dir / "summary.json").read_text())
     lines = (out_dir / "events.csv").read_text().splitlines()
     assert lines[0] == "tick,t,agent,kind,z,v,u"
