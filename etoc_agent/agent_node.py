@@ -17,6 +17,7 @@ or several in one process (still one node each)::
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -41,10 +42,17 @@ from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.step import AgentStep, StepOutput
 
 from .convert import control_msg, seconds, state_msg, telemetry_msg
+from .faults import parse_fault
+from .inbox import Inbox
 from .qos import CLOCK_QOS, EVENT_QOS, TICK_QOS
 from .run_config import declare_run_parameters, make_executor, peak_rss_mib, scenario_for_run
 
 __all__ = ["AgentNode", "main"]
+
+# A tick waiting this long for a neighbour sends a WAITING report.
+HEARTBEAT_S = 0.25
+# After the stop tick, how long to wait for neighbours' last broadcasts before FINAL.
+FINAL_WAIT_S = 2.0
 
 
 class AgentNode(Node):
@@ -61,20 +69,28 @@ class AgentNode(Node):
         self.clock_mode = run.clock_mode
         self.silence_timeout = run.agent_timeout * 6
         scenario = scenario_for_run(run)
-        if self.agent_id not in {a.id for a in scenario.agents}:
+        ids = {a.id for a in scenario.agents}
+        if self.agent_id not in ids:
             raise EtocError(f"{run.scenario_file}: agents: no agent with id {self.agent_id}")
+        fault = parse_fault(run.fault, ids)
         self.h = scenario.params.h
         self.n_ticks = scenario.params.n_ticks
         self.step = AgentStep(
             scenario.agent(self.agent_id), scenario.params, scenario.in_weights(self.agent_id)
         )
         self.neighbours = self.step.in_neighbours
+        mine = fault if fault is not None and fault.agent == self.agent_id else None
+        if mine is not None:
+            self.get_logger().warning(f"FAULT INJECTION: {mine.describe()}")
+        self.inbox = Inbox(self.neighbours, mine if mine and mine.kind != "freeze" else None)
+        self.freeze_at = mine.at_time if mine and mine.kind == "freeze" else math.inf
         self.done = False
         self.failed: str | None = None
         self.comm_events = 0
         self.control_events = 0
-        self._inbox: dict[int, dict[int, tuple[float, float]]] = {j: {} for j in self.neighbours}
         self._pending: Tick | None = None
+        self._pending_since = 0.0
+        self._stop: Tick | None = None
         self._ready_sent = False
         self._last_heard = time.monotonic()
 
@@ -88,66 +104,79 @@ class AgentNode(Node):
             Telemetry, telemetry_topic(self.agent_id), EVENT_QOS
         )
         for j in self.neighbours:
-            self.create_subscription(StateBroadcast, state_topic(j), self._on_state, EVENT_QOS)
+            self.create_subscription(
+                StateBroadcast, state_topic(j), self._state_handler(j), EVENT_QOS
+            )
         self.create_subscription(Tick, TICK_TOPIC, self._on_tick, TICK_QOS)
         if self.clock_mode == "realtime":
             self.create_subscription(Clock, CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
-        # Wall time: /clock stops when the supervisor does, and this must still fire.
-        self.create_timer(
-            1.0, self._watch_supervisor, clock=RclClock(clock_type=ClockType.STEADY_TIME)
-        )
+        # Wall time: /clock stops when the supervisor does, and these must still fire.
+        steady = RclClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0, self._watch_supervisor, clock=steady)
+        self.create_timer(HEARTBEAT_S, self._heartbeat, clock=steady)
 
-        self._publish(self.step.start(), ready=False)
+        self._publish(self.step.start())
         self._report_ready()
 
+    @property
+    def frozen(self) -> bool:
+        return self.step.tick * self.h >= self.freeze_at
+
     # -- incoming ------------------------------------------------------------------------
-    def _on_state(self, msg: StateBroadcast) -> None:
-        if msg.agent_id not in self._inbox:
-            return
-        self._inbox[msg.agent_id][msg.seq] = (msg.z, msg.v)
-        if not self._ready_sent:
-            self._report_ready()
-        elif self._pending is not None:
-            self._advance_lockstep()
+    def _state_handler(self, sender: int):
+        def handle(msg: StateBroadcast) -> None:
+            why = self.inbox.offer(sender, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v)
+            if why is not None:
+                self.get_logger().warning(
+                    f"dropped a state message on agent {sender}'s topic: {why}"
+                )
+            if not self._ready_sent:
+                self._report_ready()
+            elif self._stop is not None:
+                self._try_final()
+            elif self._pending is not None:
+                self._advance_lockstep()
+
+        return handle
 
     def _on_tick(self, msg: Tick) -> None:
         self._last_heard = time.monotonic()
+        if self.frozen:
+            return
         if msg.stop:
-            self.done = True
+            self._stop = msg
+            self._stop_deadline = time.monotonic() + FINAL_WAIT_S
+            self._try_final()
             return
         if self.clock_mode == "lockstep" and msg.tick == self.step.tick:
             self._pending = msg
+            self._pending_since = time.monotonic()
             self._advance_lockstep()
 
     def _on_clock(self, msg: Clock) -> None:
         self._last_heard = time.monotonic()
         now = seconds(msg.clock)
-        while self._ready_sent and self.step.tick < self.n_ticks:
+        while self._ready_sent and self.step.tick < self.n_ticks and not self.frozen:
             if (self.step.tick + 1) * self.h > now + 1e-9:
                 break
-            values = {j: self._inbox[j][max(self._inbox[j])] for j in self.neighbours}
-            self._advance(self.step.tick, values, clock_seen=now)
+            k = self.step.tick
+            values = {j: self.inbox.latest(j, k) for j in self.neighbours}
+            self._advance(k, values, clock_seen=now)
             for j in self.neighbours:
-                latest = max(self._inbox[j])
-                self._inbox[j] = {latest: self._inbox[j][latest]}
+                self.inbox.prune(j, k)
 
     # -- stepping ------------------------------------------------------------------------
     def _report_ready(self) -> None:
-        if all(1 in self._inbox[j] for j in self.neighbours):
+        if self.inbox.has_first():
             self._ready_sent = True
-            self._telemetry_pub.publish(
-                telemetry_msg(
-                    self.agent_id,
-                    Telemetry.READY,
-                    self._last_out,
-                    (self.comm_events, self.control_events),
-                    0.0,
-                )
-            )
+            self._report(Telemetry.READY, self._last_out)
+
+    def _announced(self, tick: Tick) -> dict[int, int]:
+        return dict(zip(tick.agent_ids, tick.latest_seq, strict=True))
 
     def _advance_lockstep(self) -> None:
         tick = self._pending
-        wanted = dict(zip(tick.agent_ids, tick.latest_seq, strict=True))
+        wanted = self._announced(tick)
         if wanted.get(self.agent_id) != self.step.seq:
             self.failed = (
                 f"agent {self.agent_id}: tick {tick.tick} announces my sequence number "
@@ -157,33 +186,26 @@ class AgentNode(Node):
             return
         values = {}
         for j in self.neighbours:
-            value = self._inbox[j].get(wanted[j])
+            value = self.inbox.value(j, wanted[j], tick.tick)
             if value is None:
                 return  # wait for that exact broadcast; a later one must not be used
             values[j] = value
         self._pending = None
         self._advance(tick.tick, values)
         for j in self.neighbours:
-            self._inbox[j] = {s: zv for s, zv in self._inbox[j].items() if s >= wanted[j]}
+            self.inbox.prune(j, tick.tick)
 
     def _advance(
         self, k: int, values: dict[int, tuple[float, float]], clock_seen: float | None = None
     ) -> None:
         began = time.perf_counter()
         out = self.step.advance(k, values)
-        self._publish(out, ready=True)
-        self._telemetry_pub.publish(
-            telemetry_msg(
-                self.agent_id,
-                k,
-                out,
-                (self.comm_events, self.control_events),
-                time.perf_counter() - began,
-                out.t if clock_seen is None else clock_seen,
-            )
+        self._publish(out)
+        self._report(
+            k, out, time.perf_counter() - began, out.t if clock_seen is None else clock_seen
         )
 
-    def _publish(self, out: StepOutput, ready: bool) -> None:
+    def _publish(self, out: StepOutput) -> None:
         self._last_out = out
         if out.broadcast:
             self.comm_events += 1
@@ -191,6 +213,51 @@ class AgentNode(Node):
         if out.control:
             self.control_events += 1
             self._control_pub.publish(control_msg(self.agent_id, self.control_events, out))
+
+    def _report(
+        self,
+        tick: int,
+        out: StepOutput,
+        compute_seconds: float = 0.0,
+        clock_seen: float = math.nan,
+        waiting_for: list[int] | None = None,
+    ) -> None:
+        msg = telemetry_msg(
+            self.agent_id,
+            tick,
+            out,
+            (self.comm_events, self.control_events),
+            compute_seconds,
+            clock_seen,
+        )
+        links = self.inbox.links
+        msg.link_from = list(self.neighbours)
+        msg.link_received = [links[j].received for j in self.neighbours]
+        msg.link_gaps = [links[j].gaps for j in self.neighbours]
+        msg.link_invalid = [links[j].invalid for j in self.neighbours]
+        msg.link_injected = [links[j].injected for j in self.neighbours]
+        msg.waiting_for = waiting_for or []
+        self._telemetry_pub.publish(msg)
+
+    def _try_final(self) -> None:
+        """After the stop tick: once every announced last broadcast is in, report FINAL."""
+        wanted = self._announced(self._stop)
+        missing = self.inbox.missing({j: wanted.get(j, 0) for j in self.neighbours})
+        if missing and time.monotonic() < self._stop_deadline:
+            return
+        self._report(Telemetry.FINAL, self._last_out, waiting_for=missing)
+        self.done = True
+
+    def _heartbeat(self) -> None:
+        """While a tick waits for a neighbour, say so: the supervisor can then tell a
+        blocked agent from an unreachable one."""
+        if self.frozen or self.done:
+            return
+        if self._stop is not None:
+            self._try_final()
+        elif self._pending is not None and time.monotonic() - self._pending_since > HEARTBEAT_S:
+            waiting = self.inbox.missing(self._announced(self._pending))
+            self._report(Telemetry.WAITING, self._last_out, waiting_for=waiting)
 
     def _watch_supervisor(self) -> None:
         if time.monotonic() - self._last_heard > self.silence_timeout:

@@ -59,6 +59,7 @@ class BagWriter:
         self._last_ns = 0
         self._finished = False
         self._last_flush = time.monotonic()
+        self._written = self._file.tell()
         self._write_metadata()
 
     # -- writing -------------------------------------------------------------------------
@@ -97,7 +98,11 @@ class BagWriter:
         self._writer.add_message(
             channel.id, log_time=now, data=bytes(data), publish_time=now, sequence=channel.count
         )
-        if time.monotonic() - self._last_flush > 0.5:
+        # A chunk just went to the file (its position moved): push it to the disk at once,
+        # so a killed writer loses at most the chunk it was filling.
+        position = self._file.tell()
+        if position != self._written or time.monotonic() - self._last_flush > 0.5:
+            self._written = position
             self.flush()
 
     def add_metadata(self, name: str, data: dict[str, Any]) -> None:
@@ -107,6 +112,7 @@ class BagWriter:
 
     def flush(self) -> None:
         self._file.flush()
+        os.fsync(self._file.fileno())
         self._last_flush = time.monotonic()
 
     def counts(self) -> dict[str, int]:

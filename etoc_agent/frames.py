@@ -230,6 +230,7 @@ def from_recording(rec: Any) -> RunData:
     controls["t"] = controls["tick"] * h
     controls = controls[["agent", "seq", "tick", "t", "u", "z", *_xcols(controls)]]
     tel = concat("telemetry", ["agent", "tick", "y", "z", "v", "u"])
+    tel = tel[tel["tick"] >= -1].copy()  # READY and the tick reports, not FINAL or WAITING
     tel["tick"] = tel["tick"].astype("int64") + 1  # report of tick k = state at t_{k+1}
     tel["t"] = tel["tick"] * h
     traj = tel[["tick", "t", "agent", *_xcols(tel), "y", "z", "v", "u"]]

@@ -43,6 +43,13 @@ class Recording:
     def ended_normally(self) -> bool:
         return self.complete and bool(self.result) and self.result.get("ended") == "normal"
 
+    def tick_reports(self) -> dict[int, list[Any]]:
+        """Per agent, its READY report and one report per completed tick (tick >= -1):
+        the FINAL and WAITING reports, which are not states, left out."""
+        return {
+            i: [m for m in msgs if m.tick >= -1] for i, msgs in self.per_agent("telemetry").items()
+        }
+
     def per_agent(self, kind: str) -> dict[int, list[Any]]:
         """``{agent id: [messages]}`` of the per-agent topics of one kind."""
         found: dict[int, list[Any]] = {i: [] for i in self.run.get("agent_ids", [])}
@@ -130,6 +137,11 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         )
     errors = [abs(a["y"] - y_star) for a in agents if a["y"] is not None]
     result = rec.result or {}
+    links = result.get("links", [])
+    sums = [
+        sum(m.v for reports in telemetry.values() for m in reports if m.tick == tick)
+        for tick in (-1, last_tick - 1)
+    ]
     return {
         "scenario": rec.run["scenario"],
         "y_star": y_star,
@@ -142,6 +154,13 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         "ended": result.get("ended", "cut short"),
         "detail": result.get("detail", "the recording stops without a result record"),
         "file_complete": rec.complete,
+        "fault": rec.run.get("fault"),
+        "links": links,
+        "gaps": sum(link.get("gaps") or 0 for link in links),
+        "invalid_messages": sum((result.get("invalid_messages") or {}).values())
+        + sum(link.get("invalid") or 0 for link in links),
+        "unexpected_publishers": result.get("unexpected_publishers", {}),
+        "sum_v": {"initial": sums[0], "final": sums[1]},
     }
 
 

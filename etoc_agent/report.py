@@ -246,6 +246,7 @@ def report_numbers(run: RunData) -> dict[str, Any]:
         )
     errors = [a["final_error"] for a in agents if a["final_error"] is not None]
     return {
+        "faults": fault_numbers(run),
         "scenario": run.scenario,
         "source": run.source,
         "path": str(Path(run.path).resolve()),
@@ -263,6 +264,62 @@ def report_numbers(run: RunData) -> dict[str, Any]:
         "audit": _audit(run),
         "agents": agents,
     }
+
+
+def fault_numbers(run: RunData) -> dict[str, Any]:
+    """What a fault did: the injected fault, message accounting, and sum_i v_i.
+
+    On a weight-balanced graph every broadcast keeps ``sum_i v_i`` constant; a broadcast
+    that one receiver never sees breaks that, and the generator's equilibrium moves off
+    ``y*``. The drift of the sum is the measured sign of it.
+    """
+    traj = run.trajectory
+    first = traj[traj["tick"] == traj["tick"].min()]
+    last = traj[traj["tick"] == traj["tick"].max()]
+    result = (run.run or {}).get("result") or {}
+    links = result.get("links", [])
+    return {
+        "fault": (run.run or {}).get("fault"),
+        "sum_v_initial": float(first["v"].sum()) if len(first) else None,
+        "sum_v_final": float(last["v"].sum()) if len(last) else None,
+        "links": links,
+        "links_accounted": all(link.get("accounted") for link in links) if links else None,
+        "injected_drops": sum(link.get("injected_drops") or 0 for link in links),
+        "gaps": sum(link.get("gaps") or 0 for link in links),
+        "invalid_messages": sum((result.get("invalid_messages") or {}).values())
+        + sum(link.get("invalid") or 0 for link in links),
+        "unexpected_publishers": result.get("unexpected_publishers") or {},
+    }
+
+
+def _fault_lines(f: dict[str, Any]) -> list[str]:
+    lines = ["", "## Faults and message accounting", ""]
+    lines.append(f"- injected fault: {f['fault'] or 'none'}")
+    if f["sum_v_initial"] is not None:
+        drift = f["sum_v_final"] - f["sum_v_initial"]
+        lines.append(
+            f"- sum_i v_i: {f['sum_v_initial']:.9g} at the start, {f['sum_v_final']:.9g} at "
+            f"the end (drift {drift:.3g}; it is conserved while every broadcast arrives)"
+        )
+    if f["links"]:
+        lines.append(
+            f"- links accounted (sent = received + injected drops, no gaps): "
+            f"{'yes' if f['links_accounted'] else 'NO'}; injected drops {f['injected_drops']}, "
+            f"gaps {f['gaps']}, invalid messages dropped {f['invalid_messages']}"
+        )
+        lines += [
+            "",
+            "| link | sent | received | gaps | invalid | injected drops |",
+            "|---|---|---|---|---|---|",
+        ]
+        for link in f["links"]:
+            lines.append(
+                f"| {link['from']} -> {link['to']} | {link['sent']} | {link['received']} | "
+                f"{link['gaps']} | {link['invalid']} | {link['injected_drops']} |"
+            )
+    if f["unexpected_publishers"]:
+        lines.append(f"- unexpected publishers: {f['unexpected_publishers']}")
+    return lines
 
 
 def _g(x: float | None, fmt: str = ".6g") -> str:
@@ -359,6 +416,7 @@ def report_markdown(n: dict[str, Any], figures: list[str], csv_dir: str) -> str:
             f"{a['broadcasts_pct_of_baseline']:.2f} | {a['control_updates']} | "
             f"{a['control_updates_saved']} | {a['control_updates_pct_of_baseline']:.2f} |"
         )
+    lines += _fault_lines(n["faults"])
     lines += ["", "## Figures", ""]
     captions = {
         "z.png": "generator states z_i(t)",

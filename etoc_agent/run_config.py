@@ -19,6 +19,7 @@ __all__ = [
     "declare_run_parameters",
     "make_executor",
     "peak_rss_mib",
+    "rss_mib",
     "scenario_for_run",
 ]
 
@@ -34,6 +35,8 @@ DEFAULTS = {
     "agent_timeout": 5.0,
     # Simulated seconds per wall second in realtime mode.
     "real_time_factor": 1.0,
+    # Fault injection for experiments (etoc_agent/faults.py); "" = none.
+    "fault": "",
 }
 
 
@@ -45,6 +48,7 @@ class RunConfig:
     h: float
     agent_timeout: float
     real_time_factor: float
+    fault: str
 
 
 def declare_run_parameters(node: Node) -> RunConfig:
@@ -94,6 +98,12 @@ def make_executor() -> Executor:
     except ImportError:  # an rclpy without it
         return SingleThreadedExecutor()
     return EventsExecutor()
+
+
+def rss_mib() -> float:
+    """This process's resident memory now (Linux ``/proc``), for the soak figures."""
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[1]) * resource.getpagesize() / 2**20
 
 
 def peak_rss_mib() -> float:

@@ -19,7 +19,6 @@ import statistics
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import rclpy
@@ -33,6 +32,7 @@ from etoc_msgs_schema import (
     CLOCK_TOPIC,
     STATUS_TOPIC,
     TICK_TOPIC,
+    TOPIC_PREFIX,
     control_topic,
     state_topic,
     telemetry_topic,
@@ -41,27 +41,23 @@ from etoc_plant_sim.errors import EtocError
 
 from .bag import RESULT_METADATA, RUN_METADATA, BagWriter
 from .convert import seconds, time_msg
+from .faults import parse_fault
+from .inbox import Inbox
 from .qos import CLOCK_QOS, EVENT_QOS, TICK_QOS, qos_dict
-from .run_config import declare_run_parameters, make_executor, peak_rss_mib, scenario_for_run
+from .run_config import (
+    declare_run_parameters,
+    make_executor,
+    peak_rss_mib,
+    rss_mib,
+    scenario_for_run,
+)
+from .watch import AgentWatch, diagnose_stall, link_report
 
 __all__ = ["EXIT_FAULT", "EXIT_INTERRUPTED", "SupervisorNode", "main"]
 
 EXIT_FAULT = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
-
-
-@dataclass
-class _AgentWatch:
-    """What the supervisor knows of one agent."""
-
-    ready: bool = False
-    latest_seq: int = 0
-    acked_tick: int = Telemetry.READY
-    last_heard: float = field(default_factory=time.monotonic)
-    state_seen: int = 0
-    lags: list[float] = field(default_factory=list)
-    skews: list[float] = field(default_factory=list)
 
 
 class SupervisorNode(Node):
@@ -79,13 +75,22 @@ class SupervisorNode(Node):
         self.ids = [a.id for a in self.scenario.agents]
         self.h = self.scenario.params.h
         self.n_ticks = self.scenario.params.n_ticks
-        self.agents = {i: _AgentWatch() for i in self.ids}
+        self.agents = {i: AgentWatch() for i in self.ids}
         self.tick = -1  # the tick in progress; -1 while starting
         self.exit_code: int | None = None
         self.detail = ""
         self._started_wall = time.monotonic()
         self._running_since: float | None = None
+        self._rss_at_start: float | None = None
         self._sim_now = 0.0
+        self._tick_started = time.monotonic()
+        self._stopping_since: float | None = None
+        self._last_graph_check = 0.0
+        self.fault = parse_fault(run.fault, set(self.ids))
+        # The supervisor validates what it records with the same checks as the agents.
+        self.checks = Inbox(tuple(self.ids), keep_values=False)
+        self.invalid: dict[str, int] = {}
+        self.intruders: dict[str, list[str]] = {}
 
         if Path(bag_dir).exists():
             raise EtocError(f"etoc_supervisor: parameter bag_dir: {bag_dir} exists already")
@@ -109,6 +114,7 @@ class SupervisorNode(Node):
                 "y_star": self.scenario.y_star,
                 "agent_timeout": run.agent_timeout,
                 "real_time_factor": run.real_time_factor,
+                "fault": self.fault.describe() if self.fault else None,
                 "modes": {
                     "communication": self.scenario.params.comm_mode,
                     "control": self.scenario.params.control_mode,
@@ -122,6 +128,9 @@ class SupervisorNode(Node):
             self._record_raw(StateBroadcast, state_topic(i), self._on_state(i))
             self._record_raw(ControlUpdate, control_topic(i), None)
             self._record_raw(Telemetry, telemetry_topic(i), self._on_telemetry(i))
+        if self.fault is not None:
+            self.get_logger().warning(f"FAULT INJECTION for this run: {self.fault.describe()}")
+            self._status(RunStatus.STARTING, f"fault injection: {self.fault.describe()}")
         self._status(RunStatus.STARTING, "waiting for every agent's t = 0 broadcast")
         self._publish(self._clock_pub, CLOCK_TOPIC, Clock(clock=time_msg(0.0)))
         self.create_timer(0.1, self._watchdog)
@@ -159,6 +168,10 @@ class SupervisorNode(Node):
     # -- agents' messages ----------------------------------------------------------------
     def _on_state(self, agent_id: int):
         def handle(msg: StateBroadcast) -> None:
+            why = self.checks.offer(agent_id, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v)
+            if why is not None:
+                self._invalid(state_topic(agent_id), why)
+                return
             watch = self.agents[agent_id]
             watch.state_seen = max(watch.state_seen, msg.seq)
             if self.tick < 0:
@@ -168,8 +181,32 @@ class SupervisorNode(Node):
 
     def _on_telemetry(self, agent_id: int):
         def handle(msg: Telemetry) -> None:
+            if msg.agent_id != agent_id:
+                self._invalid(telemetry_topic(agent_id), f"agent id {msg.agent_id}")
+                return
             watch = self.agents[agent_id]
             watch.last_heard = time.monotonic()
+            if msg.tick == Telemetry.WAITING:
+                watch.waiting_for = list(msg.waiting_for)
+                return
+            if msg.tick == Telemetry.FINAL:
+                watch.final = {
+                    j: {"received": r, "gaps": g, "invalid": b, "injected": x}
+                    for j, r, g, b, x in zip(
+                        msg.link_from,
+                        msg.link_received,
+                        msg.link_gaps,
+                        msg.link_invalid,
+                        msg.link_injected,
+                        strict=True,
+                    )
+                }
+                if self._stopping_since is not None and all(
+                    a.final is not None for a in self.agents.values()
+                ):
+                    self._finish(0, "run completed")
+                return
+            watch.waiting_for = []
             if msg.tick == Telemetry.READY:
                 watch.ready = True
                 watch.latest_seq = msg.latest_seq
@@ -194,7 +231,7 @@ class SupervisorNode(Node):
                 if self.tick >= self.n_ticks and all(
                     a.acked_tick == self.n_ticks - 1 for a in self.agents.values()
                 ):
-                    self._finish(0, "run completed")
+                    self._begin_stop()
 
         return handle
 
@@ -208,6 +245,7 @@ class SupervisorNode(Node):
             return  # retried by the watchdog until every agent listens for ticks
         self._status(RunStatus.RUNNING, f"{len(self.ids)} agents ready")
         self._running_since = time.monotonic()
+        self._rss_at_start = rss_mib()
         self.get_logger().info(
             f"all {len(self.ids)} agents ready after "
             f"{self._running_since - self._started_wall:.2f} s; {self.n_ticks} ticks of "
@@ -224,6 +262,7 @@ class SupervisorNode(Node):
             )
 
     def _send_tick(self) -> None:
+        self._tick_started = time.monotonic()
         msg = Tick(
             tick=self.tick,
             stamp=time_msg(self.tick * self.h),
@@ -238,7 +277,7 @@ class SupervisorNode(Node):
         self._sim_now = self.tick * self.h
         self._publish(self._clock_pub, CLOCK_TOPIC, Clock(clock=time_msg(self._sim_now)))
         if self.tick >= self.n_ticks:
-            self._finish(0, "run completed")
+            self._begin_stop()
         else:
             self._send_tick()
 
@@ -265,23 +304,67 @@ class SupervisorNode(Node):
                     else "agents do not all subscribe to the tick topic"
                 )
             return
-        waiting_for = self.tick if self.run.clock_mode == "lockstep" else None
-        silent = [
-            i
-            for i, a in self.agents.items()
-            if now - a.last_heard > self.run.agent_timeout
-            and (waiting_for is None or a.acked_tick != waiting_for)
-        ]
-        if silent:
-            names = ", ".join(f"agent {i}" for i in silent)
-            self._fault(
-                f"{names} stopped answering: no telemetry for {self.run.agent_timeout:.1f} s "
-                f"(tick {self.tick}, t = {self.tick * self.h:.3f} s)"
-            )
-        elif self.run.clock_mode == "realtime" and self.tick >= self.n_ticks:
+        if now - self._last_graph_check > 1.0:
+            self._last_graph_check = now
+            self._check_publishers()
+        if self._stopping_since is not None:
+            if now - self._stopping_since > self.run.agent_timeout:
+                late = [i for i, a in self.agents.items() if a.final is None]
+                self._fault(f"agents {late} sent no final report after the stop tick")
+            return
+        lockstep = self.run.clock_mode == "lockstep"
+        stall = diagnose_stall(
+            self.agents, self.tick, now, self.run.agent_timeout, lockstep, self._tick_started
+        )
+        if stall is not None:
+            self._fault(f"{stall} (tick {self.tick}, t = {self.tick * self.h:.3f} s)")
+        elif not lockstep and self.tick >= self.n_ticks:
             stale = [i for i, a in self.agents.items() if a.acked_tick != self.n_ticks - 1]
             if stale and now - max(a.last_heard for a in self.agents.values()) > 1.0:
                 self._fault(f"agents {stale} did not report the last tick")
+
+    def _check_publishers(self) -> None:
+        """Report any publisher on an /etoc topic that the scenario does not account for."""
+        expected = {TICK_TOPIC: "etoc_supervisor", STATUS_TOPIC: "etoc_supervisor"}
+        for i in self.ids:
+            for topic in (state_topic(i), control_topic(i), telemetry_topic(i)):
+                expected[topic] = f"etoc_agent_{i}"
+        for topic, _ in self.get_topic_names_and_types():
+            if not topic.startswith(TOPIC_PREFIX + "/"):
+                continue
+            owners = {p.node_name for p in self.get_publishers_info_by_topic(topic)}
+            strangers = sorted(owners - {expected.get(topic)}) if owners else []
+            new = [n for n in strangers if n not in self.intruders.get(topic, [])]
+            if new:
+                self.intruders.setdefault(topic, []).extend(new)
+                note = f"unexpected publisher(s) {new} on {topic}" + (
+                    "" if topic in expected else " (a topic not in the scenario)"
+                )
+                self.get_logger().warning(note)
+                self._status(RunStatus.RUNNING, note)
+
+    def _invalid(self, topic: str, why: str) -> None:
+        self.invalid[topic] = self.invalid.get(topic, 0) + 1
+        self.get_logger().warning(f"dropped an invalid message on {topic}: {why}")
+
+    def _begin_stop(self) -> None:
+        """The last tick is done: stop the agents and wait for their final link reports."""
+        if self._stopping_since is None and self.exit_code is None:
+            self._stopping_since = time.monotonic()
+            self._publish_stop()
+
+    def _publish_stop(self) -> None:
+        self._publish(
+            self._tick_pub,
+            TICK_TOPIC,
+            Tick(
+                tick=max(self.tick, 0),
+                stamp=time_msg(self._sim_now),
+                agent_ids=self.ids,
+                latest_seq=[self.agents[i].latest_seq for i in self.ids],
+                stop=True,
+            ),
+        )
 
     def _fault(self, detail: str) -> None:
         self.get_logger().error(detail)
@@ -292,11 +375,8 @@ class SupervisorNode(Node):
         if self.exit_code is not None:
             return
         self.exit_code, self.detail = code, detail
-        self._publish(
-            self._tick_pub,
-            TICK_TOPIC,
-            Tick(tick=max(self.tick, 0), stamp=time_msg(self._sim_now), stop=True),
-        )
+        if self._stopping_since is None:
+            self._publish_stop()
         phase = RunStatus.FINISHED if code == 0 else RunStatus.FAULT
         self._status(phase, detail)
         wall = time.monotonic() - (self._running_since or self._started_wall)
@@ -308,7 +388,22 @@ class SupervisorNode(Node):
             "t_final": self._sim_now,
             "wall_seconds": wall,
             "startup_seconds": (self._running_since or time.monotonic()) - self._started_wall,
+            "supervisor_rss_mib": {
+                "running": self._rss_at_start,
+                "end": rss_mib(),
+            },
         }
+        result["links"] = link_report(
+            {i: tuple(self.scenario.in_weights(i)) for i in self.ids},
+            {i: a.latest_seq for i, a in self.agents.items()},
+            self.agents,
+        )
+        result["invalid_messages"] = dict(self.invalid)
+        result["gaps_seen_by_recorder"] = {
+            state_topic(j): c.gaps for j, c in self.checks.links.items() if c.gaps
+        }
+        result["unexpected_publishers"] = self.intruders
+        result["fault"] = self.fault.describe() if self.fault else None
         if self.run.clock_mode == "realtime":
             result["lag_seconds"] = {
                 str(i): _spread(a.lags) for i, a in self.agents.items() if a.lags

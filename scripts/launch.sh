@@ -5,16 +5,24 @@
 #
 #   scripts/launch.sh SCENARIO [--out DIR] [--clock lockstep|realtime] [--duration T]
 #                     [--h H] [--domain-id N] [--agents-per-process K]
-#                     [--real-time-factor F] [--agent-timeout S]
+#                     [--real-time-factor F] [--agent-timeout S] [--fault SPEC]
+#                     [--netns WHO=NAMESPACE]...
+#
+# --netns starts the supervisor (WHO = supervisor) or agents (WHO = 1,2,...) inside an
+# existing network namespace (as root), as stand-ins for separate hosts; DDS then runs over
+# UDP only (FASTDDS_BUILTIN_TRANSPORTS=UDPv4) with discovery range SUBNET unless set.
+# --fault injects a fault for an experiment (see README, "Faults"); it is announced and
+# recorded in the bag, and never read from a scenario file.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() { sed -n '6,8p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
+usage() { sed -n '6,9p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
 die() { echo "launch.sh: error: $*" >&2; exit 2; }
 
 [ $# -ge 1 ] || usage
 scenario="$1"; shift
 [ -f "$scenario" ] || die "$scenario: no such scenario file"
-out="" clock=lockstep duration=0 h=0 domain="" per_process=1 rtf=1.0 agent_timeout=5.0
+out="" clock=lockstep duration=0 h=0 domain="" per_process=1 rtf=1.0 agent_timeout=5.0 fault=""
+declare -A netns_of=()
 while [ $# -gt 0 ]; do
   [ $# -ge 2 ] || die "$1: needs a value"
   case "$1" in
@@ -26,12 +34,33 @@ while [ $# -gt 0 ]; do
     --agents-per-process) per_process="$2" ;;
     --real-time-factor) rtf="$2" ;;
     --agent-timeout) agent_timeout="$2" ;;
+    --fault) fault="$2" ;;
+    --netns)
+      [[ "$2" == *=* ]] || die "--netns: expected WHO=NAMESPACE, got $2"
+      IFS=, read -r -a whos <<<"${2%%=*}"
+      for who in "${whos[@]}"; do netns_of[$who]="${2#*=}"; done
+      ;;
     *) die "unknown option $1" ;;
   esac
   shift 2
 done
 case "$clock" in lockstep|realtime) ;; *) die "--clock: expected lockstep or realtime, got $clock" ;; esac
 
+if [ ${#netns_of[@]} -gt 0 ]; then
+  [ "$per_process" = 1 ] || die "--netns: needs one agent per process (--agents-per-process 1)"
+  # LOCALHOST (scripts/env.sh's default, so often inherited) never reaches another
+  # namespace; keep it only when the caller gives static peers to reach them by.
+  if [ "${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}" = LOCALHOST ] && [ -z "${ROS_STATIC_PEERS:-}" ]; then
+    if [ -n "${ROS_AUTOMATIC_DISCOVERY_RANGE:-}" ]; then
+      echo "launch.sh: --netns: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST cannot reach other namespaces; using SUBNET" >&2
+    fi
+    export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET
+  fi
+  export FASTDDS_BUILTIN_TRANSPORTS="${FASTDDS_BUILTIN_TRANSPORTS:-UDPv4}"
+  for ns in "${netns_of[@]}"; do
+    ip netns exec "$ns" true 2>/dev/null || die "--netns: cannot enter network namespace $ns"
+  done
+fi
 # shellcheck disable=SC1091
 source "$root/scripts/env.sh"
 scenario="$(cd "$(dirname "$scenario")" && pwd)/$(basename "$scenario")"
@@ -59,6 +88,15 @@ export ROS_DOMAIN_ID="$domain"
 
 params=(-p "scenario_file:=$scenario" -p "clock_mode:=$clock" -p "duration:=$duration"
         -p "h:=$h" -p "real_time_factor:=$rtf" -p "agent_timeout:=$agent_timeout")
+if [ -n "$fault" ]; then
+  [[ "$fault" != *"'"* ]] || die "--fault: no quotes allowed, got $fault"
+  params+=(-p "fault:='$fault'")
+  echo "launch.sh: WARNING: fault injection on for this run: $fault" >&2
+fi
+in_netns() {  # the command prefix that enters WHO's namespace, if it has one
+  local ns="${netns_of[$1]:-}"
+  if [ -n "$ns" ]; then echo "ip netns exec $ns"; fi
+}
 pids=()
 stop_children() {
   local pid
@@ -85,12 +123,12 @@ trap stop_children EXIT
 trap 'on_signal SIGINT' INT
 trap 'on_signal SIGTERM' TERM
 
-etoc-supervisor --ros-args -r __node:=etoc_supervisor "${params[@]}" -p "bag_dir:=$out/bag" \
+$(in_netns supervisor) etoc-supervisor --ros-args -r __node:=etoc_supervisor "${params[@]}" -p "bag_dir:=$out/bag" \
   >"$out/logs/supervisor.log" 2>&1 &
 supervisor=$!
 pids+=("$supervisor")
 for group in "${groups[@]}"; do
-  etoc-agent --agent-ids "$group" --ros-args "${params[@]}" \
+  $(in_netns "$group") etoc-agent --agent-ids "$group" --ros-args "${params[@]}" \
     >"$out/logs/agent_${group//,/_}.log" 2>&1 &
   pids+=("$!")
 done

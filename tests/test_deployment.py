@@ -152,7 +152,7 @@ def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):
     assert summary["file_complete"] and not summary["ended_normally"]
     # Every message up to the fault: each telemetry stream is gapless from READY on.
     rec = read_bag(out / "bag")
-    for i, reports in rec.per_agent("telemetry").items():
+    for i, reports in rec.tick_reports().items():
         ticks = [m.tick for m in reports]
         assert ticks == list(range(-1, len(ticks) - 1)), f"agent {i}"
     assert not any(alive(p) for p in [supervisor, *agents])

@@ -1,6 +1,10 @@
 # Agent -> supervisor, on /etoc/agent_<i>/telemetry, once per completed tick.
-# In lockstep it is the acknowledgement of tick `tick`; READY is the report at t = 0.
+# In lockstep it is the acknowledgement of tick `tick`. Three reports are not ticks:
+# READY at t = 0; FINAL after the stop tick, with the link counters complete; WAITING, a
+# heartbeat while a tick waits for a neighbour's broadcast (see waiting_for).
 int64 READY=-1
+int64 FINAL=-2
+int64 WAITING=-3
 uint32 agent_id
 # The tick just completed (the agent is now at t_{tick+1}), or READY.
 int64 tick
@@ -27,3 +31,12 @@ uint64 comm_events
 uint64 control_events
 # Wall-clock time the agent spent on this tick, seconds.
 float64 compute_seconds
+# Per in-neighbour link (link_from[n] -> this agent): valid broadcasts received, sequence
+# numbers skipped, messages dropped as invalid, and messages dropped by an injected fault.
+uint32[] link_from
+uint64[] link_received
+uint64[] link_gaps
+uint64[] link_invalid
+uint64[] link_injected
+# In-neighbours whose announced broadcast this agent is still waiting for.
+uint32[] waiting_for

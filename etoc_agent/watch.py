@@ -1,0 +1,81 @@
+"""What the supervisor knows of each agent, and how it names a fault; no ROS here.
+
+An agent is *silent* when nothing at all (telemetry, a WAITING heartbeat) has come from it
+for the timeout: it is dead, frozen or cut off. An agent that still sends heartbeats but
+cannot finish its tick is *blocked*, waiting for a silent neighbour's broadcast or for one
+lost on the way. A stalled tick is reported with both lists, so the message names the
+agent that is really gone.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["AgentWatch", "diagnose_stall", "link_report"]
+
+
+@dataclass
+class AgentWatch:
+    ready: bool = False
+    latest_seq: int = 0
+    acked_tick: int = -1
+    last_heard: float = field(default_factory=time.monotonic)
+    state_seen: int = 0
+    waiting_for: list[int] = field(default_factory=list)
+    final: dict[str, Any] | None = None
+    lags: list[float] = field(default_factory=list)
+    skews: list[float] = field(default_factory=list)
+
+
+def diagnose_stall(
+    agents: dict[int, AgentWatch],
+    tick: int,
+    now: float,
+    timeout: float,
+    lockstep: bool,
+    tick_started: float,
+) -> str | None:
+    """The fault message when agents have been silent or blocked for ``timeout``; else None."""
+    behind = {i: a for i, a in agents.items() if not lockstep or a.acked_tick != tick}
+    silent = sorted(i for i, a in behind.items() if now - a.last_heard > timeout)
+    if silent:
+        names = ", ".join(f"agent {i}" for i in silent)
+        blocked = sorted(i for i, a in behind.items() if i not in silent and a.waiting_for)
+        also = f"; blocked waiting for them: agents {blocked}" if blocked else ""
+        return f"{names} stopped answering: no telemetry for {timeout:.1f} s{also}"
+    if lockstep and behind and now - tick_started > timeout:
+        waits = "; ".join(
+            f"agent {i} waits for agents {a.waiting_for}" for i, a in sorted(behind.items())
+        )
+        return f"tick {tick} stalled for {timeout:.1f} s: {waits} (a broadcast was lost)"
+    return None
+
+
+def link_report(
+    in_neighbours: dict[int, tuple[int, ...]], sent: dict[int, int], agents: dict[int, AgentWatch]
+) -> list[dict[str, Any]]:
+    """Per link ``j -> i``: broadcasts sent by j, and what i accounted for in its FINAL."""
+    links = []
+    for i, senders in sorted(in_neighbours.items()):
+        final = agents[i].final or {}
+        for j in senders:
+            got = final.get(j, {})
+            received = got.get("received")
+            injected = got.get("injected", 0)
+            links.append(
+                {
+                    "from": j,
+                    "to": i,
+                    "sent": sent.get(j, 0),
+                    "received": received,
+                    "gaps": got.get("gaps"),
+                    "invalid": got.get("invalid"),
+                    "injected_drops": injected,
+                    "accounted": received is not None
+                    and received + injected == sent.get(j, 0)
+                    and got.get("gaps") == 0,
+                }
+            )
+    return links

@@ -1,0 +1,151 @@
+"""Faults in real runs: injected faults, forged messages, a killed supervisor, two runs at once."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+
+import pytest
+
+from etoc_agent.recording import inspect_summary, read_bag
+from etoc_plant_sim.scenario import load_scenario
+from etoc_plant_sim.twin import run_twin
+
+from .deploy import FAST, PAPER, alive, launch, pids, start, wait_mid_run
+from .rosenv import fresh_domain_id, wait_until
+
+pytestmark = pytest.mark.ros
+
+
+def twin_counts(path, duration):
+    twin = run_twin(load_scenario(path), duration=duration)
+    return twin, {i: (twin.comm_counts[i], twin.control_counts[i]) for i in twin.agent_ids}
+
+
+def counts(summary):
+    return {a["id"]: (a["comm_events"], a["control_events"]) for a in summary["agents"]}
+
+
+def test_dropped_broadcasts_are_accounted_and_move_sum_v(tmp_path):
+    out = tmp_path / "drop"
+    status, output = launch(FAST, out, "--duration", "4", "--fault", "drop:1->2:0.5:1")
+    assert status == 0, output
+    assert "fault injection on for this run: drop:1->2:0.5:1" in output
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert "agent 2 drops 50% of agent 1's broadcasts" in summary["fault"]
+    link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
+    assert link["injected_drops"] > 0 and link["accounted"]
+    assert all(x["accounted"] for x in summary["links"]) and summary["gaps"] == 0
+    # Without the fault sum_i v_i is conserved; losing broadcasts breaks it.
+    twin = run_twin(load_scenario(FAST), duration=4.0)
+    conserved = sum(twin.final[i]["v"] for i in twin.agent_ids)
+    initial = summary["sum_v"]["initial"]
+    assert abs(conserved - initial) < 1e-9
+    assert abs(summary["sum_v"]["final"] - initial) > 1e-6
+
+
+def test_a_frozen_agent_is_named_and_no_other(tmp_path):
+    out = tmp_path / "freeze"
+    status, output = launch(
+        PAPER, out, "--duration", "30", "--agent-timeout", "2", "--fault", "freeze:2:0.5"
+    )
+    assert status == 1, output
+    assert "agent 2 stopped answering" in output
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["ended"] == "fault" and summary["file_complete"]
+    # Its neighbours hold its last broadcast and finish their ticks: only agent 2 is named.
+    assert summary["detail"].startswith("agent 2 stopped answering")
+    assert not any(f"agent {i}" in summary["detail"] for i in (1, 3, 4))
+
+
+def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
+    rclpy = pytest.importorskip("rclpy")
+    from etoc_msgs.msg import StateBroadcast
+
+    from etoc_agent.qos import EVENT_QOS
+
+    out = tmp_path / "forged"
+    domain = fresh_domain_id()
+    proc = subprocess.Popen(
+        [
+            "bash",
+            "scripts/launch.sh",
+            str(PAPER),
+            "--out",
+            str(out),
+            "--duration",
+            "8",
+            "--domain-id",
+            str(domain),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node("etoc_intruder", context=context)
+        forged = node.create_publisher(StateBroadcast, "/etoc/agent_1/state", EVENT_QOS)
+        stray = node.create_publisher(StateBroadcast, "/etoc/agent_99/state", EVENT_QOS)
+        wait_mid_run(out, ticks=5)
+        wait_until(lambda: forged.get_subscription_count() >= 2, 30)
+        forged.publish(StateBroadcast(agent_id=9, seq=10**6, z=50.0, v=50.0))  # wrong id
+        forged.publish(StateBroadcast(agent_id=1, seq=1, z=50.0, v=50.0))  # a repeat
+        forged.publish(StateBroadcast(agent_id=1, seq=10**6, z=math.nan, v=0.0))  # NaN
+        stray.publish(StateBroadcast(agent_id=99, seq=1))
+        stdout, stderr = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        rclpy.shutdown(context=context)
+    assert proc.returncode == 0, stdout + stderr
+    summary = inspect_summary(read_bag(out / "bag"))
+    _, expected = twin_counts(PAPER, 8.0)
+    bag_counts = counts(summary)
+    # The recorder keeps every message it saw, forged ones included: subtract those 3.
+    bag_counts[1] = (bag_counts[1][0] - 3, bag_counts[1][1])
+    assert bag_counts == expected
+    link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
+    assert link["invalid"] == 3 and link["accounted"]
+    rec = read_bag(out / "bag")
+    assert rec.result["invalid_messages"]["/etoc/agent_1/state"] == 3
+    assert "etoc_intruder" in rec.result["unexpected_publishers"]["/etoc/agent_1/state"]
+    assert "etoc_intruder" in rec.result["unexpected_publishers"]["/etoc/agent_99/state"]
+
+
+def test_a_killed_supervisor_leaves_a_bag_that_reads_up_to_its_last_chunk(tmp_path):
+    out = tmp_path / "svkill"
+    proc = start(PAPER, out, "--duration", "60")
+    wait_mid_run(out, ticks=400)
+    supervisor, *agents = pids(out)
+    os.kill(supervisor, signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGKILL, stdout + stderr
+    wait_until(lambda: not any(alive(p) for p in agents), 15)
+    rec = read_bag(out / "bag")
+    summary = inspect_summary(rec)
+    assert not summary["file_complete"] and summary["ended"] == "cut short"
+    assert summary["topics"]["/clock"] > 100
+    for i, reports in rec.tick_reports().items():
+        ticks = [m.tick for m in reports]
+        assert ticks == list(range(-1, len(ticks) - 1)), f"agent {i}"
+    done = subprocess.run(["etoc", "inspect", str(out / "bag")], capture_output=True, text=True)
+    assert done.returncode == 0 and "cut short" in done.stdout
+
+
+def test_two_runs_at_once_do_not_see_each_other(tmp_path):
+    first = start(PAPER, tmp_path / "a", "--duration", "3")
+    second = start(FAST, tmp_path / "b", "--duration", "3")
+    outputs = [p.communicate(timeout=240) for p in (first, second)]
+    assert first.returncode == 0 and second.returncode == 0, outputs
+    for path, out in ((PAPER, tmp_path / "a"), (FAST, tmp_path / "b")):
+        summary = inspect_summary(read_bag(out / "bag"))
+        _, expected = twin_counts(path, 3.0)
+        assert counts(summary) == expected
+        assert not summary["unexpected_publishers"] and summary["invalid_messages"] == 0
+        assert {t for t in summary["topics"] if "/agent_" in t} == {
+            f"/etoc/agent_{i}/{k}" for i in expected for k in ("state", "control", "telemetry")
+        }

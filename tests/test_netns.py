@@ -1,0 +1,127 @@
+"""The deployment across hosts: agents in network namespaces of their own, DDS over a bridge.
+
+Each test builds a small LAN (tests/netns.py: a bridge and hosts h0..h3 on 10.213.7.0/24,
+all inside namespaces it creates and deletes) and starts ``scripts/launch.sh`` with the
+supervisor on h0 and the agents of the paper example on h1 (agents 1 and 2, one process
+each), h2 (agent 3) and h3 (agent 4). launch.sh sets FASTDDS_BUILTIN_TRANSPORTS=UDPv4, so no
+message takes the shared-memory shortcut: everything crosses the veth links.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from etoc_agent.recording import inspect_summary, read_bag
+from etoc_plant_sim.scenario import load_scenario
+from etoc_plant_sim.twin import run_twin
+
+from . import netns
+from .deploy import PAPER, recorded_clock_ticks, start
+from .rosenv import wait_until
+
+pytestmark = [pytest.mark.slow, pytest.mark.ros]
+
+HOSTS = ["h0", "h1", "h2", "h3"]
+PLACEMENT = {"supervisor": "h0", "1": "h1", "2": "h1", "3": "h2", "4": "h3"}
+
+
+@pytest.fixture
+def lan() -> Iterator[dict[str, str]]:
+    """Hosts h0..h3 on one bridge; skips where network namespaces cannot be made."""
+    reason = netns.unavailable_reason()
+    if reason is not None:
+        pytest.skip(f"network namespaces unavailable: {reason}")
+    with netns.hosts(HOSTS) as namespaces:
+        yield namespaces
+
+
+def netns_options(namespaces: dict[str, str]) -> list[str]:
+    options = []
+    for who, host in PLACEMENT.items():
+        options += ["--netns", f"{who}={namespaces[host]}"]
+    return options
+
+
+def finish(proc: subprocess.Popen, timeout: float) -> tuple[int, str]:
+    """launch.sh's status and its stdout + stderr; stops it (and its children) if it hangs."""
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        stop(proc)
+        raise
+    return proc.returncode, stdout + stderr
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """SIGTERM makes launch.sh stop the supervisor, then every agent, by pid."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+
+
+def test_agents_on_three_hosts_match_the_twin(lan, tmp_path: Path):
+    duration = 3.0
+    out = tmp_path / "run"
+    proc = start(PAPER, out, "--duration", str(duration), *netns_options(lan))
+    try:
+        status, output = finish(proc, timeout=120)
+    finally:
+        stop(proc)
+    assert status == 0, output
+    for host in ("h1", "h2", "h3"):  # the agents' messages did cross the bridge
+        assert netns.bridge_bytes(host) > 10_000, host
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["ended"] == "normal", summary["detail"]
+    twin = run_twin(load_scenario(PAPER), duration=duration)
+    counts = {a["id"]: (a["comm_events"], a["control_events"]) for a in summary["agents"]}
+    assert counts == {i: (twin.comm_counts[i], twin.control_counts[i]) for i in twin.agent_ids}
+
+
+def test_partition_is_detected_and_named(lan, tmp_path: Path):
+    agent_timeout = 2.0
+    out = tmp_path / "run"
+    log = out / "logs" / "supervisor.log"
+    proc = start(
+        PAPER,
+        out,
+        *("--duration", "60", "--agent-timeout", str(agent_timeout)),
+        *netns_options(lan),
+    )
+    try:
+
+        def under_way() -> bool:
+            if proc.poll() is not None:
+                raise AssertionError(f"launch.sh ended early: {proc.communicate()}")
+            return log.exists() and "agents ready" in log.read_text()
+
+        # Poll every 0.1 s: reading the growing bag costs CPU the five ROS processes need.
+        wait_until(under_way, 90, poll=lambda: time.sleep(0.1))
+        wait_until(
+            lambda: under_way() and recorded_clock_ticks(out) > 20, 60, poll=lambda: time.sleep(0.1)
+        )
+        netns.cut(lan[PLACEMENT["4"]])
+        cut_at = time.monotonic()
+        status, output = finish(proc, timeout=agent_timeout + 13)
+        took = time.monotonic() - cut_at
+    finally:
+        stop(proc)
+    assert status == 1, output
+    assert took < 15, f"the partition took {took:.1f} s to be reported"
+    errors = [line for line in output.splitlines() if line.startswith("etoc-supervisor: error:")]
+    assert errors, output
+    named = re.search(r"error: (.*?) stopped answering", errors[0])
+    assert named is not None and named.group(1) == "agent 4", errors[0]
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["file_complete"], summary
+    assert summary["ended"] == "fault", summary["detail"]
+    assert "agent 4 stopped answering" in summary["detail"]
