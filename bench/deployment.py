@@ -12,9 +12,7 @@ In the same run it measures the round trip of one message between two rclpy proc
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import re
 import statistics
 import subprocess
@@ -27,6 +25,8 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from results_io import machine, write_json  # noqa: E402
 
 from etoc_agent.recording import read_bag  # noqa: E402
 from etoc_plant_sim.generate import random_scenario_dict  # noqa: E402
@@ -83,7 +83,7 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
     scenario = workdir / f"bench_n{n}.yaml"
     scenario.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=ticks * H)))
     out = workdir / f"run_n{n}"
-    began = time.perf_counter()
+    began, began_unix = time.perf_counter(), time.time()
     proc = subprocess.run(
         [
             "bash",
@@ -119,7 +119,8 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
         "h_s": H,
         "tick_cost_s": tick_cost,
         "real_time_factor": H / tick_cost,
-        "startup_s": result["startup_seconds"],
+        # From running launch.sh to every agent ready (imports, discovery, t = 0 broadcasts).
+        "startup_s": result["ready_unix_time"] - began_unix,
         "launch_total_s": total,
         "peak_rss_mib_per_agent_process": {
             "max": max(agent_peaks, default=None),
@@ -127,6 +128,10 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
         },
         "peak_rss_mib_supervisor": supervisor_peak,
     }
+
+
+def per_process(n: int) -> int:
+    return 1 if n <= 4 else 4 if n <= 16 else 8
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,21 +149,19 @@ def main(argv: list[str] | None = None) -> int:
     runs = []
     with tempfile.TemporaryDirectory(prefix="etoc-bench-") as tmp:
         for n in sizes:
-            runs.append(deployment(n, ticks, 1 if n <= 16 else 8, Path(tmp)))
+            # Several agent nodes per process beyond N = 4: 2 cores cannot switch between
+            # 16 or 64 busy Python processes every tick without losing most of the time.
+            runs.append(deployment(n, ticks, per_process(n), Path(tmp)))
     for run in runs:
         run["tick_cost_over_round_trip"] = run["tick_cost_s"] / rtt["median_s"]
     report = {
         "benchmark": "deployment",
         "smoke": args.smoke,
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        **machine(),
         "round_trip": rtt,
         "lockstep": runs,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_out = args.out.with_suffix(".json.tmp")
-    tmp_out.write_text(json.dumps(report, indent=2) + "\n")
-    tmp_out.replace(args.out)
-    print(json.dumps(report, indent=2))
+    write_json(report, args.out, indent=2)
     return 0
 
 

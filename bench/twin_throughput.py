@@ -9,16 +9,12 @@ mixed 2nd/3rd-order controllable plants, quadratic costs, event modes. Writes JS
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from results_io import machine, write_json
 
 from etoc_plant_sim.generate import random_scenario_dict
 from etoc_plant_sim.scenario import scenario_from_dict
@@ -76,19 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     doc = {
         "benchmark": "twin_throughput",
         "smoke": args.smoke,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "machine": platform.machine(),
-        "cpu_count": os.cpu_count(),
+        **machine(),
         "h": 0.01,
         "modes": "event/event",
         "results": results,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    os.replace(tmp, args.out)
-    print(f"wrote {args.out}")
+    write_json(doc, args.out, indent=2)
     return 0
 
 

@@ -82,6 +82,7 @@ class SupervisorNode(Node):
         self._started_wall = time.monotonic()
         self._running_since: float | None = None
         self._rss_at_start: float | None = None
+        self._ready_unix: float | None = None
         self._sim_now = 0.0
         self._tick_started = time.monotonic()
         self._stopping_since: float | None = None
@@ -245,6 +246,7 @@ class SupervisorNode(Node):
             return  # retried by the watchdog until every agent listens for ticks
         self._status(RunStatus.RUNNING, f"{len(self.ids)} agents ready")
         self._running_since = time.monotonic()
+        self._ready_unix = time.time()
         self._rss_at_start = rss_mib()
         self.get_logger().info(
             f"all {len(self.ids)} agents ready after "
@@ -388,6 +390,7 @@ class SupervisorNode(Node):
             "t_final": self._sim_now,
             "wall_seconds": wall,
             "startup_seconds": (self._running_since or time.monotonic()) - self._started_wall,
+            "ready_unix_time": self._ready_unix,
             "supervisor_rss_mib": {
                 "running": self._rss_at_start,
                 "end": rss_mib(),

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Run every benchmark (full versions, under nice: the machine is shared), write
+# bench/results/*.json, then regenerate the tables in bench/README.md from them.
+#   bench/run_all.sh [--skip-deployment]
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+# shellcheck disable=SC1091
+source "$root/scripts/env.sh"
+results="$root/bench/results"
+mkdir -p "$results"
+skip_deployment=0
+for arg in "$@"; do
+  case "$arg" in
+    --skip-deployment) skip_deployment=1 ;;
+    *) echo "run_all.sh: unknown argument $arg (expected --skip-deployment)" >&2; exit 2 ;;
+  esac
+done
+benches=(twin_throughput communication peer_disropt)
+[ "$skip_deployment" = 1 ] || benches+=(deployment)
+for bench in "${benches[@]}"; do
+  echo "== $bench"
+  started=$SECONDS
+  nice -n 19 python "$root/bench/$bench.py" --out "$results/$bench.json"
+  echo "== $bench done in $((SECONDS - started)) s"
+done
+python "$root/bench/tables.py" --results "$results" --readme "$root/bench/README.md"

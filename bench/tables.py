@@ -1,0 +1,220 @@
+"""Regenerate the tables of ``bench/README.md`` from ``bench/results/*.json``.
+
+The README's tables live between ``<!-- tables:begin -->`` and ``<!-- tables:end -->``
+and are never edited by hand; a missing JSON file gives a line saying so.
+
+    python bench/tables.py [--results bench/results] [--readme bench/README.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["main", "render"]
+
+BEGIN, END = "<!-- tables:begin -->", "<!-- tables:end -->"
+MODE_LABEL = {
+    ("event", "event"): "event / event",
+    ("periodic", "event"): "periodic comm. / event control",
+    ("periodic", "periodic"): "periodic / periodic",
+}
+
+
+def _load(results: Path, name: str) -> dict | None:
+    p = results / f"{name}.json"
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def _fmt(x, digits: int = 0) -> str:
+    if x is None:
+        return "n/a"
+    return f"{x:.{digits}f}" if digits else f"{x:.0f}" if abs(x) >= 10 else f"{x:.1f}"
+
+
+def _mr(s: dict, digits: int = 0) -> str:
+    """``median [min, max]`` (and how many runs settled, if not all)."""
+    if s is None or s.get("median") is None:
+        return "not reached"
+    txt = f"{_fmt(s['median'], digits)} [{_fmt(s['min'], digits)}, {_fmt(s['max'], digits)}]"
+    if "settled_runs" in s and s["settled_runs"] != s["runs"]:
+        txt += f" ({s['settled_runs']}/{s['runs']} runs)"
+    return txt
+
+
+def _communication(doc: dict, peer: dict | None) -> list[str]:
+    out = ["### Events needed to reach a tolerance (`communication.json`, `peer_disropt.json`)", ""]
+    if doc.get("smoke"):
+        out += ["*(smoke run: not a measurement)*", ""]
+    out += [
+        "Per agent, counted up to the first time from which max_i |y_i - y*| stays below the",
+        "tolerance; each cell is the median [min, max] over "
+        f"{len(doc['cases'][0]['initial_seeds'])} initial conditions of the per-agent mean",
+        "(the max-over-agents column shows the busiest agent). Same initial values in every row.",
+        "",
+    ]
+    peers = {c["name"]: c for c in (peer or {}).get("cases", [])}
+    for case in doc["cases"]:
+        p = case["params"]
+        out += [
+            f"#### {case['name']} (N = {case['agents']}, h = {case['h']:g} s, "
+            f"{case['duration']:g} s simulated, {case['twin']} twin)",
+            "",
+            f"alpha {p['alpha']:g}, beta {p['beta']:g}, c0 {p['c0']:g}, c1 {p['c1']:g}, "
+            f"gamma {p['gamma']:g}, c~0 {p['c0_comm']:g}, c~1 {p['c1_comm']:g}, "
+            f"gamma~ {p['gamma_comm']:g}; y* = {case['y_star']:.9g}.",
+            "",
+            "| mode | tol | time to stay (s) | broadcasts / agent | busiest agent | "
+            "control updates / agent | busiest agent |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        for m in case["modes"]:
+            label = MODE_LABEL[(m["communication"], m["control"])]
+            for tol, s in m["summary"].items():
+                out.append(
+                    f"| {label} | {tol} | {_mr(s['t_settle'], 2)} | "
+                    f"{_mr(s['broadcasts_per_agent_mean'])} | "
+                    f"{_mr(s['broadcasts_per_agent_max'])} | "
+                    f"{_mr(s['control_updates_per_agent_mean'])} | "
+                    f"{_mr(s['control_updates_per_agent_max'])} |"
+                )
+        pc = peers.get(case["name"])
+        if pc:
+            for tol in ("0.01", "0.001"):
+                r = pc[tol]
+                out.append(
+                    f"| peer: DISROPT GradientTracking* | {tol} | (iterations) | "
+                    f"{_mr(r['messages_per_agent'])} | same (synchronous) | no plant | — |"
+                )
+        out.append("")
+        if pc:
+            extra = ""
+            if "max_diff_vs_single_process" in pc:
+                extra = (
+                    "; its iterates equal the single-process implementation's to "
+                    f"{pc['max_diff_vs_single_process']:.1e}"
+                )
+            out += [
+                f"\\* {pc['runner']}, stepsize {pc['stepsize']:g} (best of a grid){extra}. "
+                "Not like for like: it solves the optimisation only (no plant, no control), "
+                "in synchronous rounds; a message is one iteration's broadcast of (x_i, d_i) "
+                "to all out-neighbours (DISROPT sends them as two MPI messages per "
+                f"out-neighbour: median {_fmt(pc['0.001']['mpi_sends_per_agent_mean']['median'])}"
+                " point-to-point sends per agent to 1e-3).",
+                "",
+            ]
+    return out
+
+
+def _headline(doc: dict, peer: dict | None) -> list[str]:
+    out = [
+        "### Headline ratios (to 1e-3, medians over initial conditions)",
+        "",
+        "| scenario | broadcasts ev/ev vs periodic | control updates ev/ev vs periodic | "
+        "broadcasts ev/ev vs DISROPT messages |",
+        "| --- | --- | --- | --- |",
+    ]
+    peers = {c["name"]: c for c in (peer or {}).get("cases", [])}
+    for case in doc["cases"]:
+        modes = {(m["communication"], m["control"]): m["summary"]["0.001"] for m in case["modes"]}
+        ev, per = modes[("event", "event")], modes[("periodic", "periodic")]
+
+        def ratio(a, b):
+            return "n/a" if a is None or b is None or b == 0 else f"{a / b:.3g}"
+
+        bc = ratio(
+            ev["broadcasts_per_agent_mean"]["median"], per["broadcasts_per_agent_mean"]["median"]
+        )
+        ctl = ratio(
+            ev["control_updates_per_agent_mean"]["median"],
+            per["control_updates_per_agent_mean"]["median"],
+        )
+        pc = peers.get(case["name"])
+        pr = (
+            ratio(
+                ev["broadcasts_per_agent_mean"]["median"],
+                pc["0.001"]["messages_per_agent"]["median"],
+            )
+            if pc
+            else "n/a"
+        )
+        out.append(f"| {case['name']} | {bc} | {ctl} | {pr} |")
+    out.append("")
+    return out
+
+
+def _deployment(doc: dict) -> list[str]:
+    rtt = doc["round_trip"]
+    out = ["### Lockstep deployment (`deployment.json`)", ""]
+    if doc.get("smoke"):
+        out += ["*(smoke run: not a measurement)*", ""]
+    out += [
+        f"rclpy round trip between two processes, same run: median {rtt['median_s'] * 1e6:.0f} us "
+        f"(p10 {rtt['p10_s'] * 1e6:.0f}, p90 {rtt['p90_s'] * 1e6:.0f}; {rtt['samples']} samples).",
+        "",
+        "| N | processes | ticks | tick cost (ms) | tick cost / round trip | real-time factor | "
+        "start-up (s) | peak RSS per agent process (MiB, median / max) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in doc["lockstep"]:
+        mem = r["peak_rss_mib_per_agent_process"]
+        out.append(
+            f"| {r['agents']} | {r['processes']} | {r['ticks']} | {r['tick_cost_s'] * 1e3:.2f} | "
+            f"{r['tick_cost_over_round_trip']:.1f} | {r['real_time_factor']:.2f} | "
+            f"{r['startup_s']:.1f} | {_fmt(mem['median'], 1)} / {_fmt(mem['max'], 1)} |"
+        )
+    out.append("")
+    return out
+
+
+def _throughput(doc: dict) -> list[str]:
+    out = [
+        "### Twin throughput (`twin_throughput.json`)",
+        "",
+        "| N | reference agent-steps/s | vectorised agent-steps/s |",
+        "| --- | --- | --- |",
+    ]
+    for r in doc["results"]:
+        out.append(
+            f"| {r['N']} | {r['reference']['agent_steps_per_s']:.0f} | "
+            f"{r['vectorised']['agent_steps_per_s']:.0f} |"
+        )
+    out.append("")
+    return out
+
+
+def render(results: Path) -> str:
+    """The markdown of every table whose JSON exists."""
+    lines: list[str] = ["*Generated by `bench/tables.py` from `bench/results/*.json`.*", ""]
+    comm, peer = _load(results, "communication"), _load(results, "peer_disropt")
+    dep, thr = _load(results, "deployment"), _load(results, "twin_throughput")
+    if comm:
+        lines += _headline(comm, peer) + _communication(comm, peer)
+    else:
+        lines += ["*communication.json missing: run `bench/run_all.sh`.*", ""]
+    lines += _deployment(dep) if dep else ["*deployment.json missing.*", ""]
+    lines += _throughput(thr) if thr else ["*twin_throughput.json missing.*", ""]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Rewrite the generated part of the README."""
+    here = Path(__file__).resolve().parent
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--results", type=Path, default=here / "results")
+    ap.add_argument("--readme", type=Path, default=here / "README.md")
+    args = ap.parse_args(argv)
+    text = args.readme.read_text() if args.readme.exists() else f"# Benchmarks\n\n{BEGIN}\n{END}\n"
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{args.readme}: markers {BEGIN} / {END} not found")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    args.readme.write_text(f"{head}{BEGIN}\n{render(args.results)}\n{END}{tail}")
+    print(f"wrote {args.readme}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
