@@ -34,6 +34,7 @@ from rosgraph_msgs.msg import Clock
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
     TICK_TOPIC,
+    cdr,
     control_topic,
     state_topic,
     telemetry_topic,
@@ -103,11 +104,22 @@ class AgentNode(Node):
         self._telemetry_pub = self.create_publisher(
             Telemetry, telemetry_topic(self.agent_id), EVENT_QOS
         )
+        # Raw subscriptions decoded by the schema-generated CDR decoder: rclpy's Python
+        # deserialisation was the largest part of the lockstep tick cost.
+        decode_state = cdr.decoder("etoc_msgs/msg/StateBroadcast")
+        decode_tick = cdr.decoder("etoc_msgs/msg/Tick")
         for j in self.neighbours:
+            handler = self._state_handler(j)
             self.create_subscription(
-                StateBroadcast, state_topic(j), self._state_handler(j), EVENT_QOS
+                StateBroadcast,
+                state_topic(j),
+                lambda data, handler=handler: handler(decode_state(data)),
+                EVENT_QOS,
+                raw=True,
             )
-        self.create_subscription(Tick, TICK_TOPIC, self._on_tick, TICK_QOS)
+        self.create_subscription(
+            Tick, TICK_TOPIC, lambda data: self._on_tick(decode_tick(data)), TICK_QOS, raw=True
+        )
         if self.clock_mode == "realtime":
             self.create_subscription(Clock, CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
         # Wall time: /clock stops when the supervisor does, and these must still fire.

@@ -25,7 +25,7 @@ import rclpy
 from etoc_msgs.msg import ControlUpdate, RunStatus, StateBroadcast, Telemetry, Tick
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
 from etoc_msgs_schema import (
@@ -33,6 +33,7 @@ from etoc_msgs_schema import (
     STATUS_TOPIC,
     TICK_TOPIC,
     TOPIC_PREFIX,
+    cdr,
     control_topic,
     state_topic,
     telemetry_topic,
@@ -149,11 +150,14 @@ class SupervisorNode(Node):
 
     def _record_raw(self, cls: type, topic: str, handler) -> None:
         self.bag.add_channel(topic, _type_name(cls), [qos_dict(EVENT_QOS)])
+        # The raw bytes go to the bag as they are; the handler gets them decoded by the
+        # schema-generated CDR decoder, several times cheaper than rclpy's (bench/).
+        decode = cdr.decoder(_type_name(cls))
 
         def receive(data: bytes) -> None:
             self.bag.write(topic, data)
             if handler is not None and self.exit_code is None:
-                handler(deserialize_message(data, cls))
+                handler(decode(data))
 
         self.create_subscription(cls, topic, receive, EVENT_QOS, raw=True)
 

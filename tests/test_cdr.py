@@ -1,0 +1,316 @@
+"""The generated CDR decoders against rclpy's own serialization, field by field."""
+
+from __future__ import annotations
+
+import importlib
+import math
+import re
+import struct
+import timeit
+from array import array
+from functools import partial
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from etoc_msgs_schema import message_types
+from etoc_msgs_schema.cdr import decoder, fields, header, message_class
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("etoc_msgs.msg")
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+
+SETTINGS = settings(
+    max_examples=60,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+
+_INTS = {
+    "byte": None,
+    "char": (0, 2**8 - 1),
+    "uint8": (0, 2**8 - 1),
+    "int8": (-(2**7), 2**7 - 1),
+    "uint16": (0, 2**16 - 1),
+    "int16": (-(2**15), 2**15 - 1),
+    "uint32": (0, 2**32 - 1),
+    "int32": (-(2**31), 2**31 - 1),
+    "uint64": (0, 2**64 - 1),
+    "int64": (-(2**63), 2**63 - 1),
+}
+_TEXT = st.text(
+    alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"),
+    max_size=24,
+)
+
+
+def ros_class(type_name: str) -> type:
+    package, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+def _integers(lo: int, hi: int) -> st.SearchStrategy[int]:
+    # Bias towards the extremes, which are where a wrong struct code shows.
+    return st.one_of(st.sampled_from([lo, hi, 0, lo + 1, hi - 1]), st.integers(lo, hi))
+
+
+def primitive(kind: str) -> st.SearchStrategy:
+    if kind == "bool":
+        return st.booleans()
+    if kind == "float64":
+        return st.floats(allow_nan=True, allow_infinity=True)
+    if kind == "float32":
+        return st.floats(width=32, allow_nan=True, allow_infinity=True)
+    if kind == "byte":
+        return st.binary(min_size=1, max_size=1)
+    return _integers(*_INTS[kind])
+
+
+def value(ftype: str) -> st.SearchStrategy:
+    match = re.fullmatch(r"([^\[]+)(?:\[(<=)?(\d*)\])?", ftype)
+    assert match is not None
+    base, bound, size = match.groups()
+    if size is None:
+        if base.startswith("string"):
+            return _TEXT
+        if "/" in base:
+            return message(f"{base.split('/')[0]}/msg/{base.split('/')[1]}")
+        return primitive(base)
+    if size == "":  # unbounded sequence: empty, short and long ones
+        return st.lists(primitive(base), max_size=70)
+    if bound:
+        return st.lists(primitive(base), max_size=int(size))
+    return st.lists(primitive(base), min_size=int(size), max_size=int(size))
+
+
+def message(type_name: str) -> st.SearchStrategy:
+    cls = ros_class(type_name)
+    return st.fixed_dictionaries({n: value(t) for n, t in fields(type_name)}).map(
+        lambda kw: build(cls, type_name, kw)
+    )
+
+
+def build(cls: type, type_name: str, kw: dict):
+    msg = cls()
+    for name, v in kw.items():
+        setattr(msg, name, v)
+    return msg
+
+
+def same(a, b) -> bool:
+    """Exact equality, NaN equal to NaN and -0.0 different from 0.0."""
+    if isinstance(a, float) or isinstance(b, float):
+        if not (isinstance(a, float) and isinstance(b, float)):
+            return False
+        if math.isnan(a) or math.isnan(b):
+            return math.isnan(a) and math.isnan(b)
+        return a == b and math.copysign(1, a) == math.copysign(1, b)
+    return type(a) is type(b) and a == b
+
+
+def check(decoded, ros, type_name: str, arrays: bool = False) -> None:
+    assert type(decoded) is message_class(type_name)
+    assert decoded._fields == tuple(ros.get_fields_and_field_types())
+    for name, ftype in fields(type_name):
+        got, want = getattr(decoded, name), getattr(ros, name)
+        where = f"{type_name}.{name}"
+        if "[" in ftype:
+            if arrays and isinstance(want, array):
+                assert isinstance(got, array), where
+                assert got.typecode == want.typecode, where
+            else:
+                assert isinstance(got, list), where
+            assert len(got) == len(want), where
+            for k, (g, w) in enumerate(zip(got, list(want), strict=True)):
+                w = w.item() if hasattr(w, "item") else w  # numpy scalars of fixed arrays
+                assert same(g, w), f"{where}[{k}]: {g!r} != {w!r}"
+        elif "/" in ftype:
+            sub = ftype.split("/")
+            check(got, want, f"{sub[0]}/msg/{sub[1]}", arrays)
+        else:
+            assert same(got, want), f"{where}: {got!r} != {want!r}"
+
+
+@pytest.mark.parametrize("type_name", message_types())
+def test_decode_matches_rclpy(type_name: str) -> None:
+    decode = decoder(type_name)
+    decode_arrays = decoder(type_name, sequences="array")
+    cls = ros_class(type_name)
+
+    @SETTINGS
+    @given(message(type_name))
+    def run(msg) -> None:
+        data = serialize_message(msg)
+        ros = deserialize_message(data, cls)
+        check(decode(data), ros, type_name)
+        check(decode_arrays(data), ros, type_name, arrays=True)
+        check(decode(data), msg, type_name)  # and the message as it was built
+
+    run()
+
+
+@pytest.mark.parametrize("type_name", message_types())
+def test_default_message(type_name: str) -> None:
+    cls = ros_class(type_name)
+    check(decoder(type_name)(serialize_message(cls())), cls(), type_name)
+
+
+@pytest.mark.parametrize(
+    "type_name", ["sensor_msgs/msg/Imu", "std_msgs/msg/Header", "geometry_msgs/msg/PoseStamped"]
+)
+def test_other_packages(type_name: str) -> None:
+    """Fixed-size arrays, float32 and strings at odd offsets, from installed packages."""
+    pytest.importorskip(type_name.split("/")[0] + ".msg")
+    cls = ros_class(type_name)
+
+    @settings(SETTINGS, max_examples=20)
+    @given(message(type_name))
+    def run(msg) -> None:
+        data = serialize_message(msg)
+        check(decoder(type_name)(data), deserialize_message(data, cls), type_name)
+
+    run()
+
+
+def test_alignment_after_sequences() -> None:
+    """8-byte fields and counts after sequences of every parity of length."""
+    from etoc_msgs.msg import Telemetry
+
+    decode = decoder("etoc_msgs/msg/Telemetry")
+    for n in range(4):
+        for m in range(4):
+            msg = Telemetry(
+                agent_id=2**32 - 1,
+                tick=Telemetry.WAITING,
+                x=[float(k) + 0.5 for k in range(n)],
+                y=-1.5,
+                link_from=list(range(m)),
+                link_received=list(range(n)),
+                link_gaps=[2**64 - 1] * m,
+                waiting_for=[7] * n,
+            )
+            data = serialize_message(msg)
+            check(decode(data), deserialize_message(data, Telemetry), "etoc_msgs/msg/Telemetry")
+
+
+def test_result_objects() -> None:
+    from builtin_interfaces.msg import Time
+    from etoc_msgs.msg import Tick
+
+    data = serialize_message(
+        Tick(tick=5, stamp=Time(sec=1, nanosec=2), agent_ids=[1, 2], latest_seq=[3, 4])
+    )
+    tick = decoder("etoc_msgs/msg/Tick")(data)
+    assert (tick.tick, tick.stamp.sec, tick.stamp.nanosec) == (5, 1, 2)
+    assert dict(zip(tick.agent_ids, tick.latest_seq, strict=True)) == {1: 3, 2: 4}
+    assert tick == decoder("etoc_msgs/Tick")(data)  # short type name, same cached decoder
+    assert decoder("etoc_msgs/msg/Tick") is decoder("etoc_msgs/Tick")
+    assert "agent_ids=[1, 2]" in repr(tick)
+    with pytest.raises(AttributeError):
+        tick.not_a_field = 1  # __slots__
+    cls = message_class("etoc_msgs/msg/Tick")
+    stamp = message_class("builtin_interfaces/msg/Time")(sec=1, nanosec=2)
+    assert tick == cls(tick=5, stamp=stamp, agent_ids=[1, 2], latest_seq=[3, 4], stop=False)
+
+
+def test_header() -> None:
+    from builtin_interfaces.msg import Time
+    from etoc_msgs.msg import Telemetry
+
+    msg = Telemetry(agent_id=9, tick=Telemetry.FINAL, stamp=Time(sec=-3, nanosec=4), x=[1.0])
+    data = serialize_message(msg)
+    assert header("etoc_msgs/msg/Telemetry", "agent_id", "tick")(data) == (9, -2)
+    assert header("etoc_msgs/msg/Telemetry", "stamp.sec", "agent_id")(data) == (-3, 9)
+    assert header("etoc_msgs/msg/Telemetry")(data) == ()
+    with pytest.raises(ValueError, match="leading fixed-size"):
+        header("etoc_msgs/msg/Telemetry", "y")  # after the sequence x
+    with pytest.raises(ValueError):
+        header("etoc_msgs/msg/Telemetry", "agent_id")(b"\x00\x00" + data[2:])
+
+
+@pytest.mark.parametrize("head", [b"\x00\x00", b"\x00\x02", b"\x00\x03", b"\x00\x07", b"\x01\x00"])
+def test_rejects_other_encapsulations(head: bytes) -> None:
+    from etoc_msgs.msg import Telemetry
+
+    data = serialize_message(Telemetry())
+    assert data[:2] == b"\x00\x01"
+    with pytest.raises(ValueError, match="not plain little-endian CDR"):
+        decoder("etoc_msgs/msg/Telemetry")(head + data[2:])
+
+
+def test_rejects_short_data() -> None:
+    from etoc_msgs.msg import RunStatus, Telemetry
+
+    data = serialize_message(Telemetry(x=[1.0, 2.0]))
+    decode = decoder("etoc_msgs/msg/Telemetry")
+    for cut in (0, 1, 3, 4, 20, 50, len(data) - 40):
+        with pytest.raises(ValueError):
+            decode(data[:cut])
+    with pytest.raises(ValueError):
+        decoder("etoc_msgs/msg/RunStatus")(serialize_message(RunStatus(detail="abc\u00e9"))[:-3])
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ValueError):
+        decoder("etoc_msgs/msg/NoSuchMessage")
+    with pytest.raises(ValueError):
+        decoder("Telemetry")
+    with pytest.raises(ValueError):
+        decoder("etoc_msgs/msg/Tick", sequences="numpy")
+    assert struct.calcsize("<d") == 8
+
+
+def test_benchmark(capsys) -> None:
+    """µs per decode, ours against rclpy's deserialize_message (printed, not asserted)."""
+    from builtin_interfaces.msg import Time
+    from etoc_msgs.msg import Telemetry, Tick
+
+    n = 64
+    telemetry = Telemetry(
+        agent_id=3,
+        tick=12345,
+        stamp=Time(sec=1, nanosec=2),
+        clock_seen=Time(sec=1, nanosec=3),
+        latest_seq=77,
+        x=[0.1, 0.2],
+        y=1.0,
+        z=2.0,
+        v=3.0,
+        u=4.0,
+        comm_fired=True,
+        comm_error=0.5,
+        comm_threshold=0.6,
+        comm_events=10,
+        control_events=11,
+        compute_seconds=1e-4,
+        link_from=[1, 2, 4],
+        link_received=[10, 20, 40],
+        link_gaps=[0, 0, 1],
+        link_invalid=[0, 0, 0],
+        link_injected=[0, 0, 0],
+        waiting_for=[],
+    )
+    tick = Tick(
+        tick=12345,
+        stamp=Time(sec=123, nanosec=450000000),
+        agent_ids=list(range(1, n + 1)),
+        latest_seq=[1000 + k for k in range(n)],
+    )
+    rows = []
+    for label, msg in [("Telemetry", telemetry), (f"Tick(N={n})", tick)]:
+        cls, data = type(msg), serialize_message(msg)
+        type_name = f"etoc_msgs/msg/{cls.__name__}"
+        timings = {
+            "rclpy": partial(deserialize_message, data, cls),
+            "cdr": partial(decoder(type_name), data),
+            "cdr array": partial(decoder(type_name, sequences="array"), data),
+        }
+        row = [label, f"{len(data)} B"]
+        for name, fn in timings.items():
+            number = 2000 if name == "rclpy" else 20000
+            best = min(timeit.repeat(fn, number=number, repeat=5)) / number
+            row.append(f"{name} {best * 1e6:7.2f} µs")
+        rows.append("  ".join(row))
+    with capsys.disabled():
+        print("\nCDR decode, µs per message:\n  " + "\n  ".join(rows))
