@@ -95,6 +95,8 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
             str(per_process),
             "--agent-timeout",
             "30",
+            "--startup-timeout",
+            "600",
         ],
         capture_output=True,
         text=True,

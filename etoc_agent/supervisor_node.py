@@ -23,6 +23,7 @@ from pathlib import Path
 
 import rclpy
 from etoc_msgs.msg import ControlUpdate, RunStatus, StateBroadcast, Telemetry, Tick
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
@@ -68,7 +69,11 @@ class SupervisorNode(Node):
         super().__init__("etoc_supervisor")
         run = declare_run_parameters(self)
         bag_dir = self.declare_parameter("bag_dir", "").value
-        self.startup_timeout = float(self.declare_parameter("startup_timeout", 60.0).value)
+        self.startup_timeout = float(
+            self.declare_parameter(
+                "startup_timeout", 120.0, ParameterDescriptor(dynamic_typing=True)
+            ).value
+        )
         if not bag_dir:
             raise EtocError("etoc_supervisor: parameter bag_dir: required, got nothing")
         self.run = run

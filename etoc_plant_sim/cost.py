@@ -43,10 +43,74 @@ _BINOPS: dict[type, Callable[[sympy.Expr, sympy.Expr], sympy.Expr]] = {
 }
 MAX_COST_LENGTH = 2000
 MAX_EXPONENT = 64  # keeps 9**9**9-style strings from exhausting memory in sympy
+MAX_RATIONAL_BITS = 4096  # exact constants beyond this ((9**64)**64)**64 ... are rejected
+_QUADRATIC_MAX_POWER = 8  # expanding (s + 1)**262144 to look for a quadratic would hang
+# What sympy itself raises on extreme input, e.g. OverflowError from exp(exp(1e308)); at
+# this boundary any of them means "not a usable cost", never a crash.
+_SYMPY_FAILURES = (
+    ArithmeticError,
+    ValueError,
+    TypeError,
+    AttributeError,
+    KeyError,
+    IndexError,
+    NotImplementedError,
+    RecursionError,
+)
 
 
 def _sign(x: float) -> float:
     return math.copysign(1.0, x) if x != 0.0 else 0.0
+
+
+# What a checked cost and its derivatives may be built of (sign, Heaviside, DiracDelta come
+# from differentiating abs). Anything else (I, zoo, nan, oo, AccumBounds from atan(log(0)),
+# ...) is rejected before lambdify, which cannot print it.
+_SAFE_NODES = (
+    sympy.Symbol,
+    sympy.NumberSymbol,
+    sympy.Add,
+    sympy.Mul,
+    sympy.Pow,
+    sympy.log,
+    sympy.exp,
+    sympy.Abs,
+    sympy.sin,
+    sympy.cos,
+    sympy.tanh,
+    sympy.cosh,
+    sympy.sinh,
+    sympy.atan,
+    sympy.sign,
+    sympy.Heaviside,
+    sympy.DiracDelta,
+)
+
+
+def _real_finite_constant(c: sympy.Expr) -> bool:
+    """Whether a constant subexpression is a real finite number (numerically if undecided)."""
+    if c.is_real is False or c.is_finite is False:
+        return False
+    if c.is_real and c.is_finite:
+        return True
+    try:
+        v = complex(c.evalf(15))
+    except _SYMPY_FAILURES:
+        return False
+    return v.imag == 0 and math.isfinite(v.real)
+
+
+def _not_real_finite(expr: sympy.Expr) -> sympy.Basic | None:
+    """The first part of ``expr`` that is not a real finite number or a whitelisted node."""
+    for node in sympy.preorder_traversal(expr):
+        if node.is_number and not _real_finite_constant(node):
+            return node  # e.g. (-1)**(-pi/4): lambdify would make it complex
+        if node.is_Number:
+            if node.is_real is not True or node.is_finite is not True:
+                return node
+        elif not isinstance(node, _SAFE_NODES):
+            return node
+    return None
 
 
 _MATH_EXTRAS = {"sign": _sign, "DiracDelta": lambda x: 0.0, "Heaviside": lambda x: float(x > 0)}
@@ -60,6 +124,14 @@ def _reject(field: str, text: str, why: str) -> ScenarioError:
     )
 
 
+def _finite_float(c: sympy.Expr) -> bool:
+    """Whether a constant converts to a finite float (false for 1e400, I, zoo, ...)."""
+    try:
+        return math.isfinite(float(c))
+    except _SYMPY_FAILURES:
+        return False
+
+
 def _to_sympy(node: ast.AST, field: str, text: str) -> sympy.Expr:
     """Translate one whitelisted node; anything not listed here is rejected."""
     if isinstance(node, ast.Expression):
@@ -68,6 +140,8 @@ def _to_sympy(node: ast.AST, field: str, text: str) -> sympy.Expr:
         if isinstance(node.value, bool) or not isinstance(node.value, int | float):
             raise _reject(field, text, f"literal {node.value!r} is not a real number")
         if isinstance(node.value, float):
+            if not math.isfinite(node.value):
+                raise _reject(field, text, f"literal {node.value!r} is not finite")
             return sympy.Float(repr(node.value))
         return sympy.Integer(node.value)
     if isinstance(node, ast.Name):
@@ -77,9 +151,15 @@ def _to_sympy(node: ast.AST, field: str, text: str) -> sympy.Expr:
     if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
         left = _to_sympy(node.left, field, text)
         right = _to_sympy(node.right, field, text)
-        if isinstance(node.op, ast.Pow) and right.is_number and abs(float(right)) > MAX_EXPONENT:
-            raise _reject(field, text, f"numeric exponent above {MAX_EXPONENT}")
-        return _BINOPS[type(node.op)](left, right)
+        if isinstance(node.op, ast.Pow) and right.is_number:
+            if right.is_real is not True or right.is_finite is not True:
+                raise _reject(field, text, f"exponent {right} is not a real finite number")
+            if abs(float(right)) > MAX_EXPONENT:
+                raise _reject(field, text, f"numeric exponent above {MAX_EXPONENT}")
+        out = _BINOPS[type(node.op)](left, right)
+        if out.is_Rational and max(abs(out.p), out.q).bit_length() > MAX_RATIONAL_BITS:
+            raise _reject(field, text, f"exact constant of more than {MAX_RATIONAL_BITS} bits")
+        return out
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub | ast.UAdd):
         operand = _to_sympy(node.operand, field, text)
         return -operand if isinstance(node.op, ast.USub) else operand
@@ -89,7 +169,11 @@ def _to_sympy(node: ast.AST, field: str, text: str) -> sympy.Expr:
             raise _reject(field, text, f"call of {what!r} not allowed")
         if node.keywords or len(node.args) != 1:
             raise _reject(field, text, f"{node.func.id} takes exactly one positional argument")
-        return ALLOWED_FUNCTIONS[node.func.id](_to_sympy(node.args[0], field, text))
+        arg = _to_sympy(node.args[0], field, text)
+        if arg.is_number and not _finite_float(arg):
+            # sympy would evaluate e.g. sin(exp(1e6)) with pi to 434,000 digits
+            raise _reject(field, text, f"argument of {node.func.id} is not a finite real float")
+        return ALLOWED_FUNCTIONS[node.func.id](arg)
     raise _reject(field, text, f"{type(node).__name__} not allowed")
 
 
@@ -107,9 +191,19 @@ def validate_cost_text(text: object, field: str = "cost") -> sympy.Expr:
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
         raise _reject(field, text, f"syntax error: {exc.msg}") from None
-    expr = _to_sympy(tree, field, text)
+    except (RecursionError, MemoryError, ValueError):  # parser stack, NUL bytes
+        raise _reject(field, text, "cannot be parsed (nested too deeply?)") from None
+    try:
+        expr = _to_sympy(tree, field, text)
+    except ScenarioError:
+        raise
+    except _SYMPY_FAILURES as exc:  # RecursionError: deep nesting, or sympy on huge numbers
+        raise _reject(field, text, f"sympy cannot build it: {type(exc).__name__}") from None
     if expr.free_symbols - {S}:
         raise _reject(field, text, "unexpected symbols")
+    bad = _not_real_finite(expr)
+    if bad is not None:
+        raise _reject(field, text, f"not a real finite expression: {str(bad)[:60]}")
     return expr
 
 
@@ -148,15 +242,21 @@ def _lambdify_np(expr: sympy.Expr) -> Callable[[np.ndarray], np.ndarray]:
 
     def vector(s: np.ndarray) -> np.ndarray:
         s = np.asarray(s, dtype=float)
-        return np.broadcast_to(np.asarray(fn(s), dtype=float), s.shape).copy()
+        out = np.asarray(fn(s))
+        if np.iscomplexobj(out):  # not real there: nan, not a silently dropped imaginary part
+            out = np.where(out.imag == 0, out.real, np.nan)
+        return np.broadcast_to(np.asarray(out, dtype=float), s.shape).copy()
 
     return vector
 
 
 def _quadratic_coeffs(expr: sympy.Expr) -> tuple[float, float] | None:
+    powers = [abs(p.exp) for p in expr.atoms(sympy.Pow) if p.exp.is_Number]
+    if any(e > _QUADRATIC_MAX_POWER for e in powers):
+        return None
     try:
         poly = sympy.Poly(sympy.expand(expr), S)
-    except sympy.PolynomialError:
+    except (sympy.PolynomialError, *_SYMPY_FAILURES):
         return None
     if poly.degree() > 2:
         return None
@@ -170,19 +270,30 @@ def _quadratic_coeffs(expr: sympy.Expr) -> tuple[float, float] | None:
 def parse_cost(text: str, field: str = "cost") -> Cost:
     """Validate, differentiate symbolically and compile one cost string."""
     expr = validate_cost_text(text, field)
-    grad = sympy.diff(expr, S)
-    hess = sympy.diff(grad, S)
+    try:
+        grad = sympy.diff(expr, S)
+        hess = sympy.diff(grad, S)
+    except _SYMPY_FAILURES as exc:
+        raise _reject(field, text, f"sympy cannot differentiate it: {type(exc).__name__}") from None
+    for name, e in (("f'", grad), ("f''", hess)):
+        bad = _not_real_finite(e)
+        if bad is not None:
+            raise _reject(field, text, f"{name} is not real and finite: {str(bad)[:60]}")
+    try:
+        funcs = [make(e) for make in (_lambdify_math, _lambdify_np) for e in (expr, grad, hess)]
+    except (*_SYMPY_FAILURES, SyntaxError) as exc:
+        raise _reject(field, text, f"cannot be compiled ({type(exc).__name__})") from None
     return Cost(
         text=text,
         expr=expr,
         grad_expr=grad,
         hess_expr=hess,
-        f=_lambdify_math(expr),
-        grad=_lambdify_math(grad),
-        hess=_lambdify_math(hess),
-        f_np=_lambdify_np(expr),
-        grad_np=_lambdify_np(grad),
-        hess_np=_lambdify_np(hess),
+        f=funcs[0],
+        grad=funcs[1],
+        hess=funcs[2],
+        f_np=funcs[3],
+        grad_np=funcs[4],
+        hess_np=funcs[5],
         quadratic=_quadratic_coeffs(expr),
     )
 

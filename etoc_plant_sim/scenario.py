@@ -4,7 +4,7 @@ Schema (unknown keys are an error at every level)::
 
     name: str                       # optional, default: file stem
     description: str                # optional, free text
-    agents:                         # list, ids positive and unique
+    agents:                         # list, ids unique in 1 .. 2**32 - 1
       - id: 1
         A: [[...], ...]             # n x n (a bare number for n = 1)
         B: [b1, ..., bn]            # or a column [[b1], ..., [bn]]
@@ -16,15 +16,16 @@ Schema (unknown keys are an error at every level)::
         v0: 0.0                     # optional
     graph:
       edges: ["1 -> 2", [3, 1, 0.5]]   # "j -> i" (weight 1) or [j, i, a_ij]: i receives j
+                                       # (a_ij > 0; each edge once, no self-loops)
     params:
       alpha, beta: > 0
       c0, c1, c0_comm, c1_comm: >= 0
       gamma, gamma_comm: >= 0
       h: > 0                        # event-check period (s)
-      duration: > 0                 # (s)
+      duration: >= h                # (s), at most MAX_TICKS = 1e9 ticks
       modes: {communication: event|periodic, control: event|periodic}
       eta: > 0                      # optional, the eta of Lemma 1 / Theorem 1 (audit only)
-      audit_interval: [lo, hi]      # optional, interval for Assumption 1 (audit only)
+      audit_interval: [lo, hi]      # optional, interval for Assumption 1 and the cost check
     initial:                        # optional, default {seed: 0, range: [-5, 5]}
       seed: int
       range: [lo, hi]
@@ -32,19 +33,34 @@ Schema (unknown keys are an error at every level)::
 Missing x0/z0/v0 are drawn with ``numpy.random.default_rng(seed)`` uniformly in
 ``range``: agents in file order, for each x0 (n values), then z0, then v0, skipping the
 ones given.
+
+Input is untrusted. A file is checked before it is parsed: it must be a regular file of at
+most ``MAX_FILE_BYTES`` (1 MiB, from ``stat``, before reading) and UTF-8. YAML is parsed
+by a ``SafeLoader`` that refuses anchors and aliases (so a billion-laughs document never
+expands), duplicate keys and nesting deeper than ``MAX_YAML_DEPTH``. Each cost must be
+real, finite, twice differentiable and convex on the sample interval (``audit_interval``
+if given, else ``[-R, R]``, ``R = 10 + max(|initial range|, |z0_i|, |y_i(0)|)``):
+``f'' < 0`` at a sampled point is rejected as non-convex, and ``sign``, ``Heaviside`` or
+``DiracDelta`` in f' or f'' (what sympy makes of ``abs`` at a kink) as non-differentiable.
+Every failure is an ``EtocError`` whose one-line message names the file and the field.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import re
+import reprlib
+import stat
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import sympy
 import yaml
 
 from .cost import Cost, parse_cost, y_star
@@ -53,6 +69,9 @@ from .graph import Graph, check_assumption2
 from .plant import Gains, Plant, design_gains
 
 __all__ = [
+    "MAX_FILE_BYTES",
+    "MAX_TICKS",
+    "MAX_YAML_DEPTH",
     "MODES",
     "AgentSpec",
     "Params",
@@ -78,7 +97,14 @@ _PARAM_REQUIRED = (
     "modes",
 )
 _PARAM_OPTIONAL = ("eta", "audit_interval")
-_EDGE_RE = re.compile(r"^\s*(\d+)\s*->\s*(\d+)\s*$")
+_EDGE_RE = re.compile(r"^\s*([0-9]{1,10})\s*->\s*([0-9]{1,10})\s*$")
+MAX_FILE_BYTES = 1 << 20  # 1 MiB; a scenario of 1000 third-order agents is about 200 kB
+MAX_YAML_DEPTH = 16  # the schema nests 5 deep (agents[k].A[r][c])
+MAX_TICKS = 10**9  # duration / h
+MAX_AGENT_ID = 2**32 - 1  # agent ids travel as uint32 (etoc_msgs_schema)
+COST_SAMPLES = 2001  # grid points for the convexity / finiteness check of each cost
+CONVEXITY_TOL = 1e-9  # f'' >= -CONVEXITY_TOL * max(1, max |f''|) counts as convex
+_KINKS = (sympy.sign, sympy.Heaviside, sympy.DiracDelta, sympy.Derivative, sympy.Subs)
 
 
 @dataclass(frozen=True)
@@ -148,95 +174,159 @@ class Scenario:
         return self.graph.in_weights(agent_id)
 
     def with_params(self, **changes: Any) -> Scenario:
-        """Copy with parameters overridden (h, duration, modes ...)."""
-        return dataclasses.replace(self, params=self.params.replace(**changes))
+        """Copy with parameters overridden (h, duration, modes ...), checked like the file's.
+
+        Every override (``etoc simulate --h``, a node's ``duration`` parameter) comes
+        through here, so ``h > 0``, ``duration >= h`` and the tick cap hold for all of them.
+        """
+        params = self.params.replace(**changes)
+        where = f"{self.source}: override of params"
+        if not (math.isfinite(params.h) and params.h > 0):
+            raise ScenarioError(f"{where}.h: expected a number > 0, got {params.h!r}")
+        if not (math.isfinite(params.duration) and params.duration >= params.h):
+            raise ScenarioError(
+                f"{where}.duration: expected >= h = {params.h:g}, got {params.duration!r}"
+            )
+        if params.duration / params.h > MAX_TICKS:
+            raise ScenarioError(
+                f"{where}: expected duration / h <= {MAX_TICKS:.0e} ticks, "
+                f"got {params.duration / params.h:.3g}"
+            )
+        return dataclasses.replace(self, params=params)
+
+
+class _Shown:
+    """A value as it appears in a message: ``repr`` shortened, never raising."""
+
+    __slots__ = ("text",)
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+
+    def __repr__(self) -> str:
+        return self.text
+
+
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = 60
+_REPR.maxlong = 40
+
+
+def _show(value: Any) -> _Shown:
+    """``repr`` bounded in length (a 1 MiB list or a 10**5000 int stays one short line)."""
+    if isinstance(value, _Shown):
+        return value
+    try:
+        return _Shown(_REPR.repr(value))
+    except (ValueError, RecursionError):  # ints beyond the str-conversion limit
+        return _Shown(f"<{type(value).__name__}>")
+
+
+def _error(src: str, field: str, expected: str, actual: Any) -> ScenarioError:
+    return scenario_error(src, field, expected, _show(actual))
+
+
+def _clip(text: str, limit: int = 80) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _check_keys(obj: Mapping, allowed: set[str], required: Sequence[str], src: str, where: str):
-    unknown = sorted(set(map(str, obj)) - allowed)
+    unknown = [k for k in obj if not (isinstance(k, str) and k in allowed)]
     if unknown:
-        raise scenario_error(
-            src, where, f"only keys {sorted(allowed)}", f"unknown key {unknown[0]}"
-        )
+        shown = unknown[0] if isinstance(unknown[0], str) else _show(unknown[0])
+        raise _error(src, where, f"only keys {sorted(allowed)}", f"unknown key {_clip(str(shown))}")
     for key in required:
         if key not in obj:
-            raise scenario_error(src, where, f"key {key!r}", "missing")
+            raise _error(src, where, f"key {key!r}", "missing")
 
 
 def _number(value: Any, src: str, field: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise scenario_error(src, field, "a finite number", value)
-    return float(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise _error(src, field, "a finite number", value)
+    try:
+        out = float(value)
+    except (OverflowError, ValueError, TypeError):  # an int beyond the float range
+        raise _error(src, field, "a finite number", value) from None
+    if not math.isfinite(out):
+        raise _error(src, field, "a finite number", value)
+    return out
 
 
 def _vector(value: Any, n: int | None, src: str, field: str) -> np.ndarray:
-    if isinstance(value, int | float) and not isinstance(value, bool):
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
         value = [value]
     if not isinstance(value, list) or not value:
-        raise scenario_error(src, field, "a non-empty list of numbers", value)
+        raise _error(src, field, "a non-empty list of numbers", value)
     if all(isinstance(v, list) and len(v) == 1 for v in value):
         value = [v[0] for v in value]  # column form [[b1], [b2]]
     elif len(value) == 1 and isinstance(value[0], list):
         value = value[0]  # row form [[c1, c2]]
-    out = np.array([_number(v, src, f"{field}[{k}]") for k, v in enumerate(value)])
+    out = np.array([_number(v, src, f"{field}[{k}]") for k, v in enumerate(value)], dtype=float)
     if n is not None and out.size != n:
-        raise scenario_error(src, field, f"{n} entries (the order of A)", f"{out.size} entries")
+        raise _error(src, field, f"{n} entries (the order of A)", _Shown(f"{out.size} entries"))
     return out
 
 
 def _matrix(value: Any, src: str, field: str) -> np.ndarray:
-    if isinstance(value, int | float) and not isinstance(value, bool):
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
         value = [[value]]
     if not isinstance(value, list) or not value or not all(isinstance(r, list) for r in value):
-        raise scenario_error(src, field, "a square matrix as a list of rows", value)
+        raise _error(src, field, "a square matrix as a list of rows", value)
     n = len(value)
     for r, row in enumerate(value):
         if len(row) != n:
-            raise scenario_error(src, f"{field}[{r}]", f"{n} entries (square matrix)", len(row))
+            raise _error(src, f"{field}[{r}]", f"{n} entries (square matrix)", len(row))
     return np.array(
         [
             [_number(v, src, f"{field}[{r}][{c}]") for c, v in enumerate(row)]
             for r, row in enumerate(value)
-        ]
+        ],
+        dtype=float,
     )
 
 
 def _interval(value: Any, src: str, field: str) -> tuple[float, float]:
     if not isinstance(value, list) or len(value) != 2:
-        raise scenario_error(src, field, "[lo, hi]", value)
+        raise _error(src, field, "[lo, hi]", value)
     lo, hi = _number(value[0], src, f"{field}[0]"), _number(value[1], src, f"{field}[1]")
     if not lo < hi:
-        raise scenario_error(src, field, "lo < hi", value)
+        raise _error(src, field, "lo < hi", value)
+    if not math.isfinite(hi - lo):
+        raise _error(src, field, "hi - lo finite", value)
     return lo, hi
 
 
 def _params(raw: Any, src: str) -> Params:
     if not isinstance(raw, dict):
-        raise scenario_error(src, "params", "a mapping", raw)
+        raise _error(src, "params", "a mapping", raw)
     _check_keys(raw, set(_PARAM_REQUIRED) | set(_PARAM_OPTIONAL), _PARAM_REQUIRED, src, "params")
     vals = {k: _number(raw[k], src, f"params.{k}") for k in _PARAM_REQUIRED if k != "modes"}
     for k in ("alpha", "beta", "h", "duration"):
         if not vals[k] > 0:
-            raise scenario_error(src, f"params.{k}", "a number > 0", raw[k])
+            raise _error(src, f"params.{k}", "a number > 0", raw[k])
     for k in ("c0", "c1", "c0_comm", "c1_comm", "gamma", "gamma_comm"):
         if vals[k] < 0:
-            raise scenario_error(src, f"params.{k}", "a number >= 0", raw[k])
+            raise _error(src, f"params.{k}", "a number >= 0", raw[k])
     if vals["duration"] < vals["h"]:
-        raise scenario_error(src, "params.duration", f">= h = {vals['h']}", raw["duration"])
+        raise _error(src, "params.duration", f">= h = {vals['h']}", raw["duration"])
+    if not vals["duration"] / vals["h"] <= MAX_TICKS:
+        raise _error(
+            src, "params.duration", f"duration / h <= {MAX_TICKS:.0e} ticks", raw["duration"]
+        )
     modes = raw["modes"]
     if not isinstance(modes, dict):
-        raise scenario_error(src, "params.modes", "a mapping {communication, control}", modes)
+        raise _error(src, "params.modes", "a mapping {communication, control}", modes)
     _check_keys(
         modes, {"communication", "control"}, ("communication", "control"), src, "params.modes"
     )
     for k in ("communication", "control"):
-        if modes[k] not in MODES:
-            raise scenario_error(src, f"params.modes.{k}", "'event' or 'periodic'", modes[k])
+        if not isinstance(modes[k], str) or modes[k] not in MODES:
+            raise _error(src, f"params.modes.{k}", "'event' or 'periodic'", modes[k])
     eta = None
     if raw.get("eta") is not None:
         eta = _number(raw["eta"], src, "params.eta")
         if not eta > 0:
-            raise scenario_error(src, "params.eta", "a number > 0", raw["eta"])
+            raise _error(src, "params.eta", "a number > 0", raw["eta"])
     interval = None
     if raw.get("audit_interval") is not None:
         interval = _interval(raw["audit_interval"], src, "params.audit_interval")
@@ -249,31 +339,56 @@ def _params(raw: Any, src: str) -> Params:
     )
 
 
-def _edges(raw: Any, src: str) -> list[tuple[int, int, float]]:
+def _edges(raw: Any, src: str, ids: Sequence[int]) -> list[tuple[int, int, float]]:
     if not isinstance(raw, dict):
-        raise scenario_error(src, "graph", "a mapping with key 'edges'", raw)
+        raise _error(src, "graph", "a mapping with key 'edges'", raw)
     _check_keys(raw, {"edges"}, ("edges",), src, "graph")
     if not isinstance(raw["edges"], list) or not raw["edges"]:
-        raise scenario_error(src, "graph.edges", "a non-empty list", raw["edges"])
+        raise _error(src, "graph.edges", "a non-empty list", raw["edges"])
+    known = set(ids)
+    first: dict[tuple[int, int], str] = {}
     out = []
     for k, e in enumerate(raw["edges"]):
         field = f"graph.edges[{k}]"
         if isinstance(e, str):
             m = _EDGE_RE.match(e)
             if not m:
-                raise scenario_error(src, field, "'j -> i'", e)
-            out.append((int(m.group(1)), int(m.group(2)), 1.0))
+                raise _error(src, field, "'j -> i'", e)
+            j, i, weight = int(m.group(1)), int(m.group(2)), 1.0
         elif isinstance(e, list) and len(e) == 3:
-            j, i = (_agent_id(v, src, field) for v in e[:2])
-            out.append((j, i, _number(e[2], src, f"{field}[2]")))
+            j, i = (_agent_id(v, src, f"{field}[{n}]") for n, v in enumerate(e[:2]))
+            weight = _number(e[2], src, f"{field}[2]")
+            if not weight > 0:
+                raise _error(src, f"{field}[2]", "a weight > 0", e[2])
         else:
-            raise scenario_error(src, field, "'j -> i' or [j, i, weight]", e)
+            raise _error(src, field, "'j -> i' or [j, i, weight]", e)
+        for end in (j, i):
+            if end not in known:
+                msg = _error(
+                    src,
+                    field,
+                    f"agent ids in {_show(sorted(known))}",
+                    _Shown(f"edge {j} -> {i} naming unknown agent {end}"),
+                )
+                raise GraphError(str(msg))
+        if i == j:
+            raise GraphError(str(_error(src, field, "j != i", _Shown(f"self-loop {j} -> {i}"))))
+        if (j, i) in first:
+            raise GraphError(
+                str(
+                    _error(
+                        src, field, f"each edge once (also {first[j, i]})", _Shown(f"{j} -> {i}")
+                    )
+                )
+            )
+        first[j, i] = field
+        out.append((j, i, weight))
     return out
 
 
 def _agent_id(value: Any, src: str, field: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise scenario_error(src, field, "a positive integer agent id", value)
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_AGENT_ID:
+        raise _error(src, field, f"a positive integer agent id <= {MAX_AGENT_ID}", value)
     return value
 
 
@@ -281,39 +396,129 @@ def _initial(raw: Any, src: str) -> tuple[int, tuple[float, float]]:
     if raw is None:
         return 0, (-5.0, 5.0)
     if not isinstance(raw, dict):
-        raise scenario_error(src, "initial", "a mapping {seed, range}", raw)
+        raise _error(src, "initial", "a mapping {seed, range}", raw)
     _check_keys(raw, {"seed", "range"}, (), src, "initial")
     seed = raw.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise scenario_error(src, "initial.seed", "a non-negative integer", seed)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**128:
+        raise _error(src, "initial.seed", "a non-negative integer below 2**128", seed)
     rng = _interval(raw.get("range", [-5.0, 5.0]), src, "initial.range")
     return seed, rng
 
 
+def _gains(plant: Plant, k1: np.ndarray | None, src: str, where: str, aid: int) -> Gains:
+    """``design_gains`` with numerical failures (LQR on an unstabilisable pair ...) named."""
+    try:
+        # scipy warns (RuntimeWarning) on a stiff A + B K1 and solves a perturbed Lyapunov
+        # equation; the audit reports lambda_max(P), and an error must stay one line.
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return design_gains(plant, k1, agent=f"{src}: agent {aid}")
+    except EtocError:
+        raise
+    except (ValueError, TypeError, ArithmeticError, IndexError, NotImplementedError) as exc:
+        what = "a stabilising K1" if k1 is not None else "(A, B) stabilisable for the LQR K1"
+        raise ScenarioError(
+            f"{src}: {where}: expected {what}, got {type(exc).__name__}: "
+            f"{_clip(' '.join(str(exc).split()), 120)} (agent {aid})"
+        ) from None
+
+
+def _sample_interval(
+    params: Params, init_range: tuple[float, float], agents: Sequence[AgentSpec], src: str
+) -> tuple[float, float]:
+    """The audit interval without y* (not known before the costs are accepted)."""
+    if params.audit_interval is not None:
+        return params.audit_interval
+    mags = [abs(init_range[0]), abs(init_range[1])]
+    for a in agents:
+        mags += [abs(a.z0), abs(float(a.plant.C @ a.x0))]
+    r = 10.0 + max(mags)
+    if not math.isfinite(2.0 * r):
+        raise _error(
+            src, "initial", "|initial range|, |z0_i|, |y_i(0)| = |C x0| below 8e307", max(mags)
+        )
+    return -r, r
+
+
+def _check_cost(cost: Cost, grid: np.ndarray, src: str, field: str) -> np.ndarray:
+    """Reject a cost that is not real, finite, twice differentiable and convex on ``grid``.
+
+    Returns f'' on the grid.
+    """
+    text = _clip(cost.text, 60)
+    named = (("f'", cost.grad_expr), ("f''", cost.hess_expr))  # parse_cost: real and finite
+    for name, e in named:
+        if e.has(*_KINKS):
+            raise _error(
+                src,
+                field,
+                "a twice-differentiable cost (no kink: sympy turns abs at 0 into sign/DiracDelta)",
+                _Shown(f"{text!r}, whose {name} = {_clip(str(e))}"),
+            )
+    span = f"the sample interval [{grid[0]:.6g}, {grid[-1]:.6g}]"
+    try:
+        with np.errstate(all="ignore"):
+            fns = {"f": cost.f_np, "f'": cost.grad_np, "f''": cost.hess_np}
+            values = {name: fn(grid) for name, fn in fns.items()}
+    except (ArithmeticError, ValueError, TypeError) as exc:
+        raise _error(
+            src, field, f"a cost that evaluates to numbers on {span}", _Shown(f"{text!r} ({exc})")
+        ) from None
+    for name, v in values.items():
+        bad = ~np.isfinite(v)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise _error(
+                src,
+                field,
+                f"f, f', f'' finite on {span}",
+                _Shown(f"{text!r} with {name}({grid[k]:.6g}) = {v[k]}"),
+            )
+    hess = values["f''"]
+    k = int(np.argmin(hess))
+    if hess[k] < -CONVEXITY_TOL * max(1.0, float(np.max(np.abs(hess)))):
+        raise _error(
+            src,
+            field,
+            f"a convex cost (f'' >= 0 on {span})",
+            _Shown(f"{text!r} with f''({grid[k]:.6g}) = {hess[k]:.6g}"),
+        )
+    return hess
+
+
 def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
-    """Validate a parsed scenario mapping and resolve gains, costs, graph and draws."""
+    """Validate a parsed scenario mapping and resolve gains, costs, graph and draws.
+
+    Raises ``EtocError`` (``ScenarioError``, ``ModelError`` or ``GraphError``) naming the
+    source and the field for any malformed input, never another exception.
+    """
     src = source
+    if data is None:
+        raise _error(src, "<top level>", "a mapping", _Shown("an empty document"))
     if not isinstance(data, dict):
-        raise scenario_error(src, "<top level>", "a mapping", type(data).__name__)
+        raise _error(src, "<top level>", "a mapping", type(data).__name__)
     _check_keys(data, _TOP_KEYS, ("agents", "graph", "params"), src, "<top level>")
+    for key in ("name", "description"):
+        if key in data and not isinstance(data[key], str):
+            raise _error(src, key, "a string", data[key])
     params = _params(data["params"], src)
     seed, init_range = _initial(data.get("initial"), src)
     raw_agents = data["agents"]
     if not isinstance(raw_agents, list) or not raw_agents:
-        raise scenario_error(src, "agents", "a non-empty list", raw_agents)
+        raise _error(src, "agents", "a non-empty list", raw_agents)
     rng = np.random.default_rng(seed)
     lo, hi = init_range
     agents: list[AgentSpec] = []
-    seen: set[int] = set()
+    fields: dict[int, str] = {}
     for k, ra in enumerate(raw_agents):
         where = f"agents[{k}]"
         if not isinstance(ra, dict):
-            raise scenario_error(src, where, "a mapping", ra)
+            raise _error(src, where, "a mapping", ra)
         _check_keys(ra, _AGENT_KEYS, ("id", "A", "B", "C", "cost"), src, where)
         aid = _agent_id(ra["id"], src, f"{where}.id")
-        if aid in seen:
-            raise scenario_error(src, f"{where}.id", "a unique id", aid)
-        seen.add(aid)
+        if aid in fields:
+            raise _error(src, f"{where}.id", f"a unique id (also {fields[aid]}.id)", aid)
+        fields[aid] = where
         a = _matrix(ra["A"], src, f"{where}.A")
         n = a.shape[0]
         b = _vector(ra["B"], n, src, f"{where}.B")
@@ -321,7 +526,7 @@ def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
         cost = parse_cost(ra["cost"], f"{src}: {where}.cost")
         k1 = _vector(ra["K1"], n, src, f"{where}.K1") if ra.get("K1") is not None else None
         plant = Plant(a, b, c)
-        gains = design_gains(plant, k1, agent=f"{src}: agent {aid}")
+        gains = _gains(plant, k1, src, where, aid)
         if ra.get("x0") is not None:
             x0 = _vector(ra["x0"], n, src, f"{where}.x0")
         else:
@@ -337,28 +542,175 @@ def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
             else float(rng.uniform(lo, hi))
         )
         agents.append(AgentSpec(aid, plant, gains, cost, x0, z0, v0))
+    s_lo, s_hi = _sample_interval(params, init_range, agents, src)
+    grid = np.linspace(s_lo, s_hi, COST_SAMPLES)
+    hess_sum = sum(_check_cost(s.cost, grid, src, f"{fields[s.id]}.cost") for s in agents)
+    if not np.max(hess_sum) > 0:
+        raise _error(
+            src,
+            "agents[*].cost",
+            f"a strictly convex sum of costs (sum f'' > 0 on [{s_lo:.6g}, {s_hi:.6g}])",
+            _Shown("sum f'' = 0 there (all costs affine)"),
+        )
     agents.sort(key=lambda s: s.id)
-    graph = Graph.from_edges([s.id for s in agents], _edges(data["graph"], src))
+    ids = [s.id for s in agents]
+    edges = _edges(data["graph"], src, ids)
     try:
-        check_assumption2(graph, f"{src}: graph")
-    except GraphError:
-        raise
+        graph = Graph.from_edges(ids, edges)
+    except GraphError as exc:  # not expected after _edges; still name the file
+        raise GraphError(f"{src}: {exc}") from None
+    with np.errstate(over="ignore"):
+        degrees = np.concatenate([graph.W.sum(axis=0), graph.W.sum(axis=1)])
+    if not np.isfinite(degrees).all():
+        raise _error(src, "graph.edges", "weights with finite in- and out-degrees", "inf")
+    check_assumption2(graph, f"{src}: graph")
     name = data.get("name", Path(source).stem if source != "<scenario>" else "scenario")
-    if not isinstance(name, str):
-        raise scenario_error(src, "name", "a string", name)
-    ystar = y_star([s.cost for s in agents])
+    ystar = _y_star(agents, src)
     return Scenario(name, src, tuple(agents), graph, params, seed, init_range, ystar)
 
 
+def _y_star(agents: Sequence[AgentSpec], src: str) -> float:
+    try:
+        with np.errstate(all="ignore"):
+            ystar = y_star([s.cost for s in agents])
+    except ScenarioError as exc:
+        raise ScenarioError(f"{src}: {exc}") from None
+    except (ArithmeticError, ValueError, TypeError) as exc:
+        raise _error(
+            src,
+            "agents[*].cost",
+            "sum f_i' with a root (y*)",
+            _Shown(f"{type(exc).__name__}: {exc}"),
+        ) from None
+    if not math.isfinite(ystar):
+        raise _error(src, "agents[*].cost", "a finite minimiser y* of sum f_i", ystar)
+    return ystar
+
+
+class _Rejected(Exception):
+    """Raised inside the YAML loader; ``load_scenario`` adds the file name."""
+
+    def __init__(self, mark: yaml.Mark | None, expected: str, got: str) -> None:
+        where = "" if mark is None else f"line {mark.line + 1}, column {mark.column + 1}"
+        super().__init__(f"{where}: expected {expected}, got {got}")
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """``SafeLoader`` without anchors/aliases (no billion laughs), duplicate keys, deep nests."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent):
+            raise _Rejected(
+                event.start_mark,
+                "no YAML anchors or aliases",
+                f"alias *{_clip(str(event.anchor), 40)} (YAML aliases are not allowed)",
+            )
+        if getattr(event, "anchor", None) is not None:
+            raise _Rejected(
+                event.start_mark,
+                "no YAML anchors or aliases",
+                f"anchor &{_clip(str(event.anchor), 40)} (YAML aliases are not allowed)",
+            )
+        self._depth += 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                raise _Rejected(
+                    event.start_mark, f"nesting at most {MAX_YAML_DEPTH} deep", "deeper nesting"
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: set = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+                seen.add(key)
+            except TypeError:  # unhashable: SafeConstructor reports it
+                continue
+            if duplicate:
+                raise _Rejected(
+                    key_node.start_mark, "unique keys in a mapping", f"key {_show(key)!r} twice"
+                )
+        return super().construct_mapping(node, deep=deep)
+
+    def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
+        try:
+            return super().construct_yaml_int(node)
+        except ValueError:  # beyond Python's 4300-digit str-to-int limit
+            raise _Rejected(
+                node.start_mark, "a number", f"an integer literal of {len(node.value)} characters"
+            ) from None
+
+
+_StrictLoader.add_constructor("tag:yaml.org,2002:int", _StrictLoader.construct_yaml_int)
+
+
+def _read_yaml(p: Path) -> Any:
+    """Stat, read (at most ``MAX_FILE_BYTES``), decode and parse; every failure names ``p``."""
+    src = str(p)
+
+    def unreadable(exc: OSError | ValueError) -> ScenarioError:
+        if isinstance(exc, OSError):
+            return _error(src, "<file>", "a readable file", exc.strerror or type(exc).__name__)
+        return _error(src, "<file>", "a valid path", str(exc))  # e.g. an embedded NUL
+
+    try:
+        st = p.stat()
+    except (OSError, ValueError) as exc:
+        raise unreadable(exc) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise _error(src, "<file>", "a regular file", _Shown("a directory"))
+    if not stat.S_ISREG(st.st_mode):
+        raise _error(src, "<file>", "a regular file", _Shown("a special file"))
+    if st.st_size > MAX_FILE_BYTES:
+        raise _error(
+            src, "<file>", f"at most {MAX_FILE_BYTES} bytes", _Shown(f"{st.st_size} bytes")
+        )
+    try:
+        with p.open("rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+    except (OSError, ValueError) as exc:
+        raise unreadable(exc) from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise _error(src, "<file>", f"at most {MAX_FILE_BYTES} bytes", _Shown("more"))
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise _error(
+            src,
+            "<file>",
+            "UTF-8 text",
+            _Shown(f"byte 0x{raw[exc.start]:02x} at offset {exc.start}"),
+        ) from None
+    loader = None
+    try:
+        loader = _StrictLoader(text)  # the reader already rejects control characters
+        return loader.get_single_data()
+    except _Rejected as exc:
+        raise ScenarioError(f"{src}: {exc}") from None
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = "" if mark is None else f"line {mark.line + 1}, column {mark.column + 1}: "
+        what = exc.problem or exc.context or type(exc).__name__
+        raise ScenarioError(f"{src}: not valid YAML: {where}{_clip(what, 120)}") from None
+    except (yaml.YAMLError, ValueError, TypeError, OverflowError, RecursionError) as exc:
+        # e.g. an int literal beyond Python's 4300-digit str conversion limit
+        first = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise ScenarioError(f"{src}: not valid YAML: {_clip(first, 120)}") from None
+    finally:
+        if loader is not None:
+            loader.dispose()
+
+
 def load_scenario(path: str | Path) -> Scenario:
-    """Load and validate a scenario file (``yaml.safe_load``); errors name the file."""
+    """Load and validate a scenario file; every error is an ``EtocError`` naming the file."""
     p = Path(path)
-    text = p.read_text(encoding="utf-8")
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{p}: not valid YAML: {str(exc).splitlines()[0]}") from None
-    try:
-        return scenario_from_dict(data, str(p))
-    except EtocError:
-        raise
+    return scenario_from_dict(_read_yaml(p), str(p))

@@ -5,7 +5,8 @@
 #
 #   scripts/launch.sh SCENARIO [--out DIR] [--clock lockstep|realtime] [--duration T]
 #                     [--h H] [--domain-id N] [--agents-per-process K]
-#                     [--real-time-factor F] [--agent-timeout S] [--fault SPEC]
+#                     [--real-time-factor F] [--agent-timeout S] [--startup-timeout S]
+#                     [--fault SPEC]
 #                     [--netns WHO=NAMESPACE]...
 #
 # --netns starts the supervisor (WHO = supervisor) or agents (WHO = 1,2,...) inside an
@@ -15,13 +16,13 @@
 # recorded in the bag, and never read from a scenario file.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() { sed -n '6,9p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
+usage() { sed -n '6,10p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
 die() { echo "launch.sh: error: $*" >&2; exit 2; }
 
 [ $# -ge 1 ] || usage
 scenario="$1"; shift
 [ -f "$scenario" ] || die "$scenario: no such scenario file"
-out="" clock=lockstep duration=0 h=0 domain="" per_process=1 rtf=1.0 agent_timeout=5.0 fault=""
+out="" clock=lockstep duration=0 h=0 domain="" per_process=1 rtf=1.0 agent_timeout=5.0 fault="" startup_timeout=120
 declare -A netns_of=()
 while [ $# -gt 0 ]; do
   [ $# -ge 2 ] || die "$1: needs a value"
@@ -35,6 +36,7 @@ while [ $# -gt 0 ]; do
     --real-time-factor) rtf="$2" ;;
     --agent-timeout) agent_timeout="$2" ;;
     --fault) fault="$2" ;;
+    --startup-timeout) startup_timeout="$2" ;;
     --netns)
       [[ "$2" == *=* ]] || die "--netns: expected WHO=NAMESPACE, got $2"
       IFS=, read -r -a whos <<<"${2%%=*}"
@@ -124,6 +126,7 @@ trap 'on_signal SIGINT' INT
 trap 'on_signal SIGTERM' TERM
 
 $(in_netns supervisor) etoc-supervisor --ros-args -r __node:=etoc_supervisor "${params[@]}" -p "bag_dir:=$out/bag" \
+  -p "startup_timeout:=$startup_timeout" \
   >"$out/logs/supervisor.log" 2>&1 &
 supervisor=$!
 pids+=("$supervisor")

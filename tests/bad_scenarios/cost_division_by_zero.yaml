@@ -1,0 +1,31 @@
+# 1/0
+# expect: agents\[0\]\.cost: expected a cost in s .*not a real finite expression
+name: cost_division_by_zero
+agents:
+  - id: 1
+    A: [[-1]]
+    B: [1]
+    C: [1]
+    cost: "s**2 + 1/0"
+  - id: 2
+    A: [[0, 1], [0, 0]]
+    B: [0, 1]
+    C: [1, 0]
+    cost: "(s - 2)**2"
+graph:
+  edges: ["1 -> 2", "2 -> 1"]
+params:
+  alpha: 1
+  beta: 2
+  c0: 0
+  c1: 1
+  gamma: 0.1
+  c0_comm: 0
+  c1_comm: 1
+  gamma_comm: 0.1
+  h: 0.01
+  duration: 1.0
+  modes: {communication: event, control: event}
+initial:
+  seed: 0
+  range: [-5, 5]
