@@ -156,7 +156,7 @@ def _worker(spec_path: str) -> int:
         output_shape = (1, 1)
         differentiable = True
 
-        def eval(self, x):
+        def eval(self, x):  # safe: the method DISROPT's AbstractFunction interface calls
             return np.array([[cost.f(float(np.ravel(x)[0]))]])
 
         def subgradient(self, x, **kwargs):

@@ -76,7 +76,24 @@ def recorded_clock_ticks(out: Path) -> int:
         return 0
 
 
-def wait_mid_run(out: Path, ticks: int = 20, timeout: float = 60) -> None:
+def still_running(proc: subprocess.Popen, interval: float = 0.1) -> None:
+    """Block up to ``interval`` on the run itself; a run that ended early fails the test.
+
+    Used as ``wait_until``'s poll: re-reading a growing bag in a busy loop would take the
+    CPU from the processes under test.
+    """
+    try:
+        proc.wait(timeout=interval)
+    except subprocess.TimeoutExpired:
+        return
+    raise AssertionError(f"launch.sh ended early with status {proc.returncode}")
+
+
+def wait_mid_run(
+    out: Path, ticks: int = 20, timeout: float = 60, proc: subprocess.Popen | None = None
+) -> None:
     """Until the run is under way: every agent ready and ``ticks`` clock steps recorded."""
-    wait_running(out, timeout)
-    wait_until(lambda: recorded_clock_ticks(out) > ticks, timeout)
+    poll = None if proc is None else lambda: still_running(proc)
+    log = out / "logs" / "supervisor.log"
+    wait_until(lambda: log.exists() and "agents ready" in log.read_text(), timeout, poll)
+    wait_until(lambda: recorded_clock_ticks(out) > ticks, timeout, poll)

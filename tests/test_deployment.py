@@ -137,7 +137,7 @@ def test_realtime_mode_converges_and_counts_stay_near_the_twin(tmp_path):
 def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):
     out = tmp_path / "kill"
     proc = start(PAPER, out, "--duration", "60", "--agent-timeout", "2")
-    wait_mid_run(out)
+    wait_mid_run(out, proc=proc)
     supervisor, *agents = pids(out)
     victim = agents[1]  # agent 2's process
     killed_at = time.monotonic()
@@ -161,7 +161,7 @@ def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):
 def test_ctrl_c_stops_every_child_and_finishes_the_bag(tmp_path):
     out = tmp_path / "int"
     proc = start(PAPER, out, "--duration", "60")
-    wait_mid_run(out)
+    wait_mid_run(out, proc=proc)
     children = pids(out)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)

@@ -90,7 +90,7 @@ def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
         node = rclpy.create_node("etoc_intruder", context=context)
         forged = node.create_publisher(StateBroadcast, "/etoc/agent_1/state", EVENT_QOS)
         stray = node.create_publisher(StateBroadcast, "/etoc/agent_99/state", EVENT_QOS)
-        wait_mid_run(out, ticks=5)
+        wait_mid_run(out, ticks=5, proc=proc)
         wait_until(lambda: forged.get_subscription_count() >= 2, 30)
         forged.publish(StateBroadcast(agent_id=9, seq=10**6, z=50.0, v=50.0))  # wrong id
         forged.publish(StateBroadcast(agent_id=1, seq=1, z=50.0, v=50.0))  # a repeat
@@ -119,7 +119,7 @@ def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
 def test_a_killed_supervisor_leaves_a_bag_that_reads_up_to_its_last_chunk(tmp_path):
     out = tmp_path / "svkill"
     proc = start(PAPER, out, "--duration", "60")
-    wait_mid_run(out, ticks=400)
+    wait_mid_run(out, ticks=400, proc=proc)
     supervisor, *agents = pids(out)
     os.kill(supervisor, signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=60)

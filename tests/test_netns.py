@@ -22,8 +22,7 @@ from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
 
 from . import netns
-from .deploy import PAPER, recorded_clock_ticks, start
-from .rosenv import wait_until
+from .deploy import PAPER, start, wait_mid_run
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
@@ -90,7 +89,6 @@ def test_agents_on_three_hosts_match_the_twin(lan, tmp_path: Path):
 def test_partition_is_detected_and_named(lan, tmp_path: Path):
     agent_timeout = 2.0
     out = tmp_path / "run"
-    log = out / "logs" / "supervisor.log"
     proc = start(
         PAPER,
         out,
@@ -98,17 +96,7 @@ def test_partition_is_detected_and_named(lan, tmp_path: Path):
         *netns_options(lan),
     )
     try:
-
-        def under_way() -> bool:
-            if proc.poll() is not None:
-                raise AssertionError(f"launch.sh ended early: {proc.communicate()}")
-            return log.exists() and "agents ready" in log.read_text()
-
-        # Poll every 0.1 s: reading the growing bag costs CPU the five ROS processes need.
-        wait_until(under_way, 90, poll=lambda: time.sleep(0.1))
-        wait_until(
-            lambda: under_way() and recorded_clock_ticks(out) > 20, 60, poll=lambda: time.sleep(0.1)
-        )
+        wait_mid_run(out, ticks=20, timeout=90, proc=proc)
         netns.cut(lan[PLACEMENT["4"]])
         cut_at = time.monotonic()
         status, output = finish(proc, timeout=agent_timeout + 13)
