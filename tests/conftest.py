@@ -8,6 +8,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from .scenario_data import SMALL_PARAMS
+
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper_example.yaml"
 
@@ -32,19 +34,7 @@ def two_agent():
 
 def _two_agent_dict(**params) -> dict:
     """Two first-order agents 1 <-> 2 with quadratic costs (minimiser 1.5)."""
-    p = {
-        "alpha": 1,
-        "beta": 2,
-        "c0": 0,
-        "c1": 1,
-        "gamma": 0.1,
-        "c0_comm": 0,
-        "c1_comm": 1,
-        "gamma_comm": 0.1,
-        "h": 0.01,
-        "duration": 1.0,
-        "modes": {"communication": "event", "control": "event"},
-    }
+    p = copy.deepcopy(SMALL_PARAMS)
     p.update(params)
     return {
         "agents": [

@@ -21,6 +21,8 @@ from hypothesis import strategies as st
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.scenario import Scenario, load_scenario, scenario_from_dict
 
+from .scenario_data import SMALL_PARAMS
+
 _EXPLORE = int(os.environ.get("ETOC_FUZZ_EXAMPLES", "0"))
 
 
@@ -49,16 +51,7 @@ BASE = {
     ],
     "graph": {"edges": ["1 -> 2", [2, 1, 1.0]]},
     "params": {
-        "alpha": 1,
-        "beta": 2,
-        "c0": 0,
-        "c1": 1,
-        "gamma": 0.1,
-        "c0_comm": 0,
-        "c1_comm": 1,
-        "gamma_comm": 0.1,
-        "h": 0.01,
-        "duration": 1.0,
+        **SMALL_PARAMS,
         "modes": {"communication": "event", "control": "periodic"},
         "eta": 0.5,
     },
