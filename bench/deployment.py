@@ -4,9 +4,12 @@ For N agents (random weight-balanced digraphs, mixed 1st-3rd order plants, quadr
 costs, h = 10 ms) it launches the real deployment through ``scripts/launch.sh`` and
 reads from the bag's result record the wall time of the ticking phase (tick cost and
 real-time factor) and the start-up time; from the logs, each process's peak memory.
-In the same run it measures the round trip of one message between two rclpy processes.
+In the same run it measures the round trip of one message between two rclpy processes,
+and realtime runs whose bag gives the traffic that is not events, per simulated second
+(``etoc_agent.recording.traffic``), and the clock skew and lag the supervisor recorded.
 
-    python bench/deployment.py [--sizes 4,16,64] [--ticks 500] [--out FILE] [--smoke]
+    python bench/deployment.py [--sizes 4,16,64,128] [--ticks 500] [--realtime 4,16]
+                               [--realtime-seconds 10] [--out FILE] [--smoke]
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 from results_io import machine, write_json  # noqa: E402
 
-from etoc_agent.recording import read_bag  # noqa: E402
+from etoc_agent.recording import read_bag, traffic  # noqa: E402
 from etoc_plant_sim.generate import random_scenario_dict  # noqa: E402
 
 H = 0.01
@@ -79,10 +82,13 @@ def round_trip(samples: int) -> dict:
     }
 
 
-def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
+def _launch(
+    n: int, ticks: int, per_process: int, workdir: Path, *options: str
+) -> tuple[Path, float, float]:
+    """Run launch.sh on a random scenario; (out dir, start Unix time, total wall seconds)."""
     scenario = workdir / f"bench_n{n}.yaml"
     scenario.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=ticks * H)))
-    out = workdir / f"run_n{n}"
+    out = workdir / f"run_n{n}{'_'.join(('', *options)).replace('-', '')}"
     began, began_unix = time.perf_counter(), time.time()
     proc = subprocess.run(
         [
@@ -97,14 +103,17 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
             "30",
             "--startup-timeout",
             "600",
+            *options,
         ],
         capture_output=True,
         text=True,
     )
-    total = time.perf_counter() - began
     if proc.returncode != 0:
         raise RuntimeError(f"N={n}: launch.sh exited {proc.returncode}: {proc.stderr[-2000:]}")
-    result = read_bag(out / "bag").result
+    return out, began_unix, time.perf_counter() - began
+
+
+def _peaks(out: Path) -> tuple[list[float], float | None]:
     agent_peaks, supervisor_peak = [], None
     for log in sorted((out / "logs").glob("*.log")):
         found = PEAK.findall(log.read_text())
@@ -112,6 +121,37 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
             supervisor_peak = float(found[-1])
         elif found:
             agent_peaks.append(float(found[-1]))
+    return agent_peaks, supervisor_peak
+
+
+def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
+    """A realtime run: traffic that is not events, per simulated second, and the clocks."""
+    ticks = round(seconds / H)
+    out, _, total = _launch(n, ticks, per_process, workdir, "--clock", "realtime")
+    rec = read_bag(out / "bag")
+    result = rec.result
+
+    def worst(key: str) -> float | None:
+        spreads = (result.get(key) or {}).values()
+        return max((max(abs(s["max"]), abs(s["min"])) for s in spreads), default=None)
+
+    return {
+        "agents": n,
+        "agents_per_process": per_process,
+        "processes": -(-n // per_process),
+        "simulated_s": seconds,
+        "h_s": H,
+        "launch_total_s": total,
+        "traffic": traffic(rec),
+        "max_abs_clock_skew_s": worst("clock_skew_seconds"),
+        "max_abs_lag_s": worst("lag_seconds"),
+    }
+
+
+def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
+    out, began_unix, total = _launch(n, ticks, per_process, workdir)
+    result = read_bag(out / "bag").result
+    agent_peaks, supervisor_peak = _peaks(out)
     tick_cost = result["wall_seconds"] / ticks
     return {
         "agents": n,
@@ -124,6 +164,8 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
         # From running launch.sh to every agent ready (imports, discovery, t = 0 broadcasts).
         "startup_s": result["ready_unix_time"] - began_unix,
         "launch_total_s": total,
+        # The supervisor's own view: from its start (after resolving nothing yet) to ready.
+        "supervisor_startup_s": result["startup_seconds"],
         "peak_rss_mib_per_agent_process": {
             "max": max(agent_peaks, default=None),
             "median": statistics.median(agent_peaks) if agent_peaks else None,
@@ -138,7 +180,9 @@ def per_process(n: int) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--sizes", default="4,16,64")
+    parser.add_argument("--sizes", default="4,16,64,128")
+    parser.add_argument("--realtime", default="4,16", help="N of the realtime traffic runs")
+    parser.add_argument("--realtime-seconds", type=float, default=10.0)
     parser.add_argument("--ticks", type=int, default=500)
     parser.add_argument("--rtt-samples", type=int, default=1000)
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "deployment.json")
@@ -154,14 +198,32 @@ def main(argv: list[str] | None = None) -> int:
             # Several agent nodes per process beyond N = 4: 2 cores cannot switch between
             # 16 or 64 busy Python processes every tick without losing most of the time.
             runs.append(deployment(n, ticks, per_process(n), Path(tmp)))
+        realtime_sizes = [4] if args.smoke else [int(s) for s in args.realtime.split(",") if s]
+        seconds = 1.0 if args.smoke else args.realtime_seconds
+        rt_runs = [realtime(n, seconds, per_process(n), Path(tmp)) for n in realtime_sizes]
     for run in runs:
         run["tick_cost_over_round_trip"] = run["tick_cost_s"] / rtt["median_s"]
+    single = [r for r in runs if r["agents_per_process"] == 1]
+    multi = [r for r in runs if r["agents_per_process"] > 1]
+    memory = None
+    if single and multi:
+        one = single[0]["peak_rss_mib_per_agent_process"]["max"]
+        big = max(multi, key=lambda r: r["agents_per_process"])
+        k = big["agents_per_process"]
+        memory = {
+            "single_agent_process_mib": one,
+            "agents_per_process": k,
+            "process_of_k_agents_mib": big["peak_rss_mib_per_agent_process"]["max"],
+            "per_extra_node_mib": (big["peak_rss_mib_per_agent_process"]["max"] - one) / (k - 1),
+        }
     report = {
         "benchmark": "deployment",
         "smoke": args.smoke,
         **machine(),
         "round_trip": rtt,
         "lockstep": runs,
+        "memory": memory,
+        "realtime": rt_runs,
     }
     write_json(report, args.out, indent=2)
     return 0

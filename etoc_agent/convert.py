@@ -1,15 +1,25 @@
-"""Between the core's step outputs and etoc messages; no behaviour, only field mapping."""
+"""Between the core's and the protocol's records and etoc messages; only field mapping."""
 
 from __future__ import annotations
 
 import math
 
 from builtin_interfaces.msg import Time
-from etoc_msgs.msg import ControlUpdate, StateBroadcast, Telemetry
+from etoc_msgs.msg import Ack, ControlUpdate, StateBroadcast, Telemetry, Trajectory
 
 from etoc_plant_sim.step import StepOutput
 
-__all__ = ["control_msg", "seconds", "state_msg", "telemetry_msg", "time_msg"]
+from .protocol import Batch, Report
+
+__all__ = [
+    "ack_msg",
+    "control_msg",
+    "report_msg",
+    "seconds",
+    "state_msg",
+    "time_msg",
+    "trajectory_msg",
+]
 
 
 def time_msg(t: float) -> Time:
@@ -40,20 +50,20 @@ def control_msg(agent_id: int, seq: int, out: StepOutput) -> ControlUpdate:
     )
 
 
-def telemetry_msg(
-    agent_id: int,
-    tick: int,
-    out: StepOutput,
-    counts: tuple[int, int],
-    compute_seconds: float,
-    clock_seen: float = math.nan,
-) -> Telemetry:
-    """The report of a completed tick ``tick`` (``Telemetry.READY`` for t = 0)."""
+def ack_msg(agent_id: int, tick: int, seq: int) -> Ack:
+    return Ack(agent_id=agent_id, tick=tick, seq=seq)
+
+
+def report_msg(agent_id: int, report: Report) -> Telemetry:
+    """READY (the state at t = 0), WAITING or FINAL, with the per-link counters."""
+    out = report.out
+    links = report.links
+    senders = list(links)
     return Telemetry(
         agent_id=agent_id,
-        tick=tick,
+        tick=report.code,
         stamp=time_msg(out.t),
-        clock_seen=time_msg(clock_seen if math.isfinite(clock_seen) else out.t),
+        clock_seen=time_msg(out.t),
         latest_seq=out.seq,
         x=[float(v) for v in out.x],
         y=out.y,
@@ -66,7 +76,40 @@ def telemetry_msg(
         comm_threshold=out.comm_threshold,
         control_error=out.control_error,
         control_threshold=out.control_threshold,
-        comm_events=counts[0],
-        control_events=counts[1],
-        compute_seconds=compute_seconds,
+        comm_events=report.counts[0],
+        control_events=report.counts[1],
+        link_from=senders,
+        link_received=[links[j].received for j in senders],
+        link_gaps=[links[j].gaps for j in senders],
+        link_invalid=[links[j].invalid for j in senders],
+        link_injected=[links[j].injected for j in senders],
+        waiting_for=list(report.waiting_for),
+    )
+
+
+def trajectory_msg(agent_id: int, batch: Batch) -> Trajectory:
+    """Many tick reports in one message, column by column."""
+    rows = batch.rows
+    outs = [r.out for r in rows]
+    return Trajectory(
+        agent_id=agent_id,
+        n_x=len(outs[0].x) if outs else 0,
+        clock_now=batch.clock_now if math.isfinite(batch.clock_now) else 0.0,
+        tick=[r.tick for r in rows],
+        clock_seen=[r.clock_seen for r in rows],
+        latest_seq=[o.seq for o in outs],
+        x=[float(v) for o in outs for v in o.x],
+        y=[o.y for o in outs],
+        z=[o.z for o in outs],
+        v=[o.v for o in outs],
+        u=[o.u for o in outs],
+        comm_fired=[o.broadcast for o in outs],
+        control_fired=[o.control for o in outs],
+        comm_error=[o.comm_error for o in outs],
+        comm_threshold=[o.comm_threshold for o in outs],
+        control_error=[o.control_error for o in outs],
+        control_threshold=[o.control_threshold for o in outs],
+        comm_events=[r.comm_events for r in rows],
+        control_events=[r.control_events for r in rows],
+        compute_seconds=[r.compute_seconds for r in rows],
     )

@@ -4,6 +4,7 @@
                          (a seeded, reproducible draw; the t = 0 broadcast is never dropped)
     delay:J->I:D         agent I uses agent J's broadcasts D ticks late
     freeze:I:T           agent I stops answering at simulated time T (s) and stays up
+    skew:I:S             realtime: agent I's own clock runs S seconds (simulated) off
 
 Faults act at the receiver, so a lockstep run with a fault is still deterministic.
 """
@@ -24,18 +25,20 @@ _FORMS = {
     "drop": re.compile(rf"^drop:{_LINK}:{_NUMBER}(?::(\d+))?$"),
     "delay": re.compile(rf"^delay:{_LINK}:(\d+)$"),
     "freeze": re.compile(rf"^freeze:(\d+):{_NUMBER}$"),
+    "skew": re.compile(rf"^skew:(\d+):{_NUMBER}$"),
 }
 
 
 @dataclass(frozen=True)
 class Fault:
-    kind: str  # "drop" | "delay" | "freeze"
+    kind: str  # "drop" | "delay" | "freeze" | "skew"
     agent: int  # the receiver (drop, delay) or the frozen agent
     sender: int | None = None
     probability: float = 0.0
     seed: int = 0
     delay_ticks: int = 0
     at_time: float = math.inf
+    offset: float = 0.0
 
     def describe(self) -> str:
         if self.kind == "drop":
@@ -48,6 +51,8 @@ class Fault:
                 f"agent {self.agent} uses agent {self.sender}'s broadcasts "
                 f"{self.delay_ticks} ticks late"
             )
+        if self.kind == "skew":
+            return f"agent {self.agent}'s clock runs {self.offset:+g} s off"
         return f"agent {self.agent} freezes at t = {self.at_time:g} s"
 
 
@@ -60,7 +65,8 @@ def parse_fault(spec: str, agent_ids: set[int] | None = None) -> Fault | None:
     match = _FORMS.get(kind, re.compile("$^")).match(spec)
     if match is None:
         raise EtocError(
-            f"fault: expected drop:J->I:P[:SEED], delay:J->I:D or freeze:I:T, got {spec!r}"
+            "fault: expected drop:J->I:P[:SEED], delay:J->I:D, freeze:I:T or skew:I:S, "
+            f"got {spec!r}"
         )
     g = match.groups()
     try:
@@ -70,6 +76,10 @@ def parse_fault(spec: str, agent_ids: set[int] | None = None) -> Fault | None:
                 raise ValueError
         elif kind == "delay":
             fault = Fault(kind, int(g[1]), int(g[0]), delay_ticks=int(g[2]))
+        elif kind == "skew":
+            fault = Fault(kind, int(g[0]), offset=float(g[1]))
+            if not math.isfinite(fault.offset):
+                raise ValueError
         else:
             fault = Fault(kind, int(g[0]), at_time=float(g[1]))
     except ValueError:

@@ -209,12 +209,23 @@ def from_recording(rec: Any) -> RunData:
     run = rec.run
     h = float(run["h"])
     ids = [int(i) for i in run["agent_ids"]]
-    topics = {topic: _frame(msgs) for topic, msgs in sorted(rec.messages.items())}
+    from .recording import expand_trajectory
+
+    topics = {}
+    for topic, msgs in sorted(rec.messages.items()):
+        parsed = agent_topic_id(topic)
+        if parsed and parsed[1] == "trajectory":  # one row per tick, not per batch
+            msgs = [r for batch in msgs for r in expand_trajectory(batch, h)]
+        topics[topic] = _frame(msgs)
     parts: dict[str, list[pd.DataFrame]] = {"state": [], "control": [], "telemetry": []}
     for topic, df in topics.items():
         parsed = agent_topic_id(topic)
-        if parsed and len(df):
+        if parsed and len(df) and parsed[1] in parts:
             parts[parsed[1]].append(df.assign(agent=parsed[0]))
+    reports = rec.per_agent("telemetry")
+    parts["telemetry"] = [
+        _frame(msgs).assign(agent=i) for i, msgs in sorted(reports.items()) if msgs
+    ]
 
     def concat(kind: str, columns: list[str]) -> pd.DataFrame:
         frames = parts[kind]

@@ -1,8 +1,10 @@
-"""For ``scripts/launch.sh``: check the scenario and group its agents into processes.
+"""For ``scripts/launch.sh``: group a scenario's agents into processes, cheaply.
 
 ``python -m etoc_agent.launch_plan SCENARIO K`` prints one line per agent process, the
 comma-separated ids of the agents it hosts (at most K each), or one error line and
-exit status 2.
+exit status 2. Only the agent ids are read here (strict YAML, PyYAML only); the
+scenario is validated and resolved once, by the supervisor, which then hands the
+numeric plan to the agents over ``/etoc/plan``.
 """
 
 from __future__ import annotations
@@ -10,7 +12,9 @@ from __future__ import annotations
 import sys
 
 from etoc_plant_sim.errors import EtocError
-from etoc_plant_sim.scenario import load_scenario
+from etoc_plant_sim.scenario_yaml import agent_ids
+
+from .contracts import EXIT_BAD_INPUT
 
 
 def groups(ids: list[int], per_process: int) -> list[list[int]]:
@@ -27,13 +31,13 @@ def main(argv: list[str] | None = None) -> int:
         print(
             "launch.sh: error: --agents-per-process: expected a positive integer", file=sys.stderr
         )
-        return 2
+        return EXIT_BAD_INPUT
     try:
-        scenario = load_scenario(path)
+        ids = agent_ids(path)
     except (EtocError, OSError) as exc:
         print(f"launch.sh: error: {exc}", file=sys.stderr)
-        return 2
-    for group in groups([a.id for a in scenario.agents], per_process):
+        return EXIT_BAD_INPUT
+    for group in groups(ids, per_process):
         print(",".join(map(str, group)))
     return 0
 

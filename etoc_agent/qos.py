@@ -18,7 +18,7 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 
-__all__ = ["CLOCK_QOS", "EVENT_QOS", "TICK_QOS", "qos_dict"]
+__all__ = ["ACK_QOS", "CLOCK_QOS", "EVENT_QOS", "PLAN_QOS", "TICK_QOS", "qos_dict"]
 
 HISTORY_DEPTH = 100
 
@@ -60,3 +60,20 @@ def qos_dict(qos: QoSProfile) -> dict:
         "liveliness_lease_duration": duration(qos.liveliness_lease_duration),
         "avoid_ros_namespace_conventions": qos.avoid_ros_namespace_conventions,
     }
+
+
+PLAN_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""``/etoc/plan``: published once, latched for agents that start (or restart) later."""
+
+ACK_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=HISTORY_DEPTH,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+"""``/etoc/ack``: many writers, one reader that is matched before tick 0 goes out."""

@@ -1,5 +1,10 @@
 """Read an etoc bag back: one sequential pass with the ``mcap`` stream reader.
 
+Agents publish their per-tick reports in batches (``Trajectory``, many ticks per
+message); :meth:`Recording.per_agent` ``("telemetry")`` expands them back into one
+report per tick, with the fields of a ``Telemetry`` tick report, between the agent's
+READY and its WAITING/FINAL reports, so readers see the per-tick trajectory as before.
+
 The pass needs no summary section, so a bag whose writer was killed still reads up to
 its last complete chunk; ``Recording.complete`` says whether the file was finished.
 Messages are decoded with ``mcap-ros2-support`` from the schemas in the file itself.
@@ -19,12 +24,58 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
-from etoc_msgs_schema import agent_topic_id
+from etoc_msgs_schema import agent_topic_id, cdr
 from etoc_plant_sim.errors import EtocError
 
 from .bag import RESULT_METADATA, RUN_METADATA
 
-__all__ = ["Recording", "inspect_summary", "read_bag"]
+__all__ = ["Recording", "expand_trajectory", "inspect_summary", "read_bag", "traffic"]
+
+_REPORT = cdr.message_class("etoc_msgs/msg/Telemetry")
+_TIME = cdr.message_class("builtin_interfaces/msg/Time")
+_NOT_TICKS = float("inf")  # WAITING and FINAL sort after every tick report
+
+
+def _time(t: float) -> Any:
+    ns = round(t * 1e9)
+    return _TIME(ns // 10**9, ns % 10**9)
+
+
+def expand_trajectory(batch: Any, h: float) -> list[Any]:
+    """One ``Telemetry``-shaped report per tick of a ``Trajectory`` batch."""
+    nx = batch.n_x
+    reports = []
+    for n, tick in enumerate(batch.tick):
+        reports.append(
+            _REPORT(
+                batch.agent_id,
+                tick,
+                _time((tick + 1) * h),
+                _time(batch.clock_seen[n]),
+                batch.latest_seq[n],
+                list(batch.x[n * nx : (n + 1) * nx]),
+                batch.y[n],
+                batch.z[n],
+                batch.v[n],
+                batch.u[n],
+                batch.comm_fired[n],
+                batch.control_fired[n],
+                batch.comm_error[n],
+                batch.comm_threshold[n],
+                batch.control_error[n],
+                batch.control_threshold[n],
+                batch.comm_events[n],
+                batch.control_events[n],
+                batch.compute_seconds[n],
+                [],
+                [],
+                [],
+                [],
+                [],
+                [],
+            )
+        )
+    return reports
 
 
 @dataclass
@@ -51,12 +102,28 @@ class Recording:
         }
 
     def per_agent(self, kind: str) -> dict[int, list[Any]]:
-        """``{agent id: [messages]}`` of the per-agent topics of one kind."""
+        """``{agent id: [messages]}`` of the per-agent topics of one kind; for
+        ``"telemetry"``, READY, every tick report (batches expanded), WAITING and FINAL."""
+        if kind == "telemetry":
+            return self._reports()
+        return self._topics(kind)
+
+    def _topics(self, kind: str) -> dict[int, list[Any]]:
         found: dict[int, list[Any]] = {i: [] for i in self.run.get("agent_ids", [])}
         for topic, msgs in self.messages.items():
             parsed = agent_topic_id(topic)
             if parsed and parsed[1] == kind:
                 found.setdefault(parsed[0], []).extend(msgs)
+        return found
+
+    def _reports(self) -> dict[int, list[Any]]:
+        h = float(self.run["h"])
+        found = self._topics("telemetry")
+        for i, batches in self._topics("trajectory").items():
+            rows = [r for b in batches for r in expand_trajectory(b, h)]
+            found[i] = sorted(
+                found.get(i, []) + rows, key=lambda m: m.tick if m.tick >= -1 else _NOT_TICKS
+            )
         return found
 
 
@@ -161,6 +228,31 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         + sum(link.get("invalid") or 0 for link in links),
         "unexpected_publishers": result.get("unexpected_publishers", {}),
         "sum_v": {"initial": sums[0], "final": sums[1]},
+    }
+
+
+def traffic(rec: Recording) -> dict[str, Any]:
+    """Messages per simulated second in the bag: events (state, control) and the rest
+    (acknowledgements, batches, reports, /clock, ticks, status, plan), against the
+    budget of issue 11 for realtime runs: 3 per agent + 10."""
+    t = float((rec.result or {}).get("t_final") or 0.0) or float(rec.run["n_ticks"]) * float(
+        rec.run["h"]
+    )
+    by_kind: dict[str, int] = {}
+    for topic, msgs in rec.messages.items():
+        parsed = agent_topic_id(topic)
+        kind = parsed[1] if parsed else topic
+        by_kind[kind] = by_kind.get(kind, 0) + len(msgs)
+    events = by_kind.get("state", 0) + by_kind.get("control", 0)
+    other = sum(by_kind.values()) - events
+    n = len(rec.run["agent_ids"])
+    return {
+        "simulated_s": t,
+        "agents": n,
+        "events_per_s": events / t if t else None,
+        "non_events_per_s": other / t if t else None,
+        "budget_per_s": 3 * n + 10,
+        "by_kind": by_kind,
     }
 
 

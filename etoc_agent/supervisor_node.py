@@ -14,6 +14,7 @@ that names it, and the bag is finished on every exit path.
 
 from __future__ import annotations
 
+import os
 import signal
 import statistics
 import sys
@@ -22,15 +23,25 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import rclpy
-from etoc_msgs.msg import ControlUpdate, RunStatus, StateBroadcast, Telemetry, Tick
-from rcl_interfaces.msg import ParameterDescriptor
+from etoc_msgs.msg import (
+    Ack,
+    ControlUpdate,
+    Plan,
+    RunStatus,
+    StateBroadcast,
+    Telemetry,
+    Tick,
+    Trajectory,
+)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
 from etoc_msgs_schema import (
+    ACK_TOPIC,
     CLOCK_TOPIC,
+    PLAN_TOPIC,
     STATUS_TOPIC,
     TICK_TOPIC,
     TOPIC_PREFIX,
@@ -38,106 +49,126 @@ from etoc_msgs_schema import (
     control_topic,
     state_topic,
     telemetry_topic,
+    trajectory_topic,
 )
 from etoc_plant_sim.errors import EtocError
+from etoc_plant_sim.plan import FORMAT, RunPlan
 
 from .bag import RESULT_METADATA, RUN_METADATA, BagWriter
-from .convert import seconds, time_msg
+from .contracts import (
+    EXIT_BAD_INPUT,
+    EXIT_FAULT,
+    EXIT_INTERRUPTED,
+    RUN_DEFAULTS,
+    SUPERVISOR_DEFAULTS,
+    SUPERVISOR_NODE,
+    agent_node_name,
+)
+from .convert import time_msg
 from .faults import parse_fault
 from .inbox import Inbox
-from .qos import CLOCK_QOS, EVENT_QOS, TICK_QOS, qos_dict
-from .run_config import (
-    declare_run_parameters,
-    make_executor,
-    peak_rss_mib,
-    rss_mib,
-    scenario_for_run,
-)
-from .watch import AgentWatch, diagnose_stall, link_report
+from .params import declare
+from .qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
+from .run_config import make_executor, peak_rss_mib, rss_mib
+from .watch import AgentWatch, clock_fault, diagnose_stall, link_report
 
-__all__ = ["EXIT_FAULT", "EXIT_INTERRUPTED", "SupervisorNode", "main"]
+__all__ = ["SupervisorNode", "main"]
 
-EXIT_FAULT = 1
-EXIT_BAD_INPUT = 2
-EXIT_INTERRUPTED = 130
+# Realtime: wall seconds between t = 0 being announced and t = 0 itself.
+START_MARGIN_S = 0.2
+
+
+def resolve_plan(scenario_file: str, duration: float, h: float) -> RunPlan:
+    """The scenario with the run's overrides, resolved into the numeric plan (heavy imports:
+    sympy, python-control, scipy, networkx, in this process only)."""
+    from etoc_plant_sim.plan import plan_from_scenario
+    from etoc_plant_sim.scenario import load_scenario
+
+    scenario = load_scenario(scenario_file)
+    changes = {k: v for k, v in (("duration", duration), ("h", h)) if v > 0}
+    return plan_from_scenario(scenario.with_params(**changes) if changes else scenario)
 
 
 class SupervisorNode(Node):
     """The run's clock and recorder; ``exit_code`` is set once the run has ended."""
 
     def __init__(self) -> None:
-        super().__init__("etoc_supervisor")
-        run = declare_run_parameters(self)
-        bag_dir = self.declare_parameter("bag_dir", "").value
-        self.startup_timeout = float(
-            self.declare_parameter(
-                "startup_timeout", 120.0, ParameterDescriptor(dynamic_typing=True)
-            ).value
-        )
-        if not bag_dir:
-            raise EtocError("etoc_supervisor: parameter bag_dir: required, got nothing")
+        super().__init__(SUPERVISOR_NODE)
+        self._started_wall = time.monotonic()
+        run = declare(self, {**RUN_DEFAULTS, **SUPERVISOR_DEFAULTS})
+        for name in ("scenario_file", "bag_dir"):
+            if not run[name]:
+                raise EtocError(f"{SUPERVISOR_NODE}: parameter {name}: required, got nothing")
+        bag_dir = str(run["bag_dir"])
+        if Path(bag_dir).exists():
+            raise EtocError(f"{SUPERVISOR_NODE}: parameter bag_dir: {bag_dir} exists already")
         self.run = run
-        self.scenario = scenario_for_run(run)
-        self.ids = [a.id for a in self.scenario.agents]
-        self.h = self.scenario.params.h
-        self.n_ticks = self.scenario.params.n_ticks
+        self.clock_mode = str(run["clock_mode"])
+        self.agent_timeout = float(run["agent_timeout"])
+        self.rtf = float(run["real_time_factor"])
+        self.startup_timeout = float(run["startup_timeout"])
+        self.progress_file = str(run["progress_file"])
+        scenario_file = str(Path(str(run["scenario_file"])).resolve())
+        self.plan = resolve_plan(scenario_file, float(run["duration"]), float(run["h"]))
+        self.ids = self.plan.ids
+        self.h = self.plan.params.h
+        self.n_ticks = self.plan.params.n_ticks
+        self.tolerance = float(run["clock_tolerance"]) * self.rtf  # simulated seconds
         self.agents = {i: AgentWatch() for i in self.ids}
         self.tick = -1  # the tick in progress; -1 while starting
         self.exit_code: int | None = None
         self.detail = ""
-        self._started_wall = time.monotonic()
         self._running_since: float | None = None
         self._rss_at_start: float | None = None
         self._ready_unix: float | None = None
+        self._start_unix: float | None = None
         self._sim_now = 0.0
         self._tick_started = time.monotonic()
         self._stopping_since: float | None = None
         self._last_graph_check = 0.0
-        self.fault = parse_fault(run.fault, set(self.ids))
+        self._last_progress = 0.0
+        self.fault = parse_fault(str(run["fault"]), set(self.ids))
         # The supervisor validates what it records with the same checks as the agents.
         self.checks = Inbox(tuple(self.ids), keep_values=False)
         self.invalid: dict[str, int] = {}
         self.intruders: dict[str, list[str]] = {}
 
-        if Path(bag_dir).exists():
-            raise EtocError(f"etoc_supervisor: parameter bag_dir: {bag_dir} exists already")
+        p = self.plan.params
         self.bag = BagWriter(
             Path(bag_dir),
-            custom_data={
-                "etoc.scenario": str(Path(run.scenario_file).resolve()),
-                "etoc.clock_mode": run.clock_mode,
-            },
+            custom_data={"etoc.scenario": scenario_file, "etoc.clock_mode": self.clock_mode},
         )
         self.bag.add_metadata(
             RUN_METADATA,
             {
-                "scenario": self.scenario.name,
-                "scenario_file": str(Path(run.scenario_file).resolve()),
-                "clock_mode": run.clock_mode,
+                "scenario": self.plan.scenario,
+                "scenario_file": scenario_file,
+                "clock_mode": self.clock_mode,
                 "h": self.h,
-                "duration": self.scenario.params.duration,
+                "duration": p.duration,
                 "n_ticks": self.n_ticks,
                 "agent_ids": self.ids,
-                "y_star": self.scenario.y_star,
-                "agent_timeout": run.agent_timeout,
-                "real_time_factor": run.real_time_factor,
+                "y_star": self.plan.y_star,
+                "agent_timeout": self.agent_timeout,
+                "real_time_factor": self.rtf,
                 "fault": self.fault.describe() if self.fault else None,
-                "modes": {
-                    "communication": self.scenario.params.comm_mode,
-                    "control": self.scenario.params.control_mode,
-                },
+                "modes": {"communication": p.comm_mode, "control": p.control_mode},
             },
         )
         self._clock_pub = self._publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         self._tick_pub = self._publisher(Tick, TICK_TOPIC, TICK_QOS)
         self._status_pub = self._publisher(RunStatus, STATUS_TOPIC, EVENT_QOS)
+        self._plan_pub = self._publisher(Plan, PLAN_TOPIC, PLAN_QOS)
+        self._ack_sub = self._record_raw(Ack, ACK_TOPIC, self._on_ack, ACK_QOS)
         for i in self.ids:
             self._record_raw(StateBroadcast, state_topic(i), self._on_state(i))
             self._record_raw(ControlUpdate, control_topic(i), None)
             self._record_raw(Telemetry, telemetry_topic(i), self._on_telemetry(i))
+            self._record_raw(Trajectory, trajectory_topic(i), self._on_trajectory(i))
         if self.fault is not None:
             self.get_logger().warning(f"FAULT INJECTION for this run: {self.fault.describe()}")
             self._status(RunStatus.STARTING, f"fault injection: {self.fault.describe()}")
+        self._publish(self._plan_pub, PLAN_TOPIC, Plan(format=FORMAT, plan=self.plan.to_json()))
         self._status(RunStatus.STARTING, "waiting for every agent's t = 0 broadcast")
         self._publish(self._clock_pub, CLOCK_TOPIC, Clock(clock=time_msg(0.0)))
         self.create_timer(0.1, self._watchdog)
@@ -153,8 +184,8 @@ class SupervisorNode(Node):
         pub.publish(data)
         self.bag.write(topic, data)
 
-    def _record_raw(self, cls: type, topic: str, handler) -> None:
-        self.bag.add_channel(topic, _type_name(cls), [qos_dict(EVENT_QOS)])
+    def _record_raw(self, cls: type, topic: str, handler, qos=EVENT_QOS):
+        self.bag.add_channel(topic, _type_name(cls), [qos_dict(qos)])
         # The raw bytes go to the bag as they are; the handler gets them decoded by the
         # schema-generated CDR decoder, several times cheaper than rclpy's (bench/).
         decode = cdr.decoder(_type_name(cls))
@@ -164,13 +195,13 @@ class SupervisorNode(Node):
             if handler is not None and self.exit_code is None:
                 handler(decode(data))
 
-        self.create_subscription(cls, topic, receive, EVENT_QOS, raw=True)
+        return self.create_subscription(cls, topic, receive, qos, raw=True)
 
     def _status(self, phase: int, detail: str) -> None:
         msg = RunStatus(
             phase=phase,
             stamp=time_msg(self._sim_now),
-            clock_mode=self.run.clock_mode,
+            clock_mode=self.clock_mode,
             detail=detail,
         )
         self._publish(self._status_pub, STATUS_TOPIC, msg)
@@ -198,8 +229,7 @@ class SupervisorNode(Node):
             watch.last_heard = time.monotonic()
             if msg.tick == Telemetry.WAITING:
                 watch.waiting_for = list(msg.waiting_for)
-                return
-            if msg.tick == Telemetry.FINAL:
+            elif msg.tick == Telemetry.FINAL:
                 watch.final = {
                     j: {"received": r, "gaps": g, "invalid": b, "injected": x}
                     for j, r, g, b, x in zip(
@@ -215,33 +245,56 @@ class SupervisorNode(Node):
                     a.final is not None for a in self.agents.values()
                 ):
                     self._finish(0, "run completed")
-                return
-            watch.waiting_for = []
-            if msg.tick == Telemetry.READY:
+            elif msg.tick == Telemetry.READY:
+                watch.waiting_for = []
                 watch.ready = True
                 watch.latest_seq = msg.latest_seq
                 self._maybe_start()
+
+        return handle
+
+    def _on_ack(self, msg: Ack) -> None:
+        watch = self.agents.get(msg.agent_id)
+        if watch is None:
+            self._invalid(ACK_TOPIC, f"agent id {msg.agent_id}")
+            return
+        watch.last_heard = time.monotonic()
+        watch.waiting_for = []
+        if self.clock_mode != "lockstep" or self.tick < 0:
+            return
+        if msg.tick != self.tick:
+            self._fault(
+                f"agent {msg.agent_id} acknowledged tick {msg.tick} while the clock is at "
+                f"tick {self.tick}"
+            )
+            return
+        watch.acked_tick = msg.tick
+        watch.latest_seq = msg.seq
+        if all(a.acked_tick == self.tick for a in self.agents.values()):
+            self._next_tick()
+
+    def _on_trajectory(self, agent_id: int):
+        def handle(msg: Trajectory) -> None:
+            if msg.agent_id != agent_id:
+                self._invalid(trajectory_topic(agent_id), f"agent id {msg.agent_id}")
                 return
-            if self.run.clock_mode == "lockstep":
-                if msg.tick != self.tick:
-                    self._fault(
-                        f"agent {agent_id} acknowledged tick {msg.tick} while the clock is at "
-                        f"tick {self.tick}"
-                    )
-                    return
-                watch.acked_tick = msg.tick
-                watch.latest_seq = msg.latest_seq
-                if all(a.acked_tick == self.tick for a in self.agents.values()):
-                    self._next_tick()
-            else:
-                watch.acked_tick = msg.tick
-                watch.latest_seq = msg.latest_seq
-                watch.lags.append(self._sim_now - seconds(msg.stamp))
-                watch.skews.append(self._sim_now - seconds(msg.clock_seen))
-                if self.tick >= self.n_ticks and all(
-                    a.acked_tick == self.n_ticks - 1 for a in self.agents.values()
-                ):
-                    self._begin_stop()
+            watch = self.agents[agent_id]
+            watch.last_heard = time.monotonic()
+            if self.clock_mode != "realtime" or not len(msg.tick):
+                return
+            watch.acked_tick = msg.tick[-1]
+            watch.latest_seq = msg.latest_seq[-1]
+            skew = self._realtime_now() - msg.clock_now
+            watch.skews.append(skew)
+            for k, seen in zip(msg.tick, msg.clock_seen, strict=True):
+                watch.lags.append(seen + skew - (k + 1) * self.h)
+            problem = clock_fault(agent_id, watch, self.tolerance)
+            if problem is not None:
+                self._fault(f"{problem} (t = {self._sim_now:.3f} s)")
+            elif self.tick >= self.n_ticks and all(
+                a.acked_tick == self.n_ticks - 1 for a in self.agents.values()
+            ):
+                self._begin_stop()
 
         return handle
 
@@ -253,6 +306,8 @@ class SupervisorNode(Node):
             return
         if self._tick_pub.get_subscription_count() < len(self.ids):
             return  # retried by the watchdog until every agent listens for ticks
+        if self._ack_sub.get_publisher_count() < len(self.ids):
+            return  # and until every agent's acknowledgements can reach the supervisor
         self._status(RunStatus.RUNNING, f"{len(self.ids)} agents ready")
         self._running_since = time.monotonic()
         self._ready_unix = time.time()
@@ -260,28 +315,34 @@ class SupervisorNode(Node):
         self.get_logger().info(
             f"all {len(self.ids)} agents ready after "
             f"{self._running_since - self._started_wall:.2f} s; {self.n_ticks} ticks of "
-            f"{self.h} s, clock {self.run.clock_mode}"
+            f"{self.h} s, clock {self.clock_mode}"
         )
         for watch in self.agents.values():
             watch.last_heard = time.monotonic()
         self.tick = 0
-        if self.run.clock_mode == "lockstep":
+        if self.clock_mode == "lockstep":
             self._send_tick()
         else:
-            self._realtime_timer = self.create_timer(
-                self.h / self.run.real_time_factor, self._realtime_step
-            )
+            # Announce t = 0 on the wall clock; agents then keep time on their own clocks.
+            self._start_unix = time.time() + START_MARGIN_S
+            self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(False))
+            # /clock for tools only: once per simulated second.
+            self._realtime_timer = self.create_timer(1.0 / self.rtf, self._realtime_step)
+
+    def _tick_msg(self, stop: bool) -> Tick:
+        return Tick(
+            tick=max(self.tick, 0),
+            stamp=time_msg(self._sim_now if stop else self.tick * self.h),
+            agent_ids=self.ids,
+            latest_seq=[self.agents[i].latest_seq for i in self.ids],
+            stop=stop,
+            start_unix=self._start_unix or 0.0,
+            real_time_factor=self.rtf if self._start_unix else 0.0,
+        )
 
     def _send_tick(self) -> None:
         self._tick_started = time.monotonic()
-        msg = Tick(
-            tick=self.tick,
-            stamp=time_msg(self.tick * self.h),
-            agent_ids=self.ids,
-            latest_seq=[self.agents[i].latest_seq for i in self.ids],
-            stop=False,
-        )
-        self._publish(self._tick_pub, TICK_TOPIC, msg)
+        self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(False))
 
     def _next_tick(self) -> None:
         self.tick += 1
@@ -292,12 +353,35 @@ class SupervisorNode(Node):
         else:
             self._send_tick()
 
+    def _realtime_now(self) -> float:
+        """The supervisor's own simulated clock (realtime)."""
+        return (time.time() - self._start_unix) * self.rtf if self._start_unix else 0.0
+
     def _realtime_step(self) -> None:
         if self.exit_code is not None or self.tick >= self.n_ticks:
             return
-        self.tick += 1
+        now = self._realtime_now()
+        self.tick = min(self.n_ticks, max(0, int(now / self.h + 1e-9)))
         self._sim_now = self.tick * self.h
         self._publish(self._clock_pub, CLOCK_TOPIC, Clock(clock=time_msg(self._sim_now)))
+        if self.tick >= self.n_ticks and all(
+            a.acked_tick == self.n_ticks - 1 for a in self.agents.values()
+        ):
+            self._begin_stop()
+
+    def _progress(self, now: float) -> None:
+        """One line for launch.sh to show on a terminal: tick, simulated time, speed."""
+        if not self.progress_file or now - self._last_progress < 0.25 or self.tick < 0:
+            return
+        self._last_progress = now
+        wall = now - (self._running_since or now)
+        t = self.tick * self.h if self.clock_mode == "lockstep" else self._realtime_now()
+        rtf = t / wall if wall > 0 else 0.0
+        line = f"tick {self.tick}/{self.n_ticks}  t = {t:.2f} s  real-time factor {rtf:.2f}"
+        tmp = f"{self.progress_file}.tmp"
+        with open(tmp, "w") as f:
+            f.write(line + "\n")
+        os.replace(tmp, self.progress_file)
 
     # -- watching and ending -------------------------------------------------------------
     def _watchdog(self) -> None:
@@ -315,17 +399,18 @@ class SupervisorNode(Node):
                     else "agents do not all subscribe to the tick topic"
                 )
             return
+        self._progress(now)
         if now - self._last_graph_check > 1.0:
             self._last_graph_check = now
             self._check_publishers()
         if self._stopping_since is not None:
-            if now - self._stopping_since > self.run.agent_timeout:
+            if now - self._stopping_since > self.agent_timeout:
                 late = [i for i, a in self.agents.items() if a.final is None]
                 self._fault(f"agents {late} sent no final report after the stop tick")
             return
-        lockstep = self.run.clock_mode == "lockstep"
+        lockstep = self.clock_mode == "lockstep"
         stall = diagnose_stall(
-            self.agents, self.tick, now, self.run.agent_timeout, lockstep, self._tick_started
+            self.agents, self.tick, now, self.agent_timeout, lockstep, self._tick_started
         )
         if stall is not None:
             self._fault(f"{stall} (tick {self.tick}, t = {self.tick * self.h:.3f} s)")
@@ -336,15 +421,18 @@ class SupervisorNode(Node):
 
     def _check_publishers(self) -> None:
         """Report any publisher on an /etoc topic that the scenario does not account for."""
-        expected = {TICK_TOPIC: "etoc_supervisor", STATUS_TOPIC: "etoc_supervisor"}
+        mine = {SUPERVISOR_NODE}
+        expected = {TICK_TOPIC: mine, STATUS_TOPIC: mine, PLAN_TOPIC: mine}
+        expected[ACK_TOPIC] = {agent_node_name(i) for i in self.ids}
         for i in self.ids:
             for topic in (state_topic(i), control_topic(i), telemetry_topic(i)):
-                expected[topic] = f"etoc_agent_{i}"
+                expected[topic] = {agent_node_name(i)}
+            expected[trajectory_topic(i)] = {agent_node_name(i)}
         for topic, _ in self.get_topic_names_and_types():
             if not topic.startswith(TOPIC_PREFIX + "/"):
                 continue
             owners = {p.node_name for p in self.get_publishers_info_by_topic(topic)}
-            strangers = sorted(owners - {expected.get(topic)}) if owners else []
+            strangers = sorted(owners - expected.get(topic, set())) if owners else []
             new = [n for n in strangers if n not in self.intruders.get(topic, [])]
             if new:
                 self.intruders.setdefault(topic, []).extend(new)
@@ -365,17 +453,7 @@ class SupervisorNode(Node):
             self._publish_stop()
 
     def _publish_stop(self) -> None:
-        self._publish(
-            self._tick_pub,
-            TICK_TOPIC,
-            Tick(
-                tick=max(self.tick, 0),
-                stamp=time_msg(self._sim_now),
-                agent_ids=self.ids,
-                latest_seq=[self.agents[i].latest_seq for i in self.ids],
-                stop=True,
-            ),
-        )
+        self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(True))
 
     def _fault(self, detail: str) -> None:
         self.get_logger().error(detail)
@@ -406,7 +484,7 @@ class SupervisorNode(Node):
             },
         }
         result["links"] = link_report(
-            {i: tuple(self.scenario.in_weights(i)) for i in self.ids},
+            {i: tuple(self.plan.agent(i).in_weights) for i in self.ids},
             {i: a.latest_seq for i, a in self.agents.items()},
             self.agents,
         )
@@ -416,7 +494,7 @@ class SupervisorNode(Node):
         }
         result["unexpected_publishers"] = self.intruders
         result["fault"] = self.fault.describe() if self.fault else None
-        if self.run.clock_mode == "realtime":
+        if self.clock_mode == "realtime":
             result["lag_seconds"] = {
                 str(i): _spread(a.lags) for i, a in self.agents.items() if a.lags
             }

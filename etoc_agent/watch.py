@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["AgentWatch", "diagnose_stall", "link_report"]
+__all__ = ["AgentWatch", "clock_fault", "diagnose_stall", "link_report"]
 
 
 @dataclass
@@ -27,6 +27,22 @@ class AgentWatch:
     final: dict[str, Any] | None = None
     lags: list[float] = field(default_factory=list)
     skews: list[float] = field(default_factory=list)
+
+
+def clock_fault(agent_id: int, watch: AgentWatch, tolerance: float) -> str | None:
+    """Realtime: name an agent whose clock drifts from the supervisor's, or that falls
+    behind it, by more than ``tolerance`` simulated seconds (latest measurements)."""
+    if watch.skews and abs(watch.skews[-1]) > tolerance:
+        return (
+            f"agent {agent_id}'s clock drifts: {watch.skews[-1]:+.3f} s from the supervisor's "
+            f"(tolerance {tolerance:g} s)"
+        )
+    if watch.lags and watch.lags[-1] > tolerance:
+        return (
+            f"agent {agent_id} falls behind the clock: its ticks lag by {watch.lags[-1]:.3f} s "
+            f"(tolerance {tolerance:g} s)"
+        )
+    return None
 
 
 def diagnose_stall(

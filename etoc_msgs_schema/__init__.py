@@ -15,9 +15,11 @@ from functools import cache
 from pathlib import Path
 
 __all__ = [
+    "ACK_TOPIC",
     "CLOCK_TOPIC",
     "MSG_DIR",
     "PACKAGE",
+    "PLAN_TOPIC",
     "STATUS_TOPIC",
     "TICK_TOPIC",
     "TOPIC_PREFIX",
@@ -27,6 +29,7 @@ __all__ = [
     "message_types",
     "state_topic",
     "telemetry_topic",
+    "trajectory_topic",
     "type_hash",
 ]
 
@@ -36,9 +39,11 @@ MSG_DIR = Path(__file__).resolve().parent / "msg"
 TOPIC_PREFIX = "/etoc"
 TICK_TOPIC = f"{TOPIC_PREFIX}/tick"
 STATUS_TOPIC = f"{TOPIC_PREFIX}/status"
+ACK_TOPIC = f"{TOPIC_PREFIX}/ack"
+PLAN_TOPIC = f"{TOPIC_PREFIX}/plan"
 CLOCK_TOPIC = "/clock"
 
-_AGENT_TOPIC = re.compile(rf"^{TOPIC_PREFIX}/agent_(\d+)/(state|control|telemetry)$")
+_AGENT_TOPIC = re.compile(rf"^{TOPIC_PREFIX}/agent_(\d+)/(state|control|telemetry|trajectory)$")
 _SEPARATOR = "=" * 80
 _PRIMITIVES = frozenset(
     [
@@ -72,8 +77,13 @@ def control_topic(agent_id: int) -> str:
 
 
 def telemetry_topic(agent_id: int) -> str:
-    """Topic of agent ``agent_id``'s per-tick report to the supervisor."""
+    """Topic of agent ``agent_id``'s READY, WAITING and FINAL reports to the supervisor."""
     return f"{TOPIC_PREFIX}/agent_{agent_id}/telemetry"
+
+
+def trajectory_topic(agent_id: int) -> str:
+    """Topic of agent ``agent_id``'s batched per-tick reports (the trajectory)."""
+    return f"{TOPIC_PREFIX}/agent_{agent_id}/trajectory"
 
 
 def agent_topic_id(topic: str) -> tuple[int, str] | None:

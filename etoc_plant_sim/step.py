@@ -9,11 +9,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import StepError
-from .scenario import AgentSpec, Params
+
+if TYPE_CHECKING:  # agent processes import the step without the scenario machinery
+    from .scenario import AgentSpec, Params
 
 __all__ = [
     "Z_ATOL",

@@ -6,7 +6,7 @@
 #   scripts/launch.sh SCENARIO [--out DIR] [--clock lockstep|realtime] [--duration T]
 #                     [--h H] [--domain-id N] [--agents-per-process K]
 #                     [--real-time-factor F] [--agent-timeout S] [--startup-timeout S]
-#                     [--fault SPEC]
+#                     [--clock-tolerance S] [--fault SPEC]
 #                     [--netns WHO=NAMESPACE]...
 #
 # --netns starts the supervisor (WHO = supervisor) or agents (WHO = 1,2,...) inside an
@@ -22,21 +22,24 @@ die() { echo "launch.sh: error: $*" >&2; exit 2; }
 [ $# -ge 1 ] || usage
 scenario="$1"; shift
 [ -f "$scenario" ] || die "$scenario: no such scenario file"
-out="" clock=lockstep duration=0 h=0 domain="" per_process=1 rtf=1.0 agent_timeout=5.0 fault="" startup_timeout=120
+# Defaults are the nodes' own (etoc_agent/contracts.py): an option not given is not passed.
+out="" clock=lockstep domain="" per_process=1 fault=""
+run_params=() supervisor_params=()
 declare -A netns_of=()
 while [ $# -gt 0 ]; do
   [ $# -ge 2 ] || die "$1: needs a value"
   case "$1" in
     --out) out="$2" ;;
-    --clock) clock="$2" ;;
-    --duration) duration="$2" ;;
-    --h) h="$2" ;;
+    --clock) clock="$2"; run_params+=(-p "clock_mode:=$2") ;;
+    --duration) supervisor_params+=(-p "duration:=$2") ;;
+    --h) supervisor_params+=(-p "h:=$2") ;;
     --domain-id) domain="$2" ;;
     --agents-per-process) per_process="$2" ;;
-    --real-time-factor) rtf="$2" ;;
-    --agent-timeout) agent_timeout="$2" ;;
+    --real-time-factor) run_params+=(-p "real_time_factor:=$2") ;;
+    --agent-timeout) run_params+=(-p "agent_timeout:=$2") ;;
     --fault) fault="$2" ;;
-    --startup-timeout) startup_timeout="$2" ;;
+    --startup-timeout) supervisor_params+=(-p "startup_timeout:=$2") ;;
+    --clock-tolerance) supervisor_params+=(-p "clock_tolerance:=$2") ;;
     --netns)
       [[ "$2" == *=* ]] || die "--netns: expected WHO=NAMESPACE, got $2"
       IFS=, read -r -a whos <<<"${2%%=*}"
@@ -88,8 +91,7 @@ if [ -z "$domain" ]; then
 fi
 export ROS_DOMAIN_ID="$domain"
 
-params=(-p "scenario_file:=$scenario" -p "clock_mode:=$clock" -p "duration:=$duration"
-        -p "h:=$h" -p "real_time_factor:=$rtf" -p "agent_timeout:=$agent_timeout")
+params=("${run_params[@]}")
 if [ -n "$fault" ]; then
   [[ "$fault" != *"'"* ]] || die "--fault: no quotes allowed, got $fault"
   params+=(-p "fault:='$fault'")
@@ -125,13 +127,16 @@ trap stop_children EXIT
 trap 'on_signal SIGINT' INT
 trap 'on_signal SIGTERM' TERM
 
-$(in_netns supervisor) etoc-supervisor --ros-args -r __node:=etoc_supervisor "${params[@]}" -p "bag_dir:=$out/bag" \
-  -p "startup_timeout:=$startup_timeout" \
+# On a terminal, one updating progress line (the supervisor rewrites $out/progress).
+progress=""
+if [ -t 2 ]; then progress="$out/progress"; supervisor_params+=(-p "progress_file:=$progress"); fi
+$(in_netns supervisor) etoc-supervisor --ros-args "${params[@]}" "${supervisor_params[@]}" \
+  -p "scenario_file:=$scenario" -p "bag_dir:=$out/bag" \
   >"$out/logs/supervisor.log" 2>&1 &
 supervisor=$!
 pids+=("$supervisor")
 for group in "${groups[@]}"; do
-  $(in_netns "$group") etoc-agent --agent-ids "$group" --ros-args "${params[@]}" \
+  $(in_netns "$group") etoc-agent --agent-ids "$group" ${params[@]+--ros-args "${params[@]}"} \
     >"$out/logs/agent_${group//,/_}.log" 2>&1 &
   pids+=("$!")
 done
@@ -139,6 +144,14 @@ echo "launch.sh: ${#groups[@]} agent processes and the supervisor on ROS_DOMAIN_
 echo "$supervisor ${pids[*]:1}" >"$out/pids"
 
 status=0
+if [ -n "$progress" ]; then
+  # Display only (not synchronisation): redraw the line while the supervisor runs.
+  while kill -0 "$supervisor" 2>/dev/null; do
+    [ -f "$progress" ] && printf '\r\033[K%s' "$(cat "$progress" 2>/dev/null)" >&2
+    sleep 0.5
+  done
+  [ -f "$progress" ] && printf '\r\033[K%s\n' "$(cat "$progress" 2>/dev/null)" >&2
+fi
 wait "$supervisor" || status=$?
 grep -h "etoc-supervisor: error" "$out/logs/supervisor.log" >&2 || true
 echo "launch.sh: bag: $out/bag"

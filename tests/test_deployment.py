@@ -103,8 +103,10 @@ def test_the_bag_opens_with_mcap_ros2_and_rosbags_and_every_message_decodes(lock
         stats = reader.get_summary().statistics
         schemas = reader.get_summary().schemas
     assert decoded == total == stats.message_count
-    assert all(s.encoding == "ros2msg" and b"MSG: builtin_interfaces/Time" in s.data
-               for s in schemas.values())  # fmt: skip
+    assert all(s.encoding == "ros2msg" for s in schemas.values())
+    # A schema that uses builtin_interfaces/Time carries its definition too.
+    assert all(b"MSG: builtin_interfaces/Time" in s.data
+               for s in schemas.values() if b"builtin_interfaces/Time" in s.data)  # fmt: skip
 
     from rosbags.highlevel import AnyReader
 

@@ -39,8 +39,11 @@ def test_soak_16_agents_every_message_accounted(tmp_path):
         assert link["gaps"] == 0 and link["invalid"] == 0 and link["injected_drops"] == 0
     assert summary["invalid_messages"] == 0 and not result["gaps_seen_by_recorder"]
     # Every broadcast each sender made is in the bag, and each agent reported every tick.
+    reports = rec.per_agent("telemetry")  # READY, a report per tick (from batches), FINAL
     for i in range(1, AGENTS + 1):
-        assert summary["topics"][f"/etoc/agent_{i}/telemetry"] == TICKS + 2  # READY, FINAL
+        assert [m.tick for m in reports[i]] == [-1, *range(TICKS), -2]
+        assert summary["topics"][f"/etoc/agent_{i}/telemetry"] == 2  # READY, FINAL
+        assert summary["topics"][f"/etoc/agent_{i}/trajectory"] <= TICKS * 0.01 + 2  # ~1/s
     rss = result["supervisor_rss_mib"]
     growth = rss["end"] - rss["running"]
     assert growth < 40, f"supervisor memory grew by {growth:.1f} MiB"

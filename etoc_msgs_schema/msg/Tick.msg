@@ -1,5 +1,7 @@
-# Supervisor -> agents (lockstep clock protocol), on /etoc/tick.
-# Tick k means: advance from t_k to t_{k+1}.
+# Supervisor -> agents (clock protocol), on /etoc/tick.
+# Lockstep: tick k means "advance from t_k to t_{k+1}".
+# Realtime: one message with tick 0 announces the start (start_unix below); agents then
+# keep time on their own clocks at period h. The stop message ends either mode.
 uint64 tick
 # t_k.
 builtin_interfaces/Time stamp
@@ -9,3 +11,7 @@ uint32[] agent_ids
 uint64[] latest_seq
 # True on the last message of a run: agents finish and exit.
 bool stop
+# Realtime: the wall-clock (Unix) time in seconds at which simulated time is 0, and the
+# real-time factor (simulated seconds per wall second). 0 in lockstep.
+float64 start_unix
+float64 real_time_factor

@@ -1,0 +1,83 @@
+"""The runtime's contracts in one place: node names, exit codes, parameter defaults, timing.
+
+``scripts/launch.sh`` passes a parameter only when the user gives the option, so the
+defaults below are the only ones; ``python -m etoc_agent.contracts`` prints them for the
+launcher's help text. Nothing here imports ROS.
+"""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = [
+    "AGENT_DEFAULTS",
+    "BATCH_SIM_S",
+    "CLOCK_MODES",
+    "EXIT_BAD_INPUT",
+    "EXIT_FAULT",
+    "EXIT_INTERRUPTED",
+    "EXIT_OK",
+    "FINAL_WAIT_S",
+    "HEARTBEAT_S",
+    "RUN_DEFAULTS",
+    "SUPERVISOR_DEFAULTS",
+    "SUPERVISOR_NODE",
+    "agent_node_name",
+]
+
+SUPERVISOR_NODE = "etoc_supervisor"
+
+
+def agent_node_name(agent_id: int) -> str:
+    return f"etoc_agent_{agent_id}"
+
+
+EXIT_OK = 0
+EXIT_FAULT = 1  # the run ended on a detected fault (named in the bag and on stderr)
+EXIT_BAD_INPUT = 2  # one line naming the file/parameter, no traceback
+EXIT_INTERRUPTED = 130
+
+CLOCK_MODES = ("lockstep", "realtime")
+
+# Shared by the supervisor and every agent node (read-only ROS parameters).
+RUN_DEFAULTS: dict[str, object] = {
+    "clock_mode": "lockstep",
+    # Seconds an agent may stay silent before the supervisor ends the run.
+    "agent_timeout": 5.0,
+    # Simulated seconds per wall second in realtime mode.
+    "real_time_factor": 1.0,
+    # Fault injection for experiments (etoc_agent/faults.py); "" = none.
+    "fault": "",
+}
+SUPERVISOR_DEFAULTS: dict[str, object] = {
+    "scenario_file": "",
+    "bag_dir": "",
+    # 0 keeps the scenario's own duration / event-check period.
+    "duration": 0.0,
+    "h": 0.0,
+    "startup_timeout": 120.0,
+    # Realtime: an agent whose clock differs from the supervisor's, or whose ticks lag
+    # behind it, by more than this many wall seconds is named and ends the run.
+    "clock_tolerance": 1.0,
+    # A file the supervisor rewrites with one progress line (launch.sh, on a terminal).
+    "progress_file": "",
+}
+AGENT_DEFAULTS: dict[str, object] = {"agent_id": 0}
+
+# A lockstep tick waiting this long for a neighbour sends a WAITING report.
+HEARTBEAT_S = 0.25
+# After the stop tick, how long to wait for neighbours' last broadcasts before FINAL.
+FINAL_WAIT_S = 2.0
+# An agent publishes its trajectory batch every this many simulated seconds (and at
+# least every agent_timeout / 4 wall seconds, so that a batch doubles as liveness).
+BATCH_SIM_S = 1.0
+
+
+def main() -> int:
+    for name, value in {**RUN_DEFAULTS, **SUPERVISOR_DEFAULTS}.items():
+        print(f"{name}={value}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,216 @@
+"""The clock protocol as a state machine, driven without DDS: lockstep equals the twin,
+realtime steps on the agent's own clock, and the supervisor's checks name the agent."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+
+from etoc_agent.faults import parse_fault
+from etoc_agent.protocol import FINAL, READY, WAITING, AgentProtocol
+from etoc_agent.watch import AgentWatch, clock_fault
+from etoc_plant_sim.plan import RunPlan, make_step, plan_from_scenario
+from etoc_plant_sim.scenario import load_scenario
+from etoc_plant_sim.twin import run_twin
+
+from .deploy import FAST, PAPER
+
+DURATION = 2.0
+
+
+def _plan(path, duration=DURATION) -> RunPlan:
+    plan = plan_from_scenario(load_scenario(path).with_params(duration=duration))
+    return RunPlan.from_json(plan.to_json())  # what an agent gets over the wire
+
+
+def _agents(plan: RunPlan, mode: str = "lockstep", fault: str = "") -> dict[int, AgentProtocol]:
+    f = parse_fault(fault, set(plan.ids))
+    return {
+        i: AgentProtocol(make_step(plan, i), plan.params.n_ticks, mode, 5.0, f) for i in plan.ids
+    }
+
+
+class Wire:
+    """Delivers what the agents publish, in order, as a DDS bus would."""
+
+    def __init__(self, agents: dict[int, AgentProtocol]) -> None:
+        self.agents = agents
+        self.published: list[tuple[int, str, object]] = []
+        self.latest = {i: 0 for i in agents}
+        self.acks: dict[int, int] = {}
+        self.wall = 0.0  # the wall time now, for what the supervisor measures on receipt
+        self.received_at: list[float] = []
+
+    def send(self, sender: int, outs) -> None:
+        for out in outs:
+            self.published.append((sender, out.kind, out.data))
+            self.received_at.append(self.wall)
+            if out.kind == "state":
+                msg = SimpleNamespace(
+                    agent_id=sender,
+                    seq=out.data.seq,
+                    tick=out.data.tick,
+                    z=out.data.z,
+                    v=out.data.v,
+                )
+                for i, a in self.agents.items():
+                    if sender in a.neighbours:
+                        self.send(i, a.on_state(sender, msg, 0.0))
+            elif out.kind == "ack":
+                self.acks[sender] = out.data[0]
+                self.latest[sender] = out.data[1]
+            elif out.kind == "report" and out.data.code == READY:
+                self.latest[sender] = out.data.out.seq
+
+    def tick(self, k: int, stop: bool = False, start_unix: float = 0.0) -> SimpleNamespace:
+        ids = sorted(self.agents)
+        return SimpleNamespace(
+            tick=k,
+            agent_ids=ids,
+            latest_seq=[self.latest[i] for i in ids],
+            stop=stop,
+            start_unix=start_unix,
+            real_time_factor=1.0 if start_unix else 0.0,
+        )
+
+    def kinds(self, kind: str) -> list[tuple[int, object]]:
+        return [(s, d) for s, k, d in self.published if k == kind]
+
+
+def _run_lockstep(plan: RunPlan) -> Wire:
+    agents = _agents(plan)
+    wire = Wire(agents)
+    for i, a in agents.items():
+        wire.send(i, a.start(0.0))
+    assert len(wire.kinds("report")) == len(agents)  # everyone READY
+    for k in range(plan.params.n_ticks):
+        msg = wire.tick(k)
+        for i, a in agents.items():
+            wire.send(i, a.on_tick(msg, 0.0, 0.0))
+        assert wire.acks == {i: k for i in agents}, f"tick {k}"
+    stop = wire.tick(plan.params.n_ticks, stop=True)
+    for i, a in agents.items():
+        wire.send(i, a.on_tick(stop, 0.0, 0.0))
+    assert all(a.done and a.failed is None for a in agents.values())
+    return wire
+
+
+@pytest.mark.parametrize("path", [PAPER, FAST])
+def test_lockstep_equals_the_twin_event_for_event(path):
+    plan = _plan(path)
+    wire = _run_lockstep(plan)
+    twin = run_twin(load_scenario(path), duration=DURATION)
+    for i in plan.ids:
+        comm = [o.tick for s, o in wire.kinds("state") if s == i]
+        ctrl = [o.tick for s, (_, o) in wire.kinds("control") if s == i]
+        assert comm == [e["tick"] for e in twin.events if e["agent"] == i and e["kind"] == "comm"]
+        assert ctrl == [
+            e["tick"] for e in twin.events if e["agent"] == i and e["kind"] == "control"
+        ]
+        rows = [r for s, b in wire.kinds("batch") if s == i for r in b.rows]
+        assert [r.tick for r in rows] == list(range(plan.params.n_ticks))
+        assert rows[-1].out.z == twin.final[i]["z"]
+    finals = [r for _, r in wire.kinds("report") if r.code == FINAL]
+    assert len(finals) == len(plan.ids) and all(not r.waiting_for for r in finals)
+
+
+def test_batches_come_about_once_per_simulated_second():
+    plan = _plan(FAST)
+    wire = _run_lockstep(plan)
+    per_agent = len(wire.kinds("batch")) / len(plan.ids)
+    assert per_agent == pytest.approx(DURATION / 1.0, abs=1)
+
+
+def test_a_tick_waits_for_the_announced_broadcast_and_reports_waiting():
+    plan = _plan(PAPER)
+    agents = _agents(plan)
+    a = agents[2]  # hears agent 1 only
+    a.start(0.0)
+    outs = a.on_state(1, SimpleNamespace(agent_id=1, seq=1, tick=0, z=0.0, v=0.0), 0.0)
+    assert [o.data.code for o in outs] == [READY]
+    msg = SimpleNamespace(
+        tick=0, agent_ids=[1, 2], latest_seq=[2, 1], stop=False, start_unix=0.0,
+        real_time_factor=0.0,
+    )  # fmt: skip
+    assert a.on_tick(msg, 1.0, 0.0) == []  # agent 1's broadcast 2 is not in yet
+    outs = a.on_heartbeat(2.0, 0.0)
+    assert [o.data.code for o in outs if o.kind == "report"] == [WAITING]
+    assert [o.data.waiting_for for o in outs if o.kind == "report"] == [(1,)]
+    outs = a.on_state(1, SimpleNamespace(agent_id=1, seq=2, tick=0, z=0.5, v=0.0), 2.1)
+    assert ("ack", (0, a.step.seq)) in [(o.kind, o.data) for o in outs]
+
+
+def test_a_wrong_announced_sequence_number_fails_the_agent():
+    plan = _plan(PAPER)
+    a = _agents(plan)[1]
+    a.start(0.0)
+    a.on_state(3, SimpleNamespace(agent_id=3, seq=1, tick=0, z=0.0, v=0.0), 0.0)
+    msg = SimpleNamespace(
+        tick=0, agent_ids=[1, 3], latest_seq=[5, 1], stop=False, start_unix=0.0,
+        real_time_factor=0.0,
+    )  # fmt: skip
+    a.on_tick(msg, 0.0, 0.0)
+    assert a.done and "announces my sequence number 5" in a.failed
+
+
+def test_an_agent_without_ticks_gives_up_after_six_timeouts():
+    a = _agents(_plan(PAPER))[1]
+    a.start(0.0)
+    assert a.on_heartbeat(29.0, 0.0) == [] and not a.done
+    a.on_heartbeat(31.0, 0.0)
+    assert a.done and "no tick from the supervisor" in a.failed
+
+
+def _realtime(fault: str = "") -> tuple[RunPlan, dict[int, AgentProtocol], Wire]:
+    plan = _plan(FAST)
+    agents = _agents(plan, "realtime", fault)
+    wire = Wire(agents)
+    for i, a in agents.items():
+        wire.send(i, a.start(0.0))
+    return plan, agents, wire
+
+
+def test_realtime_steps_on_the_agents_own_clock_from_the_announced_start():
+    plan, agents, wire = _realtime()
+    start = 1000.0
+    for i, a in agents.items():
+        wire.send(i, a.on_tick(wire.tick(0, start_unix=start), 0.0, start - 0.1))
+    assert all(a.step.tick == 0 for a in agents.values())  # t = 0 is still ahead
+    for i, a in agents.items():
+        wire.send(i, a.on_clock(0.0, start + 0.5049))
+    assert all(a.step.tick == 50 for a in agents.values())
+    for i, a in agents.items():
+        wire.send(i, a.on_clock(0.0, start + 100.0))  # far later: stops at the last tick
+    assert all(a.step.tick == plan.params.n_ticks for a in agents.values())
+    assert not wire.kinds("ack")  # no per-tick acknowledgements in realtime
+    batches = wire.kinds("batch")
+    assert {r.tick for _, b in batches for r in b.rows} == set(range(plan.params.n_ticks))
+    assert all(b.clock_now == pytest.approx(100.0) for _, b in batches[-len(agents) :])
+
+
+def test_a_skewed_agent_clock_is_named_by_the_supervisor_check():
+    plan, agents, wire = _realtime("skew:2:-3")
+    start = 1000.0
+    for i, a in agents.items():
+        wire.send(i, a.on_tick(wire.tick(0, start_unix=start), 0.0, start))
+    for n in range(1, 501):  # 5 s, the timer firing every h of wall time
+        for i, a in agents.items():
+            wire.wall = start + n * plan.params.h
+            wire.send(i, a.on_clock(0.0, wire.wall))
+    watches = {i: AgentWatch() for i in agents}
+    received = [
+        t for (_, k, _), t in zip(wire.published, wire.received_at, strict=True) if k == "batch"
+    ]
+    for (i, batch), wall in zip(wire.kinds("batch"), received, strict=True):
+        skew = (wall - start) - batch.clock_now  # the supervisor's clock minus the agent's
+        watches[i].skews.append(skew)
+        h = plan.params.h
+        watches[i].lags.extend(r.clock_seen + skew - (r.tick + 1) * h for r in batch.rows)
+    assert clock_fault(1, watches[1], 1.0) is None and clock_fault(3, watches[3], 1.0) is None
+    assert "agent 2's clock drifts: +3.000 s" in clock_fault(2, watches[2], 1.0)
+
+
+def test_a_lagging_agent_is_named():
+    watch = AgentWatch(skews=[0.01], lags=[0.02, 2.5])
+    assert "agent 7 falls behind the clock" in clock_fault(7, watch, 1.0)
