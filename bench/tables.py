@@ -145,7 +145,20 @@ def _headline(doc: dict, peer: dict | None) -> list[str]:
     return out
 
 
-def _deployment(doc: dict) -> list[str]:
+def _lockstep_rows(doc: dict, label: str) -> list[str]:
+    rows = []
+    for r in doc["lockstep"]:
+        mem = r["peak_rss_mib_per_agent_process"]
+        rows.append(
+            f"| {label} | {r['agents']} | {r['processes']} | {r['ticks']} | "
+            f"{r['tick_cost_s'] * 1e3:.2f} | {r['tick_cost_over_round_trip']:.1f} | "
+            f"{r['real_time_factor']:.2f} | {r['startup_s']:.1f} | "
+            f"{_fmt(mem['median'], 1)} / {_fmt(mem['max'], 1)} |"
+        )
+    return rows
+
+
+def _deployment(doc: dict, before: dict | None = None) -> list[str]:
     rtt = doc["round_trip"]
     out = ["### Lockstep deployment (`deployment.json`)", ""]
     if doc.get("smoke"):
@@ -154,18 +167,52 @@ def _deployment(doc: dict) -> list[str]:
         f"rclpy round trip between two processes, same run: median {rtt['median_s'] * 1e6:.0f} us "
         f"(p10 {rtt['p10_s'] * 1e6:.0f}, p90 {rtt['p90_s'] * 1e6:.0f}; {rtt['samples']} samples).",
         "",
-        "| N | processes | ticks | tick cost (ms) | tick cost / round trip | real-time factor | "
-        "start-up (s) | peak RSS per agent process (MiB, median / max) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for r in doc["lockstep"]:
-        mem = r["peak_rss_mib_per_agent_process"]
-        out.append(
-            f"| {r['agents']} | {r['processes']} | {r['ticks']} | {r['tick_cost_s'] * 1e3:.2f} | "
-            f"{r['tick_cost_over_round_trip']:.1f} | {r['real_time_factor']:.2f} | "
-            f"{r['startup_s']:.1f} | {_fmt(mem['median'], 1)} / {_fmt(mem['max'], 1)} |"
-        )
+    if before:
+        b = before["round_trip"]["median_s"] * 1e6
+        out += [
+            f"*before* rows: `deployment_before.json`, the runtime before issue 11 (supervisor "
+            f"barrier, full Telemetry per tick, every process resolving the scenario), its own "
+            f"round trip {b:.0f} us.",
+            "",
+        ]
+    out += [
+        "| runtime | N | processes | ticks | tick cost (ms) | tick cost / round trip | "
+        "real-time factor | start-up (s) | peak RSS per agent process (MiB, median / max) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    out += (_lockstep_rows(before, "before") if before else []) + _lockstep_rows(doc, "after")
     out.append("")
+    mem = doc.get("memory")
+    if mem:
+        out += [
+            f"Memory: a single-agent process peaks at {mem['single_agent_process_mib']:.1f} MiB; "
+            f"a process of {mem['agents_per_process']} agent nodes at "
+            f"{mem['process_of_k_agents_mib']:.1f} MiB, "
+            f"{mem['per_extra_node_mib']:.1f} MiB per extra node.",
+            "",
+        ]
+    realtime = doc.get("realtime") or []
+    if realtime:
+        out += [
+            "Realtime runs (h = 10 ms, real-time factor 1): messages per simulated second "
+            "in the bag, events (state, control) and everything else, against the budget "
+            "3 N + 10; the largest clock skew and lag the supervisor recorded.",
+            "",
+            "| N | processes | simulated s | events / s | other messages / s | budget / s | "
+            "max skew (ms) | max lag (ms) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        for r in realtime:
+            t = r["traffic"]
+            skew, lag = r["max_abs_clock_skew_s"], r["max_abs_lag_s"]
+            out.append(
+                f"| {r['agents']} | {r['processes']} | {r['simulated_s']:g} | "
+                f"{t['events_per_s']:.1f} | {t['non_events_per_s']:.1f} | {t['budget_per_s']} | "
+                f"{_fmt(None if skew is None else skew * 1e3, 1)} | "
+                f"{_fmt(None if lag is None else lag * 1e3, 1)} |"
+            )
+        out.append("")
     return out
 
 
@@ -194,7 +241,8 @@ def render(results: Path) -> str:
         lines += _headline(comm, peer) + _communication(comm, peer)
     else:
         lines += ["*communication.json missing: run `bench/run_all.sh`.*", ""]
-    lines += _deployment(dep) if dep else ["*deployment.json missing.*", ""]
+    before = _load(results, "deployment_before")
+    lines += _deployment(dep, before) if dep else ["*deployment.json missing.*", ""]
     lines += _throughput(thr) if thr else ["*twin_throughput.json missing.*", ""]
     return "\n".join(lines)
 

@@ -5,7 +5,8 @@ The node needs only its id. It takes the resolved run from the supervisor's latc
 networkx) is needed on the agent's host. It then listens to its in-neighbours' state
 topics and the tick topic, and publishes what the protocol returns: ``(z, v)`` on its
 state topic only on a communication event, ``u`` on its control topic only on a control
-event, a small acknowledgement per lockstep tick on ``/etoc/ack``, batches of per-tick
+event, a small acknowledgement per lockstep tick on its ack topic (which its
+out-neighbours wait for: the lockstep barrier is decentralised), batches of per-tick
 reports on its trajectory topic, and READY / WAITING / FINAL on its telemetry topic.
 
 Run one agent per process, or several in one process (still one node each)::
@@ -29,9 +30,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from etoc_msgs_schema import (
-    ACK_TOPIC,
     PLAN_TOPIC,
     TICK_TOPIC,
+    ack_topic,
     cdr,
     control_topic,
     state_topic,
@@ -55,7 +56,7 @@ from .faults import parse_fault
 from .params import declare
 from .protocol import AgentProtocol, Publish
 from .qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
-from .run_config import make_executor, peak_rss_mib
+from .run_config import cpu_seconds, make_executor, peak_rss_mib
 
 __all__ = ["AgentNode", "main"]
 
@@ -78,7 +79,7 @@ class AgentNode(Node):
             "control": self.create_publisher(ControlUpdate, control_topic(agent_id), EVENT_QOS),
             "report": self.create_publisher(Telemetry, telemetry_topic(agent_id), EVENT_QOS),
             "batch": self.create_publisher(Trajectory, trajectory_topic(agent_id), EVENT_QOS),
-            "ack": self.create_publisher(Ack, ACK_TOPIC, ACK_QOS),
+            "ack": self.create_publisher(Ack, ack_topic(agent_id), ACK_QOS),
         }
         decode_plan = cdr.decoder("etoc_msgs/msg/Plan")
         self._plan_sub = self.create_subscription(
@@ -122,6 +123,15 @@ class AgentNode(Node):
                     p.on_state(j, self._decode_state(data), time.monotonic())
                 ),
                 EVENT_QOS,
+                raw=True,
+            )
+        decode_ack = cdr.decoder("etoc_msgs/msg/Ack")
+        for j in p.neighbours:
+            self.create_subscription(
+                Ack,
+                ack_topic(j),
+                lambda data, j=j: self._send(p.on_ack(j, decode_ack(data), time.monotonic())),
+                ACK_QOS,
                 raw=True,
             )
         decode_tick = cdr.decoder("etoc_msgs/msg/Tick")
@@ -203,7 +213,7 @@ def main(args: Sequence[str] | None = None) -> int:
             f"agents {[n.agent_id for n in nodes]} done: "
             f"{sum(p.comm_events for p in protocols)} broadcasts, "
             f"{sum(p.control_events for p in protocols)} control updates; "
-            f"peak RSS {peak_rss_mib():.1f} MiB"
+            f"peak RSS {peak_rss_mib():.1f} MiB; CPU {cpu_seconds():.2f} s"
         )
     except EtocError as exc:
         print(f"etoc-agent: error: {exc}", file=sys.stderr)

@@ -19,6 +19,7 @@ __all__ = [
     "EXIT_OK",
     "FINAL_WAIT_S",
     "HEARTBEAT_S",
+    "LOCKSTEP_LEAD_TICKS",
     "RUN_DEFAULTS",
     "SUPERVISOR_DEFAULTS",
     "SUPERVISOR_NODE",
@@ -68,6 +69,10 @@ AGENT_DEFAULTS: dict[str, object] = {"agent_id": 0}
 HEARTBEAT_S = 0.25
 # After the stop tick, how long to wait for neighbours' last broadcasts before FINAL.
 FINAL_WAIT_S = 2.0
+# Lockstep: how many ticks the fastest agent may run ahead of the slowest one's completed
+# tick. The supervisor grants it in steps of half (Tick.msg); it keeps every topic's
+# backlog far inside the QoS history depth of 100, so the recorder loses nothing.
+LOCKSTEP_LEAD_TICKS = 32
 # An agent publishes its trajectory batch every this many simulated seconds (and at
 # least every agent_timeout / 4 wall seconds, so that a batch doubles as liveness).
 BATCH_SIM_S = 1.0

@@ -6,15 +6,22 @@ only wires these to rclpy, so lockstep and realtime behaviour is tested without 
 (tests/test_protocol.py).
 
 Lockstep: the agent broadcasts at t = 0 and reports READY once it holds every
-in-neighbour's first broadcast; on tick k (which announces every agent's latest sequence
-number) it waits for exactly those broadcasts, advances, publishes its events and an
-:class:`Ack` ``(id, k, seq)``. Realtime: a tick-0 message announces the wall time of
-t = 0 and the real-time factor; the agent then steps on its own clock at period h with
-whatever broadcasts have arrived. Either way the per-tick reports are collected into
-batches (:class:`Batch`) published about once per simulated second, and at least every
-``agent_timeout / 4`` wall seconds so that a batch doubles as liveness. The stop message
-ends the run: the agent flushes its batch, waits up to ``FINAL_WAIT_S`` for the announced
-last broadcasts, and reports FINAL with its link counters.
+in-neighbour's first broadcast. The supervisor's tick 0 starts the run; from then on the
+agents pace each other (a decentralised barrier): after tick k an agent publishes its
+events and an acknowledgement ``(id, k, seq)``, and it advances over tick k + 1 once it
+holds, from every in-neighbour j, j's acknowledgement of tick k and exactly the
+broadcast with the sequence number it names (sequence 1 for tick 0). The supervisor's
+tick messages grant a horizon, the last tick an agent may take, which it moves on as the
+slowest agent completes ticks (``LOCKSTEP_LEAD_TICKS``).
+
+Realtime: a tick-0 message announces the wall time of t = 0 and the real-time factor;
+the agent then steps on its own clock at period h with whatever broadcasts have arrived.
+
+Either way the per-tick reports are collected into batches (:class:`Batch`) published
+about once per simulated second, and at least every ``agent_timeout / 4`` wall seconds
+so that a batch doubles as liveness. The stop message ends the run: the agent flushes
+its batch, waits up to ``FINAL_WAIT_S`` for the announced last broadcasts, and reports
+FINAL with its link counters.
 """
 
 from __future__ import annotations
@@ -106,8 +113,9 @@ class AgentProtocol:
         self.batch_ticks = max(1, round(BATCH_SIM_S / self.h))
         self.batch_wall = self.agent_timeout / 4
         self.silence_timeout = self.agent_timeout * 6
-        self._pending: Any = None
-        self._pending_since = 0.0
+        self._horizon = -1  # lockstep: the last tick the supervisor has granted
+        self._acks: dict[int, dict[int, int]] = {j: {} for j in self.neighbours}
+        self._waiting_since: float | None = None
         self._stop: Any = None
         self._stop_deadline = 0.0
         self._ready_sent = False
@@ -140,9 +148,16 @@ class AgentProtocol:
             return out + self._maybe_ready()
         if self._stop is not None:
             return out + self._try_final()
-        if self._pending is not None:
-            return out + self._advance_lockstep()
-        return out
+        return out + self._advance_lockstep()
+
+    def on_ack(self, sender: int, msg: Any, now: float) -> list[Publish]:
+        """Lockstep: in-neighbour ``sender`` has completed tick ``msg.tick``."""
+        self.now = now
+        if msg.agent_id != sender:
+            why = f"agent id {msg.agent_id} on agent {sender}'s acknowledgement topic"
+            return [Publish("dropped", f"dropped an acknowledgement: {why}")]
+        self._acks[sender][msg.tick] = msg.seq
+        return self._advance_lockstep()
 
     def on_tick(self, msg: Any, now: float, wall: float) -> list[Publish]:
         self.now = self._last_heard = now
@@ -156,11 +171,8 @@ class AgentProtocol:
             if self._realtime is None and msg.start_unix > 0:
                 self._realtime = _Realtime(msg.start_unix, msg.real_time_factor)
             return self.on_clock(now, wall)
-        if msg.tick == self.step.tick:
-            self._pending = msg
-            self._pending_since = now
-            return self._advance_lockstep()
-        return []
+        self._horizon = max(self._horizon, msg.tick)
+        return self._advance_lockstep()
 
     def on_clock(self, now: float, wall: float) -> list[Publish]:
         """Realtime: take every tick that is due on this agent's own clock."""
@@ -197,10 +209,32 @@ class AgentProtocol:
         out = []
         if self._rows and now - self._last_flush >= self.batch_wall:
             out += self._flush(wall)
-        if self._pending is not None and now - self._pending_since > HEARTBEAT_S:
-            waiting = self.inbox.missing(self._announced(self._pending))
-            out.append(Publish("report", self._report(WAITING, tuple(waiting))))
+        since = self._waiting_since
+        if since is not None and now - since > HEARTBEAT_S:
+            out.append(Publish("report", self._report(WAITING, self._missing())))
         return out
+
+    def _wanted(self, k: int) -> dict[int, int] | None:
+        """Sequence numbers in effect on tick ``k``, once every in-neighbour has said."""
+        if k == 0:
+            return {j: 1 for j in self.neighbours}
+        wanted = {}
+        for j in self.neighbours:
+            seq = self._acks[j].get(k - 1)
+            if seq is None:
+                return None
+            wanted[j] = seq
+        return wanted
+
+    def _missing(self) -> tuple[int, ...]:
+        k = self.step.tick
+        acked = [j for j in self.neighbours if k == 0 or (k - 1) in self._acks[j]]
+        wanted = self._wanted(k) or {}
+        return tuple(
+            j
+            for j in self.neighbours
+            if j not in acked or self.inbox.links[j].last_seq < wanted.get(j, 0)
+        )
 
     # -- stepping -------------------------------------------------------------------------
     def _maybe_ready(self) -> list[Publish]:
@@ -214,26 +248,32 @@ class AgentProtocol:
         return dict(zip(tick.agent_ids, tick.latest_seq, strict=True))
 
     def _advance_lockstep(self) -> list[Publish]:
-        tick = self._pending
-        wanted = self._announced(tick)
-        if wanted.get(self.id) != self.step.seq:
-            self.failed = (
-                f"agent {self.id}: tick {tick.tick} announces my sequence number "
-                f"{wanted.get(self.id)}, but my latest broadcast is {self.step.seq}"
-            )
-            self.done = True
-            return []
-        values = {}
-        for j in self.neighbours:
-            value = self.inbox.value(j, wanted[j], tick.tick)
-            if value is None:
-                return []  # wait for that exact broadcast; a later one must not be used
-            values[j] = value
-        self._pending = None
-        out = self._advance(tick.tick, values, math.nan, math.nan)
-        for j in self.neighbours:
-            self.inbox.prune(j, tick.tick)
-        return [*out, Publish("ack", (tick.tick, self.step.seq))]
+        """Take every tick whose in-neighbours' acknowledgements and broadcasts are in."""
+        out: list[Publish] = []
+        while (
+            self.step.tick <= self._horizon
+            and self.clock_mode == "lockstep"
+            and self.step.tick < self.n_ticks
+            and not self.frozen
+            and not self.done
+        ):
+            k = self.step.tick
+            wanted = self._wanted(k)
+            values = {}
+            for j in self.neighbours:
+                value = None if wanted is None else self.inbox.value(j, wanted[j], k)
+                if value is None:  # wait for that exact broadcast; a later one must not be used
+                    if self._waiting_since is None:
+                        self._waiting_since = self.now
+                    return out
+                values[j] = value
+            self._waiting_since = None
+            out += self._advance(k, values, math.nan, math.nan)
+            out.append(Publish("ack", (k, self.step.seq)))
+            for j in self.neighbours:
+                self.inbox.prune(j, k)
+                self._acks[j].pop(k - 1, None)
+        return out
 
     def _advance(
         self, k: int, values: dict[int, tuple[float, float]], clock: float, wall: float

@@ -70,10 +70,6 @@ PLAN_QOS = QoSProfile(
 )
 """``/etoc/plan``: published once, latched for agents that start (or restart) later."""
 
-ACK_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=HISTORY_DEPTH,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.VOLATILE,
-)
-"""``/etoc/ack``: many writers, one reader that is matched before tick 0 goes out."""
+ACK_QOS = EVENT_QOS
+"""Lockstep acknowledgements: reliable and latched like the state, so a neighbour whose
+subscription matches late still gets every acknowledgement it must wait for."""

@@ -6,7 +6,7 @@ import resource
 
 from rclpy.executors import Executor, SingleThreadedExecutor
 
-__all__ = ["make_executor", "peak_rss_mib", "rss_mib"]
+__all__ = ["cpu_seconds", "make_executor", "peak_rss_mib", "rss_mib"]
 
 
 def make_executor() -> Executor:
@@ -28,3 +28,10 @@ def rss_mib() -> float:
 def peak_rss_mib() -> float:
     """This process's peak resident memory, logged at exit for the benchmarks."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def cpu_seconds() -> float:
+    """CPU time (user + system) this process has used, logged at exit: under load the
+    benchmark's wall-clock figures move, its CPU per tick much less."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime

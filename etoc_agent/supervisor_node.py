@@ -39,12 +39,12 @@ from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
 from etoc_msgs_schema import (
-    ACK_TOPIC,
     CLOCK_TOPIC,
     PLAN_TOPIC,
     STATUS_TOPIC,
     TICK_TOPIC,
     TOPIC_PREFIX,
+    ack_topic,
     cdr,
     control_topic,
     state_topic,
@@ -59,6 +59,7 @@ from .contracts import (
     EXIT_BAD_INPUT,
     EXIT_FAULT,
     EXIT_INTERRUPTED,
+    LOCKSTEP_LEAD_TICKS,
     RUN_DEFAULTS,
     SUPERVISOR_DEFAULTS,
     SUPERVISOR_NODE,
@@ -69,7 +70,7 @@ from .faults import parse_fault
 from .inbox import Inbox
 from .params import declare
 from .qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
-from .run_config import make_executor, peak_rss_mib, rss_mib
+from .run_config import cpu_seconds, make_executor, peak_rss_mib, rss_mib
 from .watch import AgentWatch, clock_fault, diagnose_stall, link_report
 
 __all__ = ["SupervisorNode", "main"]
@@ -124,6 +125,7 @@ class SupervisorNode(Node):
         self._start_unix: float | None = None
         self._sim_now = 0.0
         self._tick_started = time.monotonic()
+        self._horizon = -1  # lockstep: the last tick granted to the agents
         self._stopping_since: float | None = None
         self._last_graph_check = 0.0
         self._last_progress = 0.0
@@ -159,8 +161,9 @@ class SupervisorNode(Node):
         self._tick_pub = self._publisher(Tick, TICK_TOPIC, TICK_QOS)
         self._status_pub = self._publisher(RunStatus, STATUS_TOPIC, EVENT_QOS)
         self._plan_pub = self._publisher(Plan, PLAN_TOPIC, PLAN_QOS)
-        self._ack_sub = self._record_raw(Ack, ACK_TOPIC, self._on_ack, ACK_QOS)
+        self._ack_subs = []
         for i in self.ids:
+            self._ack_subs.append(self._record_raw(Ack, ack_topic(i), self._on_ack(i), ACK_QOS))
             self._record_raw(StateBroadcast, state_topic(i), self._on_state(i))
             self._record_raw(ControlUpdate, control_topic(i), None)
             self._record_raw(Telemetry, telemetry_topic(i), self._on_telemetry(i))
@@ -253,25 +256,32 @@ class SupervisorNode(Node):
 
         return handle
 
-    def _on_ack(self, msg: Ack) -> None:
-        watch = self.agents.get(msg.agent_id)
-        if watch is None:
-            self._invalid(ACK_TOPIC, f"agent id {msg.agent_id}")
-            return
-        watch.last_heard = time.monotonic()
-        watch.waiting_for = []
-        if self.clock_mode != "lockstep" or self.tick < 0:
-            return
-        if msg.tick != self.tick:
-            self._fault(
-                f"agent {msg.agent_id} acknowledged tick {msg.tick} while the clock is at "
-                f"tick {self.tick}"
-            )
-            return
-        watch.acked_tick = msg.tick
-        watch.latest_seq = msg.seq
-        if all(a.acked_tick == self.tick for a in self.agents.values()):
-            self._next_tick()
+    def _on_ack(self, agent_id: int):
+        """Lockstep: the agents pace each other; the supervisor checks the order of each
+        agent's acknowledgements and moves /clock to the slowest agent's completed tick."""
+
+        def handle(msg: Ack) -> None:
+            if msg.agent_id != agent_id:
+                self._invalid(ack_topic(agent_id), f"agent id {msg.agent_id}")
+                return
+            watch = self.agents[agent_id]
+            watch.last_heard = time.monotonic()
+            watch.waiting_for = []
+            if self.clock_mode != "lockstep" or self.tick < 0:
+                return
+            if msg.tick != watch.acked_tick + 1:
+                self._fault(
+                    f"agent {agent_id} acknowledged tick {msg.tick} after tick {watch.acked_tick}"
+                )
+                return
+            watch.acked_tick = msg.tick
+            watch.latest_seq = msg.seq
+            if msg.tick + 1 > self.tick:  # possibly the slowest agent
+                done = min(a.acked_tick for a in self.agents.values())
+                while self.tick <= done and self._stopping_since is None:
+                    self._next_tick()
+
+        return handle
 
     def _on_trajectory(self, agent_id: int):
         def handle(msg: Trajectory) -> None:
@@ -306,7 +316,7 @@ class SupervisorNode(Node):
             return
         if self._tick_pub.get_subscription_count() < len(self.ids):
             return  # retried by the watchdog until every agent listens for ticks
-        if self._ack_sub.get_publisher_count() < len(self.ids):
+        if any(sub.get_publisher_count() < 1 for sub in self._ack_subs):
             return  # and until every agent's acknowledgements can reach the supervisor
         self._status(RunStatus.RUNNING, f"{len(self.ids)} agents ready")
         self._running_since = time.monotonic()
@@ -331,7 +341,7 @@ class SupervisorNode(Node):
 
     def _tick_msg(self, stop: bool) -> Tick:
         return Tick(
-            tick=max(self.tick, 0),
+            tick=self._horizon if self.clock_mode == "lockstep" and not stop else max(self.tick, 0),
             stamp=time_msg(self._sim_now if stop else self.tick * self.h),
             agent_ids=self.ids,
             latest_seq=[self.agents[i].latest_seq for i in self.ids],
@@ -341,16 +351,20 @@ class SupervisorNode(Node):
         )
 
     def _send_tick(self) -> None:
+        """Lockstep: grant the agents ticks up to ``LOCKSTEP_LEAD_TICKS`` past the slowest."""
         self._tick_started = time.monotonic()
+        self._horizon = self.tick + LOCKSTEP_LEAD_TICKS - 1
         self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(False))
 
     def _next_tick(self) -> None:
+        """Every agent has completed tick ``self.tick``: /clock to t_{tick+1}."""
         self.tick += 1
+        self._tick_started = time.monotonic()
         self._sim_now = self.tick * self.h
         self._publish(self._clock_pub, CLOCK_TOPIC, Clock(clock=time_msg(self._sim_now)))
         if self.tick >= self.n_ticks:
             self._begin_stop()
-        else:
+        elif self.tick > self._horizon - LOCKSTEP_LEAD_TICKS // 2 and self._horizon < self.n_ticks:
             self._send_tick()
 
     def _realtime_now(self) -> float:
@@ -423,11 +437,11 @@ class SupervisorNode(Node):
         """Report any publisher on an /etoc topic that the scenario does not account for."""
         mine = {SUPERVISOR_NODE}
         expected = {TICK_TOPIC: mine, STATUS_TOPIC: mine, PLAN_TOPIC: mine}
-        expected[ACK_TOPIC] = {agent_node_name(i) for i in self.ids}
         for i in self.ids:
             for topic in (state_topic(i), control_topic(i), telemetry_topic(i)):
                 expected[topic] = {agent_node_name(i)}
-            expected[trajectory_topic(i)] = {agent_node_name(i)}
+            for topic in (trajectory_topic(i), ack_topic(i)):
+                expected[topic] = {agent_node_name(i)}
         for topic, _ in self.get_topic_names_and_types():
             if not topic.startswith(TOPIC_PREFIX + "/"):
                 continue
@@ -548,7 +562,8 @@ def main(args: Sequence[str] | None = None) -> int:
         counts = node.bag.counts()
         node.get_logger().info(
             f"run ended ({node.result['ended']}): {node.detail}; bag {node.bag.directory} "
-            f"with {sum(counts.values())} messages; peak RSS {peak_rss_mib():.1f} MiB"
+            f"with {sum(counts.values())} messages; peak RSS {peak_rss_mib():.1f} MiB; "
+            f"CPU {cpu_seconds():.2f} s"
         )
         print(f"etoc-supervisor: bag: {node.bag.directory}", flush=True)
         if node.exit_code:

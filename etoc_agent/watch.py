@@ -54,7 +54,7 @@ def diagnose_stall(
     tick_started: float,
 ) -> str | None:
     """The fault message when agents have been silent or blocked for ``timeout``; else None."""
-    behind = {i: a for i, a in agents.items() if not lockstep or a.acked_tick != tick}
+    behind = {i: a for i, a in agents.items() if not lockstep or a.acked_tick < tick}
     silent = sorted(i for i, a in behind.items() if now - a.last_heard > timeout)
     if silent:
         names = ", ".join(f"agent {i}" for i in silent)

@@ -15,7 +15,6 @@ from functools import cache
 from pathlib import Path
 
 __all__ = [
-    "ACK_TOPIC",
     "CLOCK_TOPIC",
     "MSG_DIR",
     "PACKAGE",
@@ -23,6 +22,7 @@ __all__ = [
     "STATUS_TOPIC",
     "TICK_TOPIC",
     "TOPIC_PREFIX",
+    "ack_topic",
     "agent_topic_id",
     "control_topic",
     "definition",
@@ -39,11 +39,10 @@ MSG_DIR = Path(__file__).resolve().parent / "msg"
 TOPIC_PREFIX = "/etoc"
 TICK_TOPIC = f"{TOPIC_PREFIX}/tick"
 STATUS_TOPIC = f"{TOPIC_PREFIX}/status"
-ACK_TOPIC = f"{TOPIC_PREFIX}/ack"
 PLAN_TOPIC = f"{TOPIC_PREFIX}/plan"
 CLOCK_TOPIC = "/clock"
 
-_AGENT_TOPIC = re.compile(rf"^{TOPIC_PREFIX}/agent_(\d+)/(state|control|telemetry|trajectory)$")
+_AGENT_TOPIC = re.compile(rf"^{TOPIC_PREFIX}/agent_(\d+)/(state|control|telemetry|trajectory|ack)$")
 _SEPARATOR = "=" * 80
 _PRIMITIVES = frozenset(
     [
@@ -79,6 +78,11 @@ def control_topic(agent_id: int) -> str:
 def telemetry_topic(agent_id: int) -> str:
     """Topic of agent ``agent_id``'s READY, WAITING and FINAL reports to the supervisor."""
     return f"{TOPIC_PREFIX}/agent_{agent_id}/telemetry"
+
+
+def ack_topic(agent_id: int) -> str:
+    """Topic of agent ``agent_id``'s per-tick lockstep acknowledgements (id, tick, seq)."""
+    return f"{TOPIC_PREFIX}/agent_{agent_id}/ack"
 
 
 def trajectory_topic(agent_id: int) -> str:

@@ -3,6 +3,7 @@ realtime steps on the agent's own clock, and the supervisor's checks name the ag
 
 from __future__ import annotations
 
+from collections import deque
 from types import SimpleNamespace
 
 import pytest
@@ -32,7 +33,7 @@ def _agents(plan: RunPlan, mode: str = "lockstep", fault: str = "") -> dict[int,
 
 
 class Wire:
-    """Delivers what the agents publish, in order, as a DDS bus would."""
+    """Delivers what the agents publish, in publication order, as a DDS bus would."""
 
     def __init__(self, agents: dict[int, AgentProtocol]) -> None:
         self.agents = agents
@@ -41,27 +42,35 @@ class Wire:
         self.acks: dict[int, int] = {}
         self.wall = 0.0  # the wall time now, for what the supervisor measures on receipt
         self.received_at: list[float] = []
+        self._queue: deque = deque()
+        self._busy = False
 
     def send(self, sender: int, outs) -> None:
-        for out in outs:
-            self.published.append((sender, out.kind, out.data))
-            self.received_at.append(self.wall)
-            if out.kind == "state":
-                msg = SimpleNamespace(
-                    agent_id=sender,
-                    seq=out.data.seq,
-                    tick=out.data.tick,
-                    z=out.data.z,
-                    v=out.data.v,
-                )
-                for i, a in self.agents.items():
-                    if sender in a.neighbours:
-                        self.send(i, a.on_state(sender, msg, 0.0))
-            elif out.kind == "ack":
-                self.acks[sender] = out.data[0]
-                self.latest[sender] = out.data[1]
-            elif out.kind == "report" and out.data.code == READY:
-                self.latest[sender] = out.data.out.seq
+        self._queue.extend((sender, out) for out in outs)
+        if self._busy:
+            return
+        self._busy = True
+        while self._queue:
+            self._deliver(*self._queue.popleft())
+        self._busy = False
+
+    def _deliver(self, sender: int, out) -> None:
+        self.published.append((sender, out.kind, out.data))
+        self.received_at.append(self.wall)
+        receivers = [(i, a) for i, a in self.agents.items() if sender in a.neighbours]
+        if out.kind == "state":
+            d = out.data
+            msg = SimpleNamespace(agent_id=sender, seq=d.seq, tick=d.tick, z=d.z, v=d.v)
+            for i, a in receivers:
+                self.send(i, a.on_state(sender, msg, 0.0))
+        elif out.kind == "ack":
+            self.acks[sender] = out.data[0]
+            self.latest[sender] = out.data[1]
+            msg = SimpleNamespace(agent_id=sender, tick=out.data[0], seq=out.data[1])
+            for i, a in receivers:
+                self.send(i, a.on_ack(sender, msg, 0.0))
+        elif out.kind == "report" and out.data.code == READY:
+            self.latest[sender] = out.data.out.seq
 
     def tick(self, k: int, stop: bool = False, start_unix: float = 0.0) -> SimpleNamespace:
         ids = sorted(self.agents)
@@ -84,11 +93,12 @@ def _run_lockstep(plan: RunPlan) -> Wire:
     for i, a in agents.items():
         wire.send(i, a.start(0.0))
     assert len(wire.kinds("report")) == len(agents)  # everyone READY
-    for k in range(plan.params.n_ticks):
-        msg = wire.tick(k)
-        for i, a in agents.items():
-            wire.send(i, a.on_tick(msg, 0.0, 0.0))
-        assert wire.acks == {i: k for i in agents}, f"tick {k}"
+    go = wire.tick(plan.params.n_ticks)
+    for i, a in agents.items():  # the run starts; the agents pace each other
+        wire.send(i, a.on_tick(go, 0.0, 0.0))
+    last = plan.params.n_ticks - 1
+    assert wire.acks == {i: last for i in agents}
+    assert len(wire.kinds("ack")) == len(agents) * plan.params.n_ticks
     stop = wire.tick(plan.params.n_ticks, stop=True)
     for i, a in agents.items():
         wire.send(i, a.on_tick(stop, 0.0, 0.0))
@@ -122,44 +132,51 @@ def test_batches_come_about_once_per_simulated_second():
     assert per_agent == pytest.approx(DURATION / 1.0, abs=1)
 
 
-def test_a_tick_waits_for_the_announced_broadcast_and_reports_waiting():
+def test_a_tick_waits_for_the_acknowledged_broadcast_and_reports_waiting():
     plan = _plan(PAPER)
-    agents = _agents(plan)
-    a = agents[2]  # hears agent 1 only
+    a = _agents(plan)[2]  # hears agent 1 only
     a.start(0.0)
     outs = a.on_state(1, SimpleNamespace(agent_id=1, seq=1, tick=0, z=0.0, v=0.0), 0.0)
     assert [o.data.code for o in outs] == [READY]
-    msg = SimpleNamespace(
-        tick=0, agent_ids=[1, 2], latest_seq=[2, 1], stop=False, start_unix=0.0,
-        real_time_factor=0.0,
-    )  # fmt: skip
-    assert a.on_tick(msg, 1.0, 0.0) == []  # agent 1's broadcast 2 is not in yet
-    outs = a.on_heartbeat(2.0, 0.0)
-    assert [o.data.code for o in outs if o.kind == "report"] == [WAITING]
-    assert [o.data.waiting_for for o in outs if o.kind == "report"] == [(1,)]
-    outs = a.on_state(1, SimpleNamespace(agent_id=1, seq=2, tick=0, z=0.5, v=0.0), 2.1)
+    go = SimpleNamespace(tick=10**6, stop=False, start_unix=0.0, real_time_factor=0.0)
+    outs = a.on_tick(go, 0.0, 0.0)
     assert ("ack", (0, a.step.seq)) in [(o.kind, o.data) for o in outs]
+    assert a.step.tick == 1
+    # Tick 1 needs agent 1's acknowledgement of tick 0, then the broadcast it names.
+    assert a.on_ack(1, SimpleNamespace(agent_id=1, tick=0, seq=2), 0.1) == []
+    outs = a.on_heartbeat(1.0, 0.0)
+    assert [(o.data.code, o.data.waiting_for) for o in outs if o.kind == "report"] == [
+        (WAITING, (1,))
+    ]
+    outs = a.on_state(1, SimpleNamespace(agent_id=1, seq=2, tick=1, z=0.5, v=0.0), 1.2)
+    assert ("ack", (1, a.step.seq)) in [(o.kind, o.data) for o in outs]
+    assert a.step.tick == 2
 
 
-def test_a_wrong_announced_sequence_number_fails_the_agent():
+def test_a_later_broadcast_that_is_already_in_is_not_used_early():
     plan = _plan(PAPER)
-    a = _agents(plan)[1]
-    a.start(0.0)
-    a.on_state(3, SimpleNamespace(agent_id=3, seq=1, tick=0, z=0.0, v=0.0), 0.0)
-    msg = SimpleNamespace(
-        tick=0, agent_ids=[1, 3], latest_seq=[5, 1], stop=False, start_unix=0.0,
-        real_time_factor=0.0,
-    )  # fmt: skip
-    a.on_tick(msg, 0.0, 0.0)
-    assert a.done and "announces my sequence number 5" in a.failed
+    go = SimpleNamespace(tick=10**6, stop=False, start_unix=0.0, real_time_factor=0.0)
+    first = SimpleNamespace(agent_id=1, seq=1, tick=0, z=0.0, v=0.0)
+    second = SimpleNamespace(agent_id=1, seq=2, tick=1, z=0.5, v=0.0)
+    third = SimpleNamespace(agent_id=1, seq=3, tick=2, z=9.0, v=9.0)
+    ack = SimpleNamespace(agent_id=1, tick=0, seq=2)
+    zs = []
+    for states in ([first, second], [first, second, third]):
+        a = _agents(plan)[2]
+        a.start(0.0)
+        for m in states:
+            a.on_state(1, m, 0.0)
+        a.on_tick(go, 0.0, 0.0)
+        outs = a.on_ack(1, ack, 0.0)
+        zs.append([o.data.z for o in outs if o.kind == "state"] or [a.step.z])
+    assert zs[0] == zs[1]
 
 
-def test_an_agent_without_ticks_gives_up_after_six_timeouts():
-    a = _agents(_plan(PAPER))[1]
+def test_an_acknowledgement_with_a_wrong_id_is_dropped():
+    a = _agents(_plan(PAPER))[2]
     a.start(0.0)
-    assert a.on_heartbeat(29.0, 0.0) == [] and not a.done
-    a.on_heartbeat(31.0, 0.0)
-    assert a.done and "no tick from the supervisor" in a.failed
+    outs = a.on_ack(1, SimpleNamespace(agent_id=9, tick=0, seq=2), 0.0)
+    assert [o.kind for o in outs] == ["dropped"] and "agent id 9" in outs[0].data
 
 
 def _realtime(fault: str = "") -> tuple[RunPlan, dict[int, AgentProtocol], Wire]:
@@ -214,3 +231,17 @@ def test_a_skewed_agent_clock_is_named_by_the_supervisor_check():
 def test_a_lagging_agent_is_named():
     watch = AgentWatch(skews=[0.01], lags=[0.02, 2.5])
     assert "agent 7 falls behind the clock" in clock_fault(7, watch, 1.0)
+
+
+def test_no_agent_runs_past_the_granted_horizon():
+    plan = _plan(FAST)
+    agents = _agents(plan)
+    wire = Wire(agents)
+    for i, a in agents.items():
+        wire.send(i, a.start(0.0))
+    for i, a in agents.items():
+        wire.send(i, a.on_tick(wire.tick(31), 0.0, 0.0))
+    assert all(a.step.tick == 32 for a in agents.values())  # ticks 0..31 taken
+    for i, a in agents.items():
+        wire.send(i, a.on_tick(wire.tick(40), 0.0, 0.0))
+    assert all(a.step.tick == 41 for a in agents.values())

@@ -1,5 +1,6 @@
 # Supervisor -> agents (clock protocol), on /etoc/tick.
-# Lockstep: tick k means "advance from t_k to t_{k+1}".
+# Lockstep: tick 0, sent once every agent is ready, starts the run; the agents then pace
+# each other by their acknowledgements (Ack.msg).
 # Realtime: one message with tick 0 announces the start (start_unix below); agents then
 # keep time on their own clocks at period h. The stop message ends either mode.
 uint64 tick
