@@ -22,6 +22,7 @@ from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.scenario import Scenario, load_scenario
 from etoc_plant_sim.twin import TwinResult, run_twin
 
+from . import tune_cmd
 from .outdir import atomic_dir
 
 __all__ = ["EXIT_ERROR", "build_parser", "main", "write_outputs"]
@@ -50,9 +51,16 @@ def _positive(text: str) -> float:
     return value
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors are bad input too: one line, exit status 2 (``--help`` shows usage)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_ERROR, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser; add a subcommand with a subparser plus ``@_command(name)``."""
-    parser = argparse.ArgumentParser(prog="etoc", description="event-triggered optimal consensus")
+    parser = _Parser(prog="etoc", description="event-triggered optimal consensus")
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="run the in-process twin on a scenario")
     sim.add_argument("scenario", help="scenario YAML file")
@@ -88,6 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     aud = sub.add_parser("audit", help="check Assumptions 1-3 and Lemma 1 / Theorem 1 conditions")
     aud.add_argument("scenario", help="scenario YAML file")
     aud.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    tune_cmd.add_parser(sub)
     return parser
 
 
@@ -364,6 +373,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+@_command("tune")
+def _cmd_tune(args: argparse.Namespace) -> int:
+    return tune_cmd.run(args, args.argv[1:])
+
+
 @_command("audit")
 def _cmd_audit(args: argparse.Namespace) -> int:
     report = audit(_load(args.scenario))
@@ -382,7 +396,12 @@ def _cmd_audit(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``etoc``; returns the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # usage errors (one line, status 2) and --help (status 0)
+        return int(exc.code or 0)
+    args.argv = argv
     try:
         return _COMMANDS[args.command](args)
     except (EtocError, yaml.YAMLError, OSError) as exc:

@@ -77,7 +77,9 @@ __all__ = [
     "Params",
     "Scenario",
     "load_scenario",
+    "read_scenario_data",
     "scenario_from_dict",
+    "with_initial_draw",
 ]
 
 MODES = ("event", "periodic")
@@ -710,7 +712,22 @@ def _read_yaml(p: Path) -> Any:
             loader.dispose()
 
 
+def read_scenario_data(path: str | Path) -> Any:
+    """The parsed YAML of a scenario file, checked as ``load_scenario`` checks it, unvalidated."""
+    return _read_yaml(Path(path))
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file; every error is an ``EtocError`` naming the file."""
     p = Path(path)
     return scenario_from_dict(_read_yaml(p), str(p))
+
+
+def with_initial_draw(data: dict, seed: int) -> dict:
+    """A copy of scenario ``data`` whose initial values are all drawn with ``seed``.
+
+    Explicit ``x0``/``z0``/``v0`` are dropped, so every agent's values come from
+    ``initial.range`` (same plants, costs, graph, parameters).
+    """
+    agents = [{k: v for k, v in a.items() if k not in ("x0", "z0", "v0")} for a in data["agents"]]
+    return {**data, "agents": agents, "initial": {**data.get("initial", {}), "seed": int(seed)}}

@@ -1,0 +1,175 @@
+"""``etoc tune``: the search, its determinism, Theorem 1 constraints, outputs, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import pty
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from etoc_agent.cli import main
+from etoc_plant_sim.scenario import load_scenario, read_scenario_data
+from etoc_plant_sim.tune import TUNABLE, search_space, tune
+
+from .conftest import ROOT
+
+FAST = ROOT / "tests" / "data" / "fast_consensus.yaml"
+# fast_consensus settles to 0.1 at 4.0 s with its own parameters (measured); 6 s leaves room
+SMALL = ["--tol", "0.1", "--horizon", "6"]
+
+
+def _tune_json(capsys, *extra: str) -> dict:
+    assert main(["tune", str(FAST), *SMALL, "--json", *extra]) == 0
+    out, err = capsys.readouterr()
+    assert err == ""  # no progress bar off a terminal
+    return json.loads(out)
+
+
+def test_json_shape_budget_and_never_worse_than_baseline(capsys):
+    doc = _tune_json(capsys, "--budget", "12", "--seeds", "2")
+    assert set(doc) >= {"scenario", "tol", "horizon", "evaluations", "baseline", "best"}
+    for key in ("baseline", "best"):
+        assert set(doc[key]) >= {"params", "broadcasts", "control_updates", "t_settle"}
+    assert doc["evaluations"] == 12
+    assert doc["baseline"]["settled_runs"] == 2  # the file's own parameters settle here
+    assert doc["best"]["score"] <= doc["baseline"]["score"]
+    assert doc["best"]["t_settle"] <= 6.0
+
+
+def test_same_seed_same_result_whatever_the_workers(capsys):
+    a = _tune_json(capsys, "--budget", "30", "--seed", "3", "--workers", "1")
+    b = _tune_json(capsys, "--budget", "30", "--seed", "3", "--workers", "2")
+    c = _tune_json(capsys, "--budget", "30", "--seed", "4", "--workers", "2")
+    assert a["best"] == b["best"]
+    assert a["best"]["params"] != c["best"]["params"]
+
+
+def test_free_keeps_the_others_fixed():
+    sc = load_scenario(FAST).with_params(duration=6)
+    space = search_space(sc, ("beta", "gamma_comm"))
+    res = tune([sc], space, 0.1, budget=10, workers=1)
+    for t in res.trials:
+        for name in TUNABLE:
+            if name not in ("beta", "gamma_comm"):
+                assert t.params[name] == getattr(sc.params, name)
+    assert len({t.params["beta"] for t in res.trials}) > 5
+
+
+def test_theorem_trials_meet_theorem_1(root):
+    sc = load_scenario(root / "scenarios" / "paper_example.yaml").with_params(duration=2)
+    space = search_space(sc, TUNABLE, theorem=True)
+    lam_p = max(a.gains.lambda_max_P for a in sc.agents)
+    pts = [space.params(x) for x in (space.lower, space.upper, (space.lower + space.upper) / 2)]
+    for p in pts:
+        assert 0 < p["gamma_comm"] < 1.0  # no eta given: min(1, eta/2) with eta free
+        assert 0 < p["gamma"] < min(1.0, 1 / (2 * lam_p), p["gamma_comm"])
+    assert math.isclose(pts[1]["gamma"], 0.999 * min(1 / (2 * lam_p), pts[1]["gamma_comm"]))
+
+
+def test_theorem_refuses_a_fixed_parameter_that_breaks_it(root, capsys):
+    rc = main(
+        [
+            "tune",
+            str(root / "scenarios" / "paper_example.yaml"),
+            "--tol",
+            "1e-3",
+            "--horizon",
+            "1",
+            "--theorem",
+            "--free",
+            "alpha,beta,c1,c1_comm,gamma_comm",
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "params.gamma" in err and "Theorem 1" in err
+
+
+def test_theorem_output_names_lemma1_bounds(capsys):
+    doc = _tune_json(capsys, "--budget", "6", "--theorem")
+    assert doc["theorem"] is True
+    assert all(line.startswith("Lemma 1") for line in doc["lemma1_broken"])
+
+
+def test_writes_a_scenario_that_loads_with_the_tuned_params(tmp_path, capsys):
+    out = tmp_path / "tuned.yaml"
+    doc = _tune_json(capsys, "--budget", "8", "--out", str(out), "--plot", str(tmp_path / "fig"))
+    text = out.read_text()
+    assert text.startswith("# Tuned by etoc tune")
+    assert "--budget 8" in text.splitlines()[1]
+    assert "Before (the source's params)" in text and "After" in text
+    tuned = load_scenario(out)
+    src = read_scenario_data(FAST)
+    data = yaml.safe_load(text)
+    assert data["agents"] == src["agents"] and data["graph"] == src["graph"]
+    for name in TUNABLE:
+        assert getattr(tuned.params, name) == pytest.approx(doc["best"]["params"][name])
+    png = tmp_path / "fig" / "trials.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in out.parent.iterdir() if p.name.startswith(".")] == []
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--tol", "0", "--horizon", "5"], "--tol"),
+        (["--tol", "-1", "--horizon", "5"], "--tol"),
+        (["--tol", "1e-2", "--horizon", "0"], "--horizon"),
+        (["--tol", "1e-2", "--horizon", "nan"], "--horizon"),
+        (["--tol", "1e-2", "--horizon", "5", "--budget", "0"], "--budget"),
+        (["--tol", "1e-2", "--horizon", "5", "--seeds", "0"], "--seeds"),
+        (["--tol", "1e-2", "--horizon", "5", "--free", "alpha,delta"], "unknown parameter delta"),
+        (["--tol", "1e-2"], "--horizon"),
+        # never settles at any trial: 1e-9 within 0.3 s is out of reach for every parameter set
+        (["--tol", "1e-9", "--horizon", "0.3", "--budget", "6"], "no trial settled"),
+    ],
+)
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, args, match):
+    out = tmp_path / "o" / "tuned.yaml"
+    rc = main(["tune", str(FAST), *args, "--out", str(out), "--plot", str(tmp_path / "p")])
+    o, err = capsys.readouterr()
+    assert rc == 2 and o == ""
+    assert err.count("\n") == 1 and err.startswith("etoc") and "Traceback" not in err
+    assert match in err
+    assert not out.exists() and not (tmp_path / "p").exists()
+
+
+def test_progress_bar_only_on_a_terminal(tmp_path):
+    cmd = [sys.executable, "-m", "etoc_agent.cli", "tune", str(FAST), *SMALL, "--budget", "6"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    plain = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert plain.returncode == 0 and plain.stderr == ""
+    leader, follower = pty.openpty()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=follower, env=env)
+    os.close(follower)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(leader, 4096)
+        except OSError:  # the terminal closes when the process exits
+            break
+        if not chunk:
+            break
+        seen += chunk
+    assert proc.wait(timeout=300) == 0
+    os.close(leader)
+    assert b"etoc tune" in seen and b"/6 [" in seen  # tqdm throttles, so not every count
+
+
+def test_initial_conditions_are_the_own_then_fixed_draws():
+    from etoc_agent.tune_cmd import initial_conditions
+
+    data = read_scenario_data(FAST)
+    a = initial_conditions(data, str(FAST), 3, 6.0)
+    b = initial_conditions(data, str(FAST), 3, 6.0)
+    own = load_scenario(FAST)
+    assert [x.z0 for x in a[0].agents] == [x.z0 for x in own.agents]
+    assert [x.z0 for x in a[1].agents] == [x.z0 for x in b[1].agents]
+    assert [x.z0 for x in a[1].agents] != [x.z0 for x in a[2].agents]
+    assert all(sc.params.duration == 6.0 for sc in a)
+    assert Path(a[0].source) == FAST
