@@ -136,6 +136,9 @@ def _atomic_file(path: Path) -> Iterator[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # as open() would have made it, not mkstemp's 0600
     try:
         yield Path(tmp)
         os.replace(tmp, path)
@@ -199,14 +202,15 @@ def _plot(res: TuneResult, best: Trial, horizon: float, directory: Path) -> Path
         color=matplotlib.colormaps["tab10"](0),
         label=f"trials ({len(ok)} feasible)",
     )
-    if bad:
+    if bad:  # at T, by the median of the runs that did settle (those with none: not drawn)
+        shown = [t for t in bad if t.broadcasts is not None]
         ax.scatter(
-            [horizon] * len(bad),
-            [t.broadcasts or 0 for t in bad],
+            [horizon] * len(shown),
+            [t.broadcasts for t in shown],
             s=10,
             marker="x",
             color="0.6",
-            label=f"{len(bad)} not settled (at T)",
+            label=f"{len(bad)} infeasible (some run not settled by T)",
         )
     ax.scatter(
         [best.t_settle], [best.broadcasts], s=120, marker="*", color="C3", zorder=3, label="chosen"

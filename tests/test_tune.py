@@ -173,3 +173,61 @@ def test_initial_conditions_are_the_own_then_fixed_draws():
     assert [x.z0 for x in a[1].agents] != [x.z0 for x in a[2].agents]
     assert all(sc.params.duration == 6.0 for sc in a)
     assert Path(a[0].source) == FAST
+
+
+def _settled_counts(run_dir: Path, tol: float) -> tuple[int, int, float]:
+    """Broadcasts, control updates and settling time, read from ``simulate --out`` CSVs."""
+    import csv
+
+    y_star = json.loads((run_dir / "summary.json").read_text())["y_star"]
+    worst: dict[int, float] = {}
+    t_of: dict[int, float] = {}
+    with open(run_dir / "trajectory.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            k = int(row["tick"])
+            worst[k] = max(worst.get(k, 0.0), abs(float(row["y"]) - y_star))
+            t_of[k] = float(row["t"])
+    ticks = sorted(worst)
+    settle = None
+    for k in reversed(ticks):  # walk back from the end while the error stays in the band
+        if worst[k] > tol:
+            break
+        settle = k
+    assert settle is not None
+    bc = ctl = 0
+    with open(run_dir / "events.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            if int(row["tick"]) <= settle:
+                bc += row["kind"] == "comm"
+                ctl += row["kind"] == "control"
+    return bc, ctl, t_of[settle]
+
+
+def test_objective_matches_simulate_csvs(tmp_path, capsys):
+    tuned = tmp_path / "tuned.yaml"
+    doc = _tune_json(capsys, "--budget", "10", "--out", str(tuned))
+    best = doc["best"]
+    assert main(["simulate", str(tuned), "--duration", "6", "--out", str(tmp_path / "run")]) == 0
+    capsys.readouterr()
+    bc, ctl, t = _settled_counts(tmp_path / "run", 0.1)
+    assert (bc, ctl) == (best["broadcasts"], best["control_updates"])
+    assert t == pytest.approx(best["t_settle"])
+    assert best["score"] == pytest.approx(bc + 0.5 * ctl)
+    # a trial that does not settle is infeasible and ranks after every one that does
+    base = doc["baseline"]
+    assert base["settled_runs"] == base["runs"] == 1 and base["score"] < 1e9
+
+
+def test_infeasible_trials_rank_after_feasible_ones():
+    from etoc_plant_sim.tune import INFEASIBLE, evaluate
+
+    sc = load_scenario(FAST).with_params(duration=6)
+    own = {n: getattr(sc.params, n) for n in TUNABLE}
+    ok = evaluate([sc], own, 0.1)
+    short = evaluate([sc], own, 1e-9)  # not settled by the horizon
+    diverged = evaluate([sc], {**own, "beta": 1e4}, 0.1)  # beta lambda_N h >> 2: unstable
+    assert ok.feasible and ok.score < INFEASIBLE
+    for bad in (short, diverged):
+        assert not bad.feasible and bad.settled_runs == 0 and bad.score >= INFEASIBLE
+        assert bad.broadcasts is None and bad.t_settle is None
+    assert not math.isfinite(diverged.final_error) or diverged.final_error > 1.0
