@@ -267,6 +267,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         "theorem": args.theorem,
         "lemma1_broken": broken,
         "objective": f"median broadcasts + {CONTROL_WEIGHT:g} x median control updates",
+        "trials": [t.to_dict() for t in res.trials],
     }
     if args.plot is not None:
         doc["plot"] = str(_plot(res, best, opts["horizon"], args.plot))

@@ -56,7 +56,7 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "c1_comm": (1e-3, 10.0),
     "gamma_comm": (1e-2, 2.0),
 }
-CONTROL_WEIGHT = 0.5  # objective = broadcasts + CONTROL_WEIGHT * control updates (medians)
+CONTROL_WEIGHT = 0.1  # objective = broadcasts + CONTROL_WEIGHT * control updates (medians)
 DRAW_SEED_BASE = 10_000  # initial conditions 2..K are draws with seeds 10001, 10002, ...
 INFEASIBLE = 1e9  # objective of a trial with an unsettled run (plus how far from settling)
 THEOREM_MARGIN = 0.999  # strict inequalities of Theorem 1: stay this fraction below the bound
@@ -79,6 +79,8 @@ class Trial:
     runs: int
     final_error: float
     score: float
+    broadcasts_run: float | None = None  # medians over the whole horizon, not just to settling
+    control_updates_run: float | None = None
 
     @property
     def feasible(self) -> bool:
@@ -96,6 +98,8 @@ class Trial:
             "runs": self.runs,
             "final_error": self.final_error,
             "score": self.score,
+            "broadcasts_run": self.broadcasts_run,
+            "control_updates_run": self.control_updates_run,
         }
 
 
@@ -206,6 +210,7 @@ def evaluate(runs: Sequence[Scenario], params: dict[str, float], tol: float) -> 
     bcs: list[int] = []
     ctls: list[int] = []
     ts: list[float] = []
+    whole: list[tuple[int, int]] = []
     worst = 0.0
     for base in runs:
         sc = base.with_params(**params)
@@ -216,6 +221,7 @@ def evaluate(runs: Sequence[Scenario], params: dict[str, float], tol: float) -> 
         except (StepError, FloatingPointError, OverflowError):
             worst = math.inf
             continue
+        whole.append((sum(res.comm_counts.values()), sum(res.control_counts.values())))
         err = res.max_abs_error
         worst = max(worst, err if math.isfinite(err) else math.inf)
         settled = events_to_tolerance(res, tol)
@@ -235,7 +241,9 @@ def evaluate(runs: Sequence[Scenario], params: dict[str, float], tol: float) -> 
         # ranks unsettled trials: fewer unsettled runs first, then a smaller final error
         gap = math.log10(1.0 + worst / tol) if math.isfinite(worst) else 1e3
         score = INFEASIBLE * (1 + len(runs) - n_ok) + min(gap, 1e3)
-    return Trial(dict(params), bc, ctl, t, n_ok, len(runs), worst, score)
+    runs_bc = _median([w[0] for w in whole]) if whole else None
+    runs_ctl = _median([w[1] for w in whole]) if whole else None
+    return Trial(dict(params), bc, ctl, t, n_ok, len(runs), worst, score, runs_bc, runs_ctl)
 
 
 def _vectorise(sc: Scenario) -> bool:

@@ -15,7 +15,7 @@ import yaml
 
 from etoc_agent.cli import main
 from etoc_plant_sim.scenario import load_scenario, read_scenario_data
-from etoc_plant_sim.tune import TUNABLE, search_space, tune
+from etoc_plant_sim.tune import CONTROL_WEIGHT, TUNABLE, search_space, tune
 
 from .conftest import ROOT
 
@@ -212,7 +212,7 @@ def test_objective_matches_simulate_csvs(tmp_path, capsys):
     bc, ctl, t = _settled_counts(tmp_path / "run", 0.1)
     assert (bc, ctl) == (best["broadcasts"], best["control_updates"])
     assert t == pytest.approx(best["t_settle"])
-    assert best["score"] == pytest.approx(bc + 0.5 * ctl)
+    assert best["score"] == pytest.approx(bc + CONTROL_WEIGHT * ctl)
     # a trial that does not settle is infeasible and ranks after every one that does
     base = doc["baseline"]
     assert base["settled_runs"] == base["runs"] == 1 and base["score"] < 1e9
