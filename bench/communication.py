@@ -12,10 +12,10 @@ and range over the initial conditions. Writes JSON.
 
 Scenarios:
 - ``paper_example_theorem.yaml`` (h = 1 ms, 60 s, non-quadratic costs). It runs on the
-  reference twin (``run_twin``), which is the faster one here. The vectorised twin's
-  common-step Dormand-Prince solver takes the stiffest agent's substep for every agent
-  (alpha f'' h ~ 10), and measured 3 s of wall time per simulated second, against about
-  0.1 s for the reference.
+  reference twin (``run_twin``), whose per-agent step is what the agent nodes run. The
+  vectorised twin, which now integrates each non-quadratic agent's z with its own adaptive
+  step as the reference does, measured 0.10 s of wall time per simulated second here,
+  against 0.12 s for the reference (2.9 s before, with a common-step solver).
 - random 16- and 64-agent scenarios from ``random_scenario_dict`` (graph seed 0, ring plus
   cycles with unit weights, so weight-balanced and strongly connected; plants of order 1 to
   3; quadratic costs), on the vectorised twin (its exact linear z update).

@@ -84,20 +84,6 @@ def gradient_tracking(w, grad, x0, stepsize: float, iterations: int) -> np.ndarr
     return out
 
 
-def _grad_all(costs):
-    """All agents' gradients at once (array arithmetic when every cost is quadratic)."""
-    if all(c.quadratic is not None for c in costs):
-        a = np.array([2.0 * c.quadratic[0] for c in costs])
-        b = np.array([c.quadratic[1] for c in costs])
-        return lambda x: a * x + b
-    fns = [c.grad for c in costs]
-
-    def grad(x):
-        return np.array([f(float(xi)) for f, xi in zip(fns, x, strict=True)])
-
-    return grad
-
-
 def _case_problem(case: dict, seeds: list[int]):
     from communication import with_initial_seed
 
@@ -223,13 +209,14 @@ def _versions() -> dict:
 def run_case(case: dict, seeds, iterations, use_mpi, mpirun, log=print) -> dict:
     """Tune the stepsize, run DISROPT (or the faithful implementation), count messages."""
     from etoc_plant_sim.convergence import iterations_to_tolerance
+    from etoc_plant_sim.cost import stacked_gradient
 
     sc, x0s = _case_problem(case, seeds)
     n = len(sc.agents)
     lap = np.asarray(sc.graph.L, dtype=float)
     w = doubly_stochastic(lap)
     costs = [a.cost for a in sc.agents]
-    grad = _grad_all(costs)
+    grad = stacked_gradient(costs)
     step, trials = _tune(w, grad, x0s, sc.y_star, iterations)
     ref = np.stack([gradient_tracking(w, grad, x0, step, iterations) for x0 in x0s])
     row = {

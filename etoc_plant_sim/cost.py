@@ -18,7 +18,15 @@ import sympy
 
 from .errors import ScenarioError
 
-__all__ = ["ALLOWED_FUNCTIONS", "Cost", "parse_cost", "validate_cost_text", "y_star"]
+__all__ = [
+    "ALLOWED_FUNCTIONS",
+    "Cost",
+    "StackedGradient",
+    "parse_cost",
+    "stacked_gradient",
+    "validate_cost_text",
+    "y_star",
+]
 
 S = sympy.Symbol("s", real=True)
 
@@ -295,6 +303,52 @@ def parse_cost(text: str, field: str = "cost") -> Cost:
         grad_np=funcs[4],
         hess_np=funcs[5],
         quadratic=_quadratic_coeffs(expr),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class StackedGradient:
+    """``s -> [f_i'(s_i)]`` for many costs at once, as array arithmetic.
+
+    Quadratic costs by their coefficients (``f_i' = slope_i s + offset_i`` on the rows
+    ``quad_rows``), the others by their numpy gradient, one call per distinct cost text.
+    """
+
+    n: int
+    quad_rows: np.ndarray
+    slope: np.ndarray
+    offset: np.ndarray
+    groups: tuple[tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]], ...]
+
+    @property
+    def all_quadratic(self) -> bool:
+        """Whether every cost is quadratic (then the gradient is affine in ``s``)."""
+        return self.quad_rows.size == self.n
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        if self.all_quadratic:
+            return self.slope * s + self.offset
+        g = np.empty(self.n)
+        if self.quad_rows.size:
+            g[self.quad_rows] = self.slope * s[self.quad_rows] + self.offset
+        for rows, grad in self.groups:
+            g[rows] = grad(s[rows])
+        return g
+
+
+def stacked_gradient(costs: Sequence[Cost]) -> StackedGradient:
+    """The gradients of ``costs`` (row i: ``costs[i]``) as one vectorised function."""
+    quad = [k for k, c in enumerate(costs) if c.quadratic is not None]
+    by_text: dict[str, list[int]] = {}
+    for k, c in enumerate(costs):
+        if c.quadratic is None:
+            by_text.setdefault(c.text, []).append(k)
+    return StackedGradient(
+        n=len(costs),
+        quad_rows=np.array(quad, dtype=int),
+        slope=np.array([2.0 * costs[k].quadratic[0] for k in quad]),
+        offset=np.array([costs[k].quadratic[1] for k in quad]),
+        groups=tuple((np.array(ks), costs[ks[0]].grad_np) for ks in by_text.values()),
     )
 
 

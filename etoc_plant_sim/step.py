@@ -2,25 +2,46 @@
 
 This is the single implementation shared by the in-process twin and the ROS agent node,
 so both produce the same floating-point operations in the same order (DESIGN.md sec. 2).
+
+The formulas of one tick live here once, and the vectorised twin calls the same functions
+on arrays of agents: ``plant_step``, ``generator_update``, ``integrate_z`` (per agent),
+``comm_error``, ``control_error``, ``threshold``, ``fires`` and ``control_law``. They are
+written with numpy ufuncs and operators (``np.matvec``, ``np.vecdot``: numpy >= 2.2), so
+the same call works on one agent's floats and on a stack of agents, with the same result
+bit for bit (``tests/test_step.py`` checks it).
+
+Imports at module load: math, typing, dataclasses, numpy and ``.errors`` only (agent
+processes import this module and must not pay for sympy or scipy).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import StepError
-from .scenario import AgentSpec, Params
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Mapping
+
+    from .scenario import AgentSpec, Params
 
 __all__ = [
     "Z_ATOL",
     "Z_RTOL",
     "AgentStep",
     "StepOutput",
+    "comm_error",
+    "control_error",
+    "control_law",
+    "fires",
+    "generator_update",
+    "in_neighbour_list",
     "integrate_z",
+    "plant_step",
     "threshold",
 ]
 
@@ -98,8 +119,51 @@ def integrate_z(
 
 
 def threshold(c0: float, c1: float, gamma: float, t: float) -> float:
-    """Trigger threshold ``c0 + c1 exp(-gamma t)``."""
+    """Trigger threshold ``c0 + c1 exp(-gamma t)`` at the tick time ``t``."""
     return c0 + c1 * math.exp(-gamma * t)
+
+
+def comm_error(z, v, zt, vt):
+    """Communication trigger error ``||(z - ~z, v - ~v)||`` (floats, or arrays of agents)."""
+    return np.hypot(z - zt, v - vt)
+
+
+def control_error(u, u_new):
+    """Control trigger error ``|u - (K1 x + K2 z)|``, with ``u_new`` from ``control_law``."""
+    return abs(u - u_new)
+
+
+def fires(error, thr, periodic: bool):
+    """Trigger test: ``error >= thr``, or always in periodic mode (bool, or array of bool)."""
+    return (error >= thr) | periodic
+
+
+def control_law(k1, x, k2, z):
+    """``u = K1 x + K2 z``: one agent (``x`` of shape (m,)), or rows of zero-padded agents."""
+    return np.vecdot(k1, x) + k2 * z
+
+
+def plant_step(ad, bd, x, u):
+    """Exact zero-order hold over one tick: ``x+ = Ad x + Bd u``.
+
+    One agent: ``ad`` (m, m), ``x`` and ``bd`` (m,), ``u`` a float. A stack of agents:
+    ``ad`` (n, m, m), ``x`` and ``bd`` (n, m), ``u`` a column (n, 1).
+    """
+    return np.matvec(ad, x) + bd * u
+
+
+def generator_update(beta: float, alpha_beta: float, h: float, v, cz, cv):
+    """Generator terms of one tick from the held-broadcast sums ``cz, cv``.
+
+    ``cz = sum_j a_ij (~z_i - ~z_j)``, ``cv`` likewise for ``v``. Returns the drive of
+    ``z' = -alpha f'(z) + drive`` and ``v`` at the end of the tick (``v`` is affine in t).
+    """
+    return -beta * cz - cv, v + h * (alpha_beta * cz)
+
+
+def in_neighbour_list(in_weights: Mapping[int, float]) -> tuple[tuple[int, float], ...]:
+    """``((j, a_ij), ...)`` in ascending ``j``: the order the coupling sums are added in."""
+    return tuple(sorted((int(j), float(w)) for j, w in in_weights.items()))
 
 
 @dataclass(frozen=True)
@@ -139,7 +203,7 @@ class AgentStep:
         self.agent = agent
         self.params = params
         self.id = agent.id
-        self._nbrs = tuple(sorted((int(j), float(w)) for j, w in in_weights.items()))
+        self._nbrs = in_neighbour_list(in_weights)
         self._nbr_set = frozenset(j for j, _ in self._nbrs)
         self._ad, self._bd = agent.plant.discretise(params.h)
         self._c = agent.plant.C
@@ -170,7 +234,10 @@ class AgentStep:
         return self._zt, self._vt
 
     def _output(self, t: float, fired: tuple[bool, bool], errs: tuple[float, ...]) -> StepOutput:
-        return StepOutput(
+        # Filled through the instance dict: a frozen dataclass's __init__ sets each field
+        # with object.__setattr__, which is a sixth of the whole tick's cost.
+        out = object.__new__(StepOutput)
+        vars(out).update(
             tick=self.tick,
             t=t,
             x=self.x.copy(),
@@ -186,6 +253,7 @@ class AgentStep:
             control_error=errs[2],
             control_threshold=errs[3],
         )
+        return out
 
     def start(self) -> StepOutput:
         """t = 0: broadcast (seq 1) and first control ``u = K1 x0 + K2 z0``; errors are 0."""
@@ -195,7 +263,7 @@ class AgentStep:
         self.tick = 0
         self._zt, self._vt = self.z, self.v
         self.seq = 1
-        self.u = float(self._k1 @ self.x) + self._k2 * self.z
+        self.u = float(control_law(self._k1, self.x, self._k2, self.z))
         return self._output(
             0.0,
             (True, True),
@@ -228,22 +296,22 @@ class AgentStep:
             zj, vj = neighbours[j]
             cz += a * (zt - zj)
             cv += a * (vt - vj)
-        drive = -p.beta * cz - cv
-        self.x = self._ad @ self.x + self._bd * self.u
+        drive, v_next = generator_update(p.beta, self._ab, p.h, self.v, cz, cv)
+        self.x = plant_step(self._ad, self._bd, self.x, self.u)
         self.z, self._dt = integrate_z(self._grad, p.alpha, drive, self.z, p.h, self._dt)
-        self.v = self.v + p.h * (self._ab * cz)
+        self.v = v_next
         self.tick = k + 1
         t = self.tick * p.h
-        comm_err = math.hypot(self.z - zt, self.v - vt)
+        comm_err = float(comm_error(self.z, self.v, zt, vt))
         comm_thr = threshold(p.c0_comm, p.c1_comm, p.gamma_comm, t)
-        broadcast = self._comm_periodic or comm_err >= comm_thr
+        broadcast = fires(comm_err, comm_thr, self._comm_periodic)
         if broadcast:
             self._zt, self._vt = self.z, self.v
             self.seq += 1
-        u_new = float(self._k1 @ self.x) + self._k2 * self.z
-        ctrl_err = abs(self.u - u_new)
+        u_new = float(control_law(self._k1, self.x, self._k2, self.z))
+        ctrl_err = control_error(self.u, u_new)
         ctrl_thr = threshold(p.c0, p.c1, p.gamma, t)
-        control = self._control_periodic or ctrl_err >= ctrl_thr
+        control = fires(ctrl_err, ctrl_thr, self._control_periodic)
         if control:
             self.u = u_new
         return self._output(t, (broadcast, control), (comm_err, comm_thr, ctrl_err, ctrl_thr))

@@ -1,21 +1,51 @@
 """In-process twin: all agents, same ticks, same order; plus a vectorised fast variant.
 
-``run_twin`` is the oracle (it drives exactly the ``AgentStep`` the ROS node uses);
-``run_twin_vectorised`` steps all agents at once with numpy for sweeps and benchmarks and
-agrees with it on totals and trajectories, not event for event (DESIGN.md sec. 2).
+``run_twin`` is the oracle: it drives exactly the ``AgentStep`` the ROS node uses.
+``run_twin_vectorised`` steps all agents at once with numpy, for sweeps and benchmarks,
+through the same formula functions of ``step.py`` (plant, generator, triggers, control
+law) on zero-padded arrays of agents, and the same ``integrate_z`` per agent (its own
+adaptive step) for every cost that is not quadratic; its coupling sums add the same terms
+in the same order. The one float-level difference left: quadratic costs take the exact
+linear z update over a tick instead of Dormand-Prince to 1e-10. With
+``exact_quadratic=False`` the vectorised run is the reference run, bit for bit. With it,
+the two agree event for event until the first trigger test that the difference tips the
+other way; from there per-agent counts drift apart chaotically (DESIGN.md sec. 2).
+``tests/test_twin.py`` states the measured divergence and bounds it.
+
+Wall time (best of 3 to 5 on the shared 2-core machine, ``sample_every=0``,
+``record_events=False``; "before" is the common-step vectorised solver this replaced):
+
+    scenario                                reference twin   vectorised twin
+    paper_example.yaml, h = 10 ms, 30 s     0.15 s           0.13 s  (before: 1.30 s)
+    paper_example_theorem.yaml, h = 1 ms,   0.12 s           0.10 s  (before: 2.86 s)
+      1 s simulated (stiff: alpha = 1000)
+
+Every agent here but agent 1 has a non-quadratic cost, so both twins spend most of a tick
+in ``integrate_z``; the vectorised twin saves the per-agent Python around it.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse
 
+from .cost import StackedGradient, stacked_gradient
 from .scenario import Scenario
-from .step import Z_ATOL, Z_RTOL, AgentStep, StepOutput
+from .step import (
+    AgentStep,
+    StepOutput,
+    comm_error,
+    control_error,
+    control_law,
+    fires,
+    generator_update,
+    in_neighbour_list,
+    integrate_z,
+    plant_step,
+    threshold,
+)
 
 __all__ = ["TwinResult", "run_twin", "run_twin_vectorised"]
 
@@ -77,64 +107,95 @@ class TwinResult:
 
 
 class _Recorder:
-    """Counts and min intervals per agent, with optional full event/trajectory lists."""
+    """Which agent fired at which tick (a boolean matrix per kind: 2 (n_ticks + 1) N bytes),
+    optional event and trajectory lists; counts and minimum intervals come from the
+    matrices at the end.
 
-    def __init__(self, res: TwinResult, h: float, record_events: bool, sample_every: int):
+    Both twins feed it one tick at a time: per-agent flags (a list or an array) and a
+    callable giving the state columns ``(x rows, y, z, v, u)``, called only when needed.
+    """
+
+    def __init__(self, res: TwinResult, record_events: bool, sample_every: int):
         self.res = res
-        self.h = h
         self.record_events = record_events
         self.sample_every = sample_every
-        self.last: dict[tuple[int, str], int] = {}
-        self.min_gap: dict[tuple[int, str], int] = {}
-        for i in res.agent_ids:
-            res.comm_counts[i] = 0
-            res.control_counts[i] = 0
+        self.fired = np.zeros((2, res.n_ticks + 1, len(res.agent_ids)), dtype=bool)
 
-    def event(self, tick: int, agent: int, kind: str, z: float, v: float, u: float) -> None:
-        key = (agent, kind)
-        if key in self.last:
-            gap = tick - self.last[key]
-            self.min_gap[key] = min(self.min_gap.get(key, gap), gap)
-        self.last[key] = tick
-        counts = self.res.comm_counts if kind == "comm" else self.res.control_counts
-        counts[agent] += 1
-        if self.record_events:
-            self.res.events.append(
-                {
+    def record(self, tick: int, broadcast, control, state: Callable[[], tuple]) -> None:
+        fired = self.fired[:, tick]
+        fired[0] = broadcast
+        fired[1] = control
+        res = self.res
+        last = tick == res.n_ticks
+        in_trajectory = bool(self.sample_every) and (tick % self.sample_every == 0 or last)
+        events = self.record_events and bool(fired.any())
+        if not (events or in_trajectory or last):
+            return
+        xs, ys, zs, vs, us = state()
+        t = tick * res.h
+        if events:
+            for r in np.flatnonzero(fired.any(axis=0)).tolist():
+                for kind, on in (("comm", fired[0, r]), ("control", fired[1, r])):
+                    if on:
+                        res.events.append(
+                            {
+                                "tick": tick,
+                                "t": t,
+                                "agent": res.agent_ids[r],
+                                "kind": kind,
+                                "z": zs[r],
+                                "v": vs[r],
+                                "u": us[r],
+                            }
+                        )
+        if in_trajectory or last:
+            for r, i in enumerate(res.agent_ids):
+                row = {
                     "tick": tick,
-                    "t": tick * self.h,
-                    "agent": agent,
-                    "kind": kind,
-                    "z": z,
-                    "v": v,
-                    "u": u,
+                    "t": t,
+                    "agent": i,
+                    "x": xs[r].tolist(),
+                    "y": ys[r],
+                    "z": zs[r],
+                    "v": vs[r],
+                    "u": us[r],
                 }
-            )
-
-    def sample(self, tick: int, agent: int, x: np.ndarray, y: float, z: float, v: float, u: float):
-        row = {
-            "tick": tick,
-            "t": tick * self.h,
-            "agent": agent,
-            "x": [float(q) for q in x],
-            "y": y,
-            "z": z,
-            "v": v,
-            "u": u,
-        }
-        self.res.final[agent] = row
-        if self.sample_every and (tick % self.sample_every == 0 or tick == self.res.n_ticks):
-            self.res.trajectory.append(row)
+                if in_trajectory:
+                    res.trajectory.append(row)
+                if last:
+                    res.final[i] = row
 
     def finish(self) -> TwinResult:
-        for i in self.res.agent_ids:
-            for kind, target in (
-                ("comm", self.res.min_comm_interval),
-                ("control", self.res.min_control_interval),
-            ):
-                gap = self.min_gap.get((i, kind))
-                target[i] = None if gap is None else gap * self.h
-        return self.res
+        res = self.res
+        n = len(res.agent_ids)
+        for fired, counts, gaps in (
+            (self.fired[0], res.comm_counts, res.min_comm_interval),
+            (self.fired[1], res.control_counts, res.min_control_interval),
+        ):
+            rows, ticks = np.nonzero(fired.T)  # by agent, then by tick
+            count = np.bincount(rows, minlength=n)
+            same = rows[1:] == rows[:-1]
+            gap = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
+            np.minimum.at(gap, rows[1:][same], np.diff(ticks)[same])
+            for r, i in enumerate(res.agent_ids):
+                counts[i] = int(count[r])
+                gaps[i] = None if count[r] < 2 else int(gap[r]) * res.h
+        return res
+
+
+def _record_outputs(rec: _Recorder, tick: int, outs: list[StepOutput]) -> None:
+    rec.record(
+        tick,
+        [o.broadcast for o in outs],
+        [o.control for o in outs],
+        lambda: (
+            [o.x for o in outs],
+            [o.y for o in outs],
+            [o.z for o in outs],
+            [o.v for o in outs],
+            [o.u for o in outs],
+        ),
+    )
 
 
 def _resolve(scenario: Scenario, duration: float | None, h: float | None) -> Scenario:
@@ -161,86 +222,56 @@ def run_twin(
     n_ticks = p.n_ticks
     ids = tuple(a.id for a in sc.agents)
     res = TwinResult(sc.name, sc.y_star, p.h, n_ticks, ids)
-    rec = _Recorder(res, p.h, record_events, sample_every)
+    rec = _Recorder(res, record_events, sample_every)
     steps = [AgentStep(a, p, sc.in_weights(a.id)) for a in sc.agents]
     nbrs = [s.in_neighbours for s in steps]
-
-    def note(s: AgentStep, out: StepOutput) -> None:
-        if out.broadcast:
-            rec.event(out.tick, s.id, "comm", out.z, out.v, out.u)
-        if out.control:
-            rec.event(out.tick, s.id, "control", out.z, out.v, out.u)
-        rec.sample(out.tick, s.id, out.x, out.y, out.z, out.v, out.u)
-
-    for s in steps:
-        note(s, s.start())
+    _record_outputs(rec, 0, [s.start() for s in steps])
     stride = max(1, n_ticks // 100)
     for k in range(n_ticks):
         snap = {s.id: s.broadcast_value for s in steps}
-        for s, nb in zip(steps, nbrs, strict=True):
-            note(s, s.advance(k, {j: snap[j] for j in nb}))
+        outs = [s.advance(k, {j: snap[j] for j in nb}) for s, nb in zip(steps, nbrs, strict=True)]
+        _record_outputs(rec, k + 1, outs)
         if progress is not None and (k + 1) % stride == 0:
             progress(k + 1, n_ticks)
     return rec.finish()
 
 
-class _GradGroups:
-    """Vectorised ``grad f_i`` over all agents: quadratics by coefficients, others by text."""
+def _neighbour_slots(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """In-neighbour rows and weights, each ``(D, n)`` (D: the largest in-degree).
 
-    def __init__(self, scenario: Scenario):
-        costs = [a.cost for a in scenario.agents]
-        quad = [k for k, c in enumerate(costs) if c.quadratic is not None]
-        self.q_idx = np.array(quad, dtype=int)
-        self.q_a = np.array([2.0 * costs[k].quadratic[0] for k in quad])
-        self.q_b = np.array([costs[k].quadratic[1] for k in quad])
-        self.all_quadratic = len(quad) == len(costs)
-        by_text: dict[str, list[int]] = {}
-        for k, c in enumerate(costs):
-            if c.quadratic is None:
-                by_text.setdefault(c.text, []).append(k)
-        self.others = [(np.array(ks), costs[ks[0]].grad_np) for ks in by_text.values()]
-        self.n = len(costs)
-
-    def __call__(self, z: np.ndarray) -> np.ndarray:
-        if self.all_quadratic:
-            return self.q_a * z + self.q_b
-        g = np.empty(self.n)
-        if self.q_idx.size:
-            g[self.q_idx] = self.q_a * z[self.q_idx] + self.q_b
-        for idx, fn in self.others:
-            g[idx] = fn(z[idx])
-        return g
+    Slot s holds every agent's s-th in-neighbour in ``in_neighbour_list`` order; unused
+    slots point at the agent itself with weight 0 (they add 0.0). Summed over the slots
+    in order, the coupling is bit for bit ``AgentStep.advance``'s per-neighbour sum.
+    """
+    ids = [a.id for a in sc.agents]
+    row = {i: r for r, i in enumerate(ids)}
+    lists = [in_neighbour_list(sc.in_weights(i)) for i in ids]
+    d = max((len(nb) for nb in lists), default=0)
+    rows = np.tile(np.arange(len(ids)), (d, 1))
+    weights = np.zeros((d, len(ids)))
+    for r, nb in enumerate(lists):
+        for slot, (j, a) in enumerate(nb):
+            rows[slot, r] = row[j]
+            weights[slot, r] = a
+    return rows, weights
 
 
-def _dp5_vector(rhs, z: np.ndarray, h: float, dt: float) -> tuple[np.ndarray, float]:
-    """Common-step adaptive Dormand-Prince over all agents (error = max over agents)."""
-    from . import step as st
+def _linear_z_update(
+    grad: StackedGradient, rows: np.ndarray, alpha: float, h: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(decay, phi, alpha b)`` with ``z(h) = decay z + phi (drive - alpha b)`` on ``rows``.
 
-    done = 0.0
-    dt = min(dt, h)
-    k1 = rhs(z)
-    proposal = dt
-    while done < h:
-        s = min(dt, h - done)
-        k2 = rhs(z + s * (st._A21 * k1))
-        k3 = rhs(z + s * (st._A31 * k1 + st._A32 * k2))
-        k4 = rhs(z + s * (st._A41 * k1 + st._A42 * k2 + st._A43 * k3))
-        k5 = rhs(z + s * (st._A51 * k1 + st._A52 * k2 + st._A53 * k3 + st._A54 * k4))
-        k6 = rhs(z + s * (st._A61 * k1 + st._A62 * k2 + st._A63 * k3 + st._A64 * k4 + st._A65 * k5))
-        zn = z + s * (st._B1 * k1 + st._B3 * k3 + st._B4 * k4 + st._B5 * k5 + st._B6 * k6)
-        k7 = rhs(zn)
-        e = s * (st._E1 * k1 + st._E3 * k3 + st._E4 * k4 + st._E5 * k5 + st._E6 * k6 + st._E7 * k7)
-        err = float(np.max(np.abs(e) / (Z_ATOL + Z_RTOL * np.maximum(np.abs(z), np.abs(zn)))))
-        if not math.isfinite(err):
-            err = 1e10
-        if err <= 1.0:
-            z, k1 = zn, k7
-            done = h if h - (done + s) <= 1e-12 * h else done + s
-            proposal = s * (5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err**-0.2)))
-            dt = proposal
-        else:
-            dt = s * max(0.1, 0.9 * err**-0.2)
-    return z, proposal
+    For a quadratic cost ``z' = -alpha (a z + b) + drive`` is linear, so that is exact over
+    one tick: ``decay = exp(-alpha a h)``, ``phi`` = the integral of ``exp(-alpha a s)`` over
+    ``[0, h]`` (``h`` for ``a == 0``). Other rows: all zero.
+    """
+    decay, phi, aqb = np.zeros(grad.n), np.zeros(grad.n), np.zeros(grad.n)
+    if rows.size:
+        a = grad.slope
+        decay[rows] = np.exp(-alpha * a * h)
+        phi[rows] = np.where(a > 0, (1 - decay[rows]) / np.where(a > 0, alpha * a, 1.0), h)
+        aqb[rows] = alpha * grad.offset
+    return decay, phi, aqb
 
 
 def run_twin_vectorised(
@@ -251,10 +282,15 @@ def run_twin_vectorised(
     *,
     sample_every: int = 1,
     record_events: bool = True,
+    exact_quadratic: bool = True,
 ) -> TwinResult:
-    """All agents at once with numpy: padded plants, sparse Laplacian, common-step z solver.
+    """All agents at once with numpy, through the same formulas as ``AgentStep``.
 
-    With only quadratic costs the z ODE is linear per tick and solved exactly.
+    Plants, coupling, triggers and control laws are array operations on zero-padded
+    agents, bit for bit those of the reference step. The z ODE: agents with a quadratic
+    cost take the exact linear update over one tick (``exact_quadratic``); every other agent
+    is integrated with ``integrate_z``, with its own adaptive step, exactly as ``AgentStep``
+    does. With ``exact_quadratic=False`` the run is event for event the reference run.
     """
     sc = _resolve(scenario, duration, h)
     p = sc.params
@@ -263,128 +299,65 @@ def run_twin_vectorised(
     ids = tuple(a.id for a in sc.agents)
     n = len(ids)
     res = TwinResult(sc.name, sc.y_star, hh, n_ticks, ids)
-    rec = _Recorder(res, hh, record_events, sample_every)
-    nmax = max(a.plant.order for a in sc.agents)
+    rec = _Recorder(res, record_events, sample_every)
+    orders = [a.plant.order for a in sc.agents]
+    nmax = max(orders)
     ad = np.zeros((n, nmax, nmax))
     bd = np.zeros((n, nmax))
     cc = np.zeros((n, nmax))
     k1 = np.zeros((n, nmax))
     x = np.zeros((n, nmax))
     for r, a in enumerate(sc.agents):
-        m = a.plant.order
+        m = orders[r]
         ad[r, :m, :m], bd[r, :m] = a.plant.discretise(hh)
         cc[r, :m] = a.plant.C
         k1[r, :m] = a.gains.K1
         x[r, :m] = a.x0
     k2 = np.array([a.gains.K2 for a in sc.agents])
-    lap = scipy.sparse.csr_matrix(sc.graph.L)
-    grad = _GradGroups(sc)
+    nb_rows, nb_w = _neighbour_slots(sc)
     alpha, beta, ab = p.alpha, p.beta, p.alpha * p.beta
-    z = np.array([a.z0 for a in sc.agents])
-    v = np.array([a.v0 for a in sc.agents])
-    zt, vt = z.copy(), v.copy()
-    u = np.einsum("ij,ij->i", k1, x) + k2 * z
+    grad = stacked_gradient([a.cost for a in sc.agents])
+    exact_rows = grad.quad_rows if exact_quadratic else grad.quad_rows[:0]
+    decay, phi, aqb = _linear_z_update(grad, exact_rows, alpha, hh)
+    ode_rows = sorted(set(range(n)) - set(exact_rows.tolist()))
+    ode_grads = [sc.agents[r].cost.grad for r in ode_rows]
+    ode_dt = [hh] * len(ode_rows)
+    z = np.array([float(a.z0) for a in sc.agents])
+    v = np.array([float(a.v0) for a in sc.agents])
+    held = np.stack([z, v])  # ~z, ~v
+    u = control_law(k1, x, k2, z)
     comm_periodic = p.comm_mode == "periodic"
     ctrl_periodic = p.control_mode == "periodic"
-    exact = grad.all_quadratic
-    if exact:
-        qa = grad.q_a
-        decay = np.exp(-alpha * qa * hh)
-        # integral of exp(-alpha a s) over [0, h]; h for a == 0
-        phi = np.where(qa > 0, (1 - decay) / np.where(qa > 0, alpha * qa, 1.0), hh)
-    dt = hh
-    counters = _VectorCounters(n)
 
-    def record(tick: int, bmask: np.ndarray, cmask: np.ndarray) -> None:
-        counters.update(tick, bmask, cmask)
-        if record_events:
-            for r in np.flatnonzero(bmask):
-                rec.event(tick, ids[r], "comm", float(z[r]), float(v[r]), float(u[r]))
-            for r in np.flatnonzero(cmask):
-                rec.event(tick, ids[r], "control", float(z[r]), float(v[r]), float(u[r]))
-        if (sample_every and tick % sample_every == 0) or tick == n_ticks:
-            y = np.einsum("ij,ij->i", cc, x)
-            for r, a in enumerate(sc.agents):
-                rec.sample(
-                    tick,
-                    ids[r],
-                    x[r, : a.plant.order],
-                    float(y[r]),
-                    float(z[r]),
-                    float(v[r]),
-                    float(u[r]),
-                )
+    def state() -> tuple:
+        ys = np.vecdot(cc, x).tolist()
+        return [x[r, :m] for r, m in enumerate(orders)], ys, z.tolist(), v.tolist(), u.tolist()
 
     ones = np.ones(n, dtype=bool)
-    record(0, ones, ones)
+    rec.record(0, ones, ones, state)
     stride = max(1, n_ticks // 100)
-    c_thr = [p.c0_comm, p.c1_comm, p.gamma_comm]
-    u_thr = [p.c0, p.c1, p.gamma]
     for k in range(n_ticks):
-        cz = lap @ zt
-        cv = lap @ vt
-        drive = -beta * cz - cv
-        x = np.einsum("nij,nj->ni", ad, x) + bd * u[:, None]
-        if exact:
-            # z' = -alpha (a z + b) + drive is linear: exact over one tick
-            z = decay * z + phi * (drive - alpha * grad.q_b)
-        else:
-            z, dt = _dp5_vector(lambda q, d=drive: -alpha * grad(q) + d, z, hh, dt)
-        v = v + hh * (ab * cz)
+        cz, cv = (nb_w * (held[:, None, :] - held[:, nb_rows])).sum(axis=1)
+        drive, v_next = generator_update(beta, ab, hh, v, cz, cv)
+        x = plant_step(ad, bd, x, u[:, None])
+        z_next = decay * z + phi * (drive - aqb) if exact_rows.size else z
+        if ode_rows:
+            z_in, d_in, z_out = z.tolist(), drive.tolist(), z_next.tolist()
+            for q, r in enumerate(ode_rows):
+                z_out[r], ode_dt[q] = integrate_z(
+                    ode_grads[q], alpha, d_in[r], z_in[r], hh, ode_dt[q]
+                )
+            z_next = np.array(z_out)
+        z, v = z_next, v_next
         t = (k + 1) * hh
-        if comm_periodic:
-            bmask = ones
-        else:
-            bmask = np.hypot(z - zt, v - vt) >= c_thr[0] + c_thr[1] * math.exp(-c_thr[2] * t)
-        zt = np.where(bmask, z, zt)
-        vt = np.where(bmask, v, vt)
-        u_new = np.einsum("ij,ij->i", k1, x) + k2 * z
-        if ctrl_periodic:
-            cmask = ones
-        else:
-            cmask = np.abs(u - u_new) >= u_thr[0] + u_thr[1] * math.exp(-u_thr[2] * t)
-        u = np.where(cmask, u_new, u)
-        record(k + 1, bmask, cmask)
+        comm_thr = threshold(p.c0_comm, p.c1_comm, p.gamma_comm, t)
+        broadcast = fires(comm_error(z, v, held[0], held[1]), comm_thr, comm_periodic)
+        held = np.where(broadcast, (z, v), held)
+        u_new = control_law(k1, x, k2, z)
+        ctrl_thr = threshold(p.c0, p.c1, p.gamma, t)
+        control = fires(control_error(u, u_new), ctrl_thr, ctrl_periodic)
+        u = np.where(control, u_new, u)
+        rec.record(k + 1, broadcast, control, state)
         if progress is not None and (k + 1) % stride == 0:
             progress(k + 1, n_ticks)
-    counters.store(res, hh)
-    return res
-
-
-class _VectorCounters:
-    """Event counts and minimum inter-event ticks per agent, updated with array ops."""
-
-    def __init__(self, n: int):
-        self.count = {"comm": np.zeros(n, dtype=np.int64), "control": np.zeros(n, dtype=np.int64)}
-        self.last = {
-            "comm": np.full(n, -1, dtype=np.int64),
-            "control": np.full(n, -1, dtype=np.int64),
-        }
-        big = np.iinfo(np.int64).max
-        self.gap = {
-            "comm": np.full(n, big, dtype=np.int64),
-            "control": np.full(n, big, dtype=np.int64),
-        }
-
-    def update(self, tick: int, bmask: np.ndarray, cmask: np.ndarray) -> None:
-        for kind, mask in (("comm", bmask), ("control", cmask)):
-            if not mask.any():
-                continue
-            self.count[kind] += mask
-            last = self.last[kind]
-            seen = mask & (last >= 0)
-            if seen.any():
-                self.gap[kind] = np.where(
-                    seen, np.minimum(self.gap[kind], tick - last), self.gap[kind]
-                )
-            self.last[kind] = np.where(mask, tick, last)
-
-    def store(self, res: TwinResult, h: float) -> None:
-        big = np.iinfo(np.int64).max
-        for r, i in enumerate(res.agent_ids):
-            res.comm_counts[i] = int(self.count["comm"][r])
-            res.control_counts[i] = int(self.count["control"][r])
-            g = self.gap["comm"][r]
-            res.min_comm_interval[i] = None if g == big else int(g) * h
-            g = self.gap["control"][r]
-            res.min_control_interval[i] = None if g == big else int(g) * h
+    return rec.finish()

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from etoc_plant_sim.cost import parse_cost, validate_cost_text, y_star
+from etoc_plant_sim.cost import parse_cost, stacked_gradient, validate_cost_text, y_star
 from etoc_plant_sim.errors import ScenarioError
 
 PAPER_COSTS = [
@@ -79,6 +79,18 @@ def test_quadratic_detection():
     assert parse_cost("s**2*log(1+s**2)").quadratic is None
     c = parse_cost("2.5")
     assert c.hess(1.0) == 0.0 and c.hess_np(np.zeros(3)).shape == (3,)
+
+
+@pytest.mark.parametrize(
+    "texts", [PAPER_COSTS + PAPER_COSTS[1:2], ["(s-1)**2", "3*s", "0.7/2*(s+2)**2"]]
+)
+def test_stacked_gradient_is_each_cost_gradient(texts):
+    costs = [parse_cost(t) for t in texts]
+    g = stacked_gradient(costs)
+    assert g.all_quadratic == all(c.quadratic is not None for c in costs)
+    s = np.linspace(-3.0, 2.0, len(costs))
+    expected = [c.grad(float(q)) for c, q in zip(costs, s, strict=True)]
+    np.testing.assert_allclose(g(s), expected, rtol=1e-14, atol=1e-14)
 
 
 def test_y_star_is_root_of_gradient_sum():

@@ -1,6 +1,9 @@
 """Per-agent step: z integrator tolerance, hand-checked tick, trigger semantics."""
 
+import dataclasses
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -9,7 +12,18 @@ import scipy.integrate
 from etoc_plant_sim.cost import parse_cost
 from etoc_plant_sim.errors import StepError
 from etoc_plant_sim.scenario import scenario_from_dict
-from etoc_plant_sim.step import Z_RTOL, AgentStep, integrate_z
+from etoc_plant_sim.step import (
+    Z_RTOL,
+    AgentStep,
+    comm_error,
+    control_error,
+    control_law,
+    fires,
+    generator_update,
+    integrate_z,
+    plant_step,
+    threshold,
+)
 
 
 @pytest.mark.parametrize("alpha", [1.0, 1000.0])
@@ -126,3 +140,60 @@ def test_state_is_numpy_copy(two_agent):
     out.x[0] = 99.0
     assert s.x[0] != 99.0
     assert isinstance(out.x, np.ndarray)
+
+
+def test_output_types_are_plain(two_agent):
+    sc = scenario_from_dict(two_agent())
+    steps = _steps(sc)
+    outs = [s.start() for s in steps.values()]
+    outs.append(steps[1].advance(0, {2: steps[2].broadcast_value}))
+    for out in outs:
+        assert type(out.broadcast) is bool and type(out.control) is bool
+        for f in ("y", "z", "v", "u", "comm_error", "comm_threshold", "control_error"):
+            assert type(getattr(out, f)) is float, f
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        outs[0].z = 1.0
+
+
+def test_formulas_give_the_same_bits_on_one_agent_and_on_a_stack():
+    """What lets the vectorised twin reproduce AgentStep to the last bit."""
+    rng = np.random.default_rng(0)
+    orders = [1, 2, 3, 2, 3]
+    n, m = len(orders), max(orders)
+    ad, bd, k1, x = (np.zeros((n, m, m)), np.zeros((n, m)), np.zeros((n, m)), np.zeros((n, m)))
+    one = []
+    for r, o in enumerate(orders):
+        agent = (
+            rng.normal(size=(o, o)),
+            rng.normal(size=o),
+            rng.normal(size=o),
+            rng.normal(size=o),
+        )
+        ad[r, :o, :o], bd[r, :o], k1[r, :o], x[r, :o] = agent
+        one.append(agent)
+    z, v, zt, vt, u, k2 = rng.normal(size=(6, n))
+    x_next = plant_step(ad, bd, x, u[:, None])
+    u_new = control_law(k1, x, k2, z)
+    err = comm_error(z, v, zt, vt)
+    for r, (a, b, k, xr) in enumerate(one):
+        assert np.array_equal(plant_step(a, b, xr, float(u[r])), x_next[r, : orders[r]])
+        assert float(control_law(k, xr, float(k2[r]), float(z[r]))) == u_new[r]
+        assert float(comm_error(*(float(q[r]) for q in (z, v, zt, vt)))) == err[r]
+    drive, v_next = generator_update(10.0, 3.0, 0.01, v, zt, vt)
+    assert (float(drive[1]), float(v_next[1])) == generator_update(
+        10.0, 3.0, 0.01, float(v[1]), float(zt[1]), float(vt[1])
+    )
+    thr = threshold(0.0, 1.0, 0.5, 2.0)
+    assert fires(err, thr, False).tolist() == [bool(fires(float(e), thr, False)) for e in err]
+    assert fires(err, thr, True).all() and fires(control_error(u, u), 1e-300, False).sum() == 0
+
+
+def test_step_module_imports_no_sympy_or_scipy():
+    """Agent processes import the step; it must not pull the symbolic or scenario layers."""
+    code = (
+        "import sys, etoc_plant_sim.step; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('sympy', 'scipy')"
+        " or m in ('etoc_plant_sim.scenario', 'etoc_plant_sim.cost')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
