@@ -69,8 +69,6 @@ fi
 # shellcheck disable=SC1091
 source "$root/scripts/env.sh"
 scenario="$(cd "$(dirname "$scenario")" && pwd)/$(basename "$scenario")"
-mapfile -t groups < <(python -m etoc_agent.launch_plan "$scenario" "$per_process") || exit 2
-[ ${#groups[@]} -gt 0 ] || exit 2
 
 if [ -z "$out" ]; then
   out="$root/runs/$(basename "$scenario" .yaml)-$(date +%Y%m%d-%H%M%S)-$$"
@@ -135,6 +133,10 @@ $(in_netns supervisor) etoc-supervisor --ros-args "${params[@]}" "${supervisor_p
   >"$out/logs/supervisor.log" 2>&1 &
 supervisor=$!
 pids+=("$supervisor")
+# The supervisor resolves the scenario (the slow part of start-up) while the agents start:
+# grouping them needs only their ids.
+mapfile -t groups < <(python -m etoc_agent.launch_plan "$scenario" "$per_process") || exit 2
+[ ${#groups[@]} -gt 0 ] || exit 2
 for group in "${groups[@]}"; do
   $(in_netns "$group") etoc-agent --agent-ids "$group" ${params[@]+--ros-args "${params[@]}"} \
     >"$out/logs/agent_${group//,/_}.log" 2>&1 &
