@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from etoc_agent.cli import main
-from etoc_plant_sim import scenario as scenario_mod
+from etoc_plant_sim import scenario_yaml
 from etoc_plant_sim.errors import ScenarioError
 from etoc_plant_sim.scenario import MAX_FILE_BYTES, load_scenario, scenario_from_dict
 
@@ -95,7 +95,7 @@ def test_huge_file_rejected_before_parsing(tmp_path, capsys, monkeypatch):
     def no_parse(*args, **kwargs):
         raise AssertionError("parsed a file over the size limit")
 
-    monkeypatch.setattr(scenario_mod._StrictLoader, "__init__", no_parse)
+    monkeypatch.setattr(scenario_yaml._StrictLoader, "__init__", no_parse)
     monkeypatch.setattr(Path, "open", no_parse)  # not even read
     t0 = time.perf_counter()
     out = tmp_path / "out"
@@ -129,13 +129,13 @@ def test_missing_file_and_directory(tmp_path, capsys):
 def test_bomb_is_never_expanded(monkeypatch):
     """The composer stops at the first anchor: no alias is ever resolved."""
     calls = []
-    original = scenario_mod._StrictLoader.compose_node
+    original = scenario_yaml._StrictLoader.compose_node
 
     def counting(self, parent, index):
         calls.append(1)
         return original(self, parent, index)
 
-    monkeypatch.setattr(scenario_mod._StrictLoader, "compose_node", counting)
+    monkeypatch.setattr(scenario_yaml._StrictLoader, "compose_node", counting)
     with pytest.raises(ScenarioError, match="YAML aliases are not allowed"):
         load_scenario(CORPUS_DIR / "yaml_bomb.yaml")
     assert len(calls) < 5

@@ -211,7 +211,15 @@ def test_result_objects() -> None:
         tick.not_a_field = 1  # __slots__
     cls = message_class("etoc_msgs/msg/Tick")
     stamp = message_class("builtin_interfaces/msg/Time")(sec=1, nanosec=2)
-    assert tick == cls(tick=5, stamp=stamp, agent_ids=[1, 2], latest_seq=[3, 4], stop=False)
+    assert tick == cls(
+        tick=5,
+        stamp=stamp,
+        agent_ids=[1, 2],
+        latest_seq=[3, 4],
+        stop=False,
+        start_unix=0.0,
+        real_time_factor=0.0,
+    )
 
 
 def test_header() -> None:

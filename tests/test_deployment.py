@@ -17,7 +17,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from etoc_agent.recording import inspect_summary, read_bag
+from etoc_agent.recording import inspect_summary, read_bag, traffic
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import threshold
 from etoc_plant_sim.twin import run_twin
@@ -134,6 +134,11 @@ def test_realtime_mode_converges_and_counts_stay_near_the_twin(tmp_path):
     comm = sum(a["comm_events"] for a in summary["agents"])
     assert abs(comm - sum(twin.comm_counts.values())) <= 0.3 * sum(twin.comm_counts.values())
     assert set(rec.result["lag_seconds"]) == {"1", "2", "3"}
+    assert set(rec.result["clock_skew_seconds"]) == {"1", "2", "3"}
+    # No per-tick /clock or telemetry: what is not an event stays within 3 per agent + 10.
+    figure = traffic(rec)
+    assert figure["non_events_per_s"] <= figure["budget_per_s"], figure
+    assert summary["topics"]["/clock"] <= figure["simulated_s"] + 2
 
 
 def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):

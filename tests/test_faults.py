@@ -76,7 +76,7 @@ def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
             "--out",
             str(out),
             "--duration",
-            "8",
+            "30",
             "--domain-id",
             str(domain),
         ],
@@ -103,7 +103,7 @@ def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
         rclpy.shutdown(context=context)
     assert proc.returncode == 0, stdout + stderr
     summary = inspect_summary(read_bag(out / "bag"))
-    _, expected = twin_counts(PAPER, 8.0)
+    _, expected = twin_counts(PAPER, 30.0)
     bag_counts = counts(summary)
     # The recorder keeps every message it saw, forged ones included: subtract those 3.
     bag_counts[1] = (bag_counts[1][0] - 3, bag_counts[1][1])
@@ -151,3 +151,16 @@ def test_two_runs_at_once_do_not_see_each_other(tmp_path):
             for i in expected
             for k in ("state", "control", "telemetry", "trajectory", "ack")
         }
+
+
+def test_a_drifting_agent_clock_is_named_in_realtime(tmp_path):
+    out = tmp_path / "skew"
+    status, output = launch(
+        FAST, out, "--clock", "realtime", "--duration", "8", "--fault", "skew:2:-3"
+    )
+    assert status == 1, output
+    errors = [line for line in output.splitlines() if line.startswith("etoc-supervisor: error:")]
+    assert errors and "agent 2's clock drifts: +3." in errors[0], output
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["ended"] == "fault" and "agent 2" in summary["detail"]
+    assert summary["file_complete"]

@@ -40,6 +40,8 @@ def sample(type_name: str):
             "sequence<double>": [1.5, -2.25, 3.0],
             "sequence<uint32>": [1, 2, 3],
             "sequence<uint64>": [4, 5, 6],
+            "sequence<int64>": [-7, 8, 9],
+            "sequence<boolean>": [True, False, True],
         }[kind]
         setattr(msg, field, value)
     return msg

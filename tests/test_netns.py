@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from etoc_agent.recording import inspect_summary, read_bag
+from etoc_agent.recording import inspect_summary, read_bag, traffic
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
 
@@ -113,3 +113,22 @@ def test_partition_is_detected_and_named(lan, tmp_path: Path):
     assert summary["file_complete"], summary
     assert summary["ended"] == "fault", summary["detail"]
     assert "agent 4 stopped answering" in summary["detail"]
+
+
+def test_realtime_traffic_across_hosts_stays_within_the_budget(lan, tmp_path: Path):
+    duration = 5.0
+    out = tmp_path / "run"
+    proc = start(
+        PAPER, out, "--clock", "realtime", "--duration", str(duration), *netns_options(lan)
+    )
+    try:
+        status, output = finish(proc, timeout=120)
+    finally:
+        stop(proc)
+    assert status == 0, output
+    rec = read_bag(out / "bag")
+    figure = traffic(rec)
+    assert figure["non_events_per_s"] <= figure["budget_per_s"], figure
+    # Every agent's clock was checked against the supervisor's, across the bridge.
+    assert set(rec.result["clock_skew_seconds"]) == {"1", "2", "3", "4"}
+    assert all(abs(s["max"]) < 1.0 for s in rec.result["clock_skew_seconds"].values())

@@ -19,6 +19,7 @@ from matplotlib.image import imread
 from etoc_agent.cli import main
 from etoc_agent.frames import read as read_frames
 from etoc_agent.recording import read as read_via_recording
+from etoc_agent.recording import read_bag
 from etoc_agent.report import DPI, FIGSIZE, FIGURES
 from etoc_plant_sim.metrics import baseline_count, time_to_tolerance, twin_time_to_tolerance
 from etoc_plant_sim.scenario import load_scenario
@@ -330,8 +331,13 @@ def test_inspect_csv_writes_one_file_per_topic(bag_dir, tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     files = sorted(os.listdir(out))
     assert files == sorted(t.strip("/").replace("/", "_") + ".csv" for t in summary["topics"])
+    rows = {  # a trajectory batch is one row per tick it carries
+        topic: sum(len(m.tick) for m in msgs)
+        for topic, msgs in read_bag(bag_dir).messages.items()
+        if topic.endswith("/trajectory")
+    }
     for topic, count in summary["topics"].items():
         lines = (out / (topic.strip("/").replace("/", "_") + ".csv")).read_text().splitlines()
-        assert len(lines) == count + 1, topic
+        assert len(lines) == rows.get(topic, count) + 1, topic
     header = (out / "etoc_agent_1_state.csv").read_text().splitlines()[0].split(",")
     assert header[:6] == ["agent_id", "seq", "tick", "stamp", "z", "v"]
