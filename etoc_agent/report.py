@@ -267,17 +267,33 @@ def report_numbers(run: RunData) -> dict[str, Any]:
 
 
 def fault_numbers(run: RunData) -> dict[str, Any]:
-    """What a fault did: the injected fault, message accounting, and sum_i v_i.
+    """What a fault did: the injected fault, message accounting, sum_i v_i, held links.
 
-    On a weight-balanced graph every broadcast keeps ``sum_i v_i`` constant; a broadcast
-    that one receiver never sees breaks that, and the generator's equilibrium moves off
-    ``y*``. The drift of the sum is the measured sign of it.
+    On a weight-balanced graph ``sum_i v_i`` stays constant while every receiver holds the
+    same value of each broadcast; a broadcast that one receiver never sees breaks that. The
+    drift alone does not move the optimum: at an equilibrium ``z = c 1`` and
+    ``L v = -alpha grad F(c 1)`` is solvable, for any ``sum_i v_i``, exactly when
+    ``c = y*``. What does move it is a link that delivers nothing after t = 0
+    (``held_links``): its receiver holds the sender's first ``z`` for good, like a leader
+    with a constant value, and on a strongly connected graph the only equilibrium left has
+    every ``z_i`` at that value instead of ``y*``.
     """
     traj = run.trajectory
     first = traj[traj["tick"] == traj["tick"].min()]
     last = traj[traj["tick"] == traj["tick"].max()]
     result = (run.run or {}).get("result") or {}
     links = result.get("links", [])
+    z0 = {int(a): float(z) for a, z in zip(first["agent"], first["z"], strict=True)}
+    held = [
+        {
+            "from": link["from"],
+            "to": link["to"],
+            "lost": link["sent"] - link["received"],
+            "z_held": z0.get(link["from"]),
+        }
+        for link in links
+        if link.get("sent", 0) > 1 and link.get("received") == 1
+    ]
     return {
         "fault": (run.run or {}).get("fault"),
         "sum_v_initial": float(first["v"].sum()) if len(first) else None,
@@ -289,6 +305,8 @@ def fault_numbers(run: RunData) -> dict[str, Any]:
         "invalid_messages": sum((result.get("invalid_messages") or {}).values())
         + sum(link.get("invalid") or 0 for link in links),
         "unexpected_publishers": result.get("unexpected_publishers") or {},
+        "held_links": held,
+        "y_star": run.y_star,
     }
 
 
@@ -299,7 +317,20 @@ def _fault_lines(f: dict[str, Any]) -> list[str]:
         drift = f["sum_v_final"] - f["sum_v_initial"]
         lines.append(
             f"- sum_i v_i: {f['sum_v_initial']:.9g} at the start, {f['sum_v_final']:.9g} at "
-            f"the end (drift {drift:.3g}; it is conserved while every broadcast arrives)"
+            f"the end (drift {drift:.3g}; it is conserved while every broadcast arrives, "
+            f"and its drift alone does not move the optimum: z = y* 1 is an equilibrium "
+            f"for every value of the sum)"
+        )
+    for h in f.get("held_links", []):
+        off = (
+            ""
+            if h["z_held"] is None
+            else f" = {h['z_held']:.9g}, {abs(h['z_held'] - f['y_star']):.3g} off y*"
+        )
+        lines.append(
+            f"- agent {h['to']} received no broadcast of agent {h['from']} after t = 0 "
+            f"({h['lost']} lost): it held z_{h['from']}(0){off}, and the only equilibrium "
+            f"left has every z_i at that held value, not at y*"
         )
     if f["links"]:
         lines.append(

@@ -38,7 +38,8 @@ def test_dropped_broadcasts_are_accounted_and_move_sum_v(tmp_path):
     link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
     assert link["injected_drops"] > 0 and link["accounted"]
     assert all(x["accounted"] for x in summary["links"]) and summary["gaps"] == 0
-    # Without the fault sum_i v_i is conserved; losing broadcasts breaks it.
+    # Without the fault sum_i v_i is conserved; losing broadcasts breaks it (but does not
+    # move the optimum: tests/test_fault_effects.py).
     twin = run_twin(load_scenario(FAST), duration=4.0)
     conserved = sum(twin.final[i]["v"] for i in twin.agent_ids)
     initial = summary["sum_v"]["initial"]

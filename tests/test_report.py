@@ -5,6 +5,7 @@ Twin-folder tests are fast and ROS-free; the bag tests share one short recorded 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -19,7 +20,7 @@ from matplotlib.image import imread
 from etoc_agent.cli import main
 from etoc_agent.frames import read as read_frames
 from etoc_agent.recording import read as read_via_recording
-from etoc_agent.report import DPI, FIGSIZE, FIGURES
+from etoc_agent.report import DPI, FIGSIZE, FIGURES, _fault_lines, fault_numbers, report
 from etoc_plant_sim.metrics import baseline_count, time_to_tolerance, twin_time_to_tolerance
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
@@ -172,6 +173,37 @@ def test_time_to_tolerance_of_report_equals_the_twins(tmp_path, capsys):
     assert all(a["time_to_0.01"] is not None for a in numbers["agents"])
     assert numbers["agents"][2]["time_to_0.001"] is None  # not within 1e-3 after 15 s
     assert "not reached" in (tmp_path / "r" / "report.md").read_text()
+
+
+def _fault_section(md: str) -> str:
+    return md.split("## Faults and message accounting", 1)[1].split("\n## ", 1)[0]
+
+
+def test_fault_section_says_a_drift_of_sum_v_does_not_move_the_optimum(twin_dir, tmp_path):
+    """The correction of issue 10: sum v drifts under loss, the optimum does not move."""
+    md = report(read_frames(twin_dir), tmp_path / "r")
+    section = _fault_section(md.read_text())
+    assert "injected fault: none" in section
+    assert "its drift alone does not move the optimum" in section
+    assert "moves off" not in section and "received no broadcast" not in section
+    assert json.loads((md.parent / "report.json").read_text())["faults"]["held_links"] == []
+
+
+def test_fault_section_names_a_link_that_delivered_nothing_after_t0(twin_dir):
+    """A link whose receiver got only the t = 0 broadcast pins the network to that value."""
+    run = read_frames(twin_dir)
+    z1 = float(run.trajectory.query("tick == 0 and agent == 1")["z"].iloc[0])
+    common = {"gaps": 0, "invalid": 0, "accounted": True}
+    links = [
+        {"from": 1, "to": 2, "sent": 40, "received": 1, "injected_drops": 39, **common},
+        {"from": 3, "to": 1, "sent": 30, "received": 30, "injected_drops": 0, **common},
+    ]
+    run = dataclasses.replace(run, run={**run.run, "result": {"links": links}})
+    f = fault_numbers(run)
+    assert f["held_links"] == [{"from": 1, "to": 2, "lost": 39, "z_held": z1}]
+    lines = "\n".join(_fault_lines(f))
+    assert "agent 2 received no broadcast of agent 1 after t = 0 (39 lost)" in lines
+    assert f"{abs(z1 - run.y_star):.3g} off y*" in lines and "not at y*" in lines
 
 
 def test_time_to_tolerance_means_reach_and_stay():
