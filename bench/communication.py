@@ -16,6 +16,9 @@ Scenarios:
   vectorised twin, which now integrates each non-quadratic agent's z with its own adaptive
   step as the reference does, measured 0.10 s of wall time per simulated second here,
   against 0.12 s for the reference (2.9 s before, with a common-step solver).
+- ``paper_example_tuned.yaml`` (h = 10 ms, 30 s): the printed example with the parameters
+  ``etoc tune`` found (command in its header), on 10 initial conditions (seeds 101-110)
+  that tuning never saw.
 - random 16- and 64-agent scenarios from ``random_scenario_dict`` (graph seed 0, ring plus
   cycles with unit weights, so weight-balanced and strongly connected; plants of order 1 to
   3; quadratic costs), on the vectorised twin (its exact linear z update).
@@ -40,10 +43,22 @@ from results_io import machine, write_json  # noqa: E402
 
 from etoc_plant_sim.convergence import events_to_tolerance  # noqa: E402
 from etoc_plant_sim.generate import random_scenario_dict  # noqa: E402
-from etoc_plant_sim.scenario import Scenario, scenario_from_dict  # noqa: E402
+from etoc_plant_sim.scenario import (  # noqa: E402
+    Scenario,
+    scenario_from_dict,
+    with_initial_draw,
+)
 from etoc_plant_sim.twin import run_twin, run_twin_vectorised  # noqa: E402
 
-__all__ = ["MODES", "RANDOM_PARAMS", "TOLERANCES", "main", "scenario_cases", "summarise"]
+__all__ = [
+    "MODES",
+    "RANDOM_PARAMS",
+    "TOLERANCES",
+    "case_seeds",
+    "main",
+    "scenario_cases",
+    "summarise",
+]
 
 TOLERANCES = (1e-2, 1e-3)
 MODES = (("event", "event"), ("periodic", "event"), ("periodic", "periodic"))
@@ -58,10 +73,19 @@ RANDOM_PARAMS = {
     "gamma_comm": 0.3,
 }
 PAPER = ROOT / "scenarios" / "paper_example_theorem.yaml"
+TUNED = ROOT / "scenarios" / "paper_example_tuned.yaml"
+# The tuned file was tuned on its own initial values (seed 1) and seeds 10001-10004
+# (etoc_plant_sim.tune.DRAW_SEED_BASE); it is judged on seeds 101-110, which it never saw.
+UNSEEN_SEED_OFFSET = 100
 
 
-def _paper_dict() -> dict:
-    return yaml.safe_load(PAPER.read_text(encoding="utf-8"))
+def _paper_dict(path: Path = PAPER) -> dict:
+    return yaml.safe_load(path.read_text(encoding="utf-8"))
+
+
+def case_seeds(case: dict, seeds: list[int]) -> list[int]:
+    """The initial-condition seeds of one case (shifted for tuned cases)."""
+    return [s + case.get("seed_offset", 0) for s in seeds]
 
 
 def scenario_cases(smoke: bool) -> list[dict]:
@@ -75,6 +99,13 @@ def scenario_cases(smoke: bool) -> list[dict]:
                 "duration": 0.05,
             },
             {
+                "name": "paper_example_tuned",
+                "data": _paper_dict(TUNED),
+                "twin": "reference",
+                "duration": 0.05,
+                "seed_offset": UNSEEN_SEED_OFFSET,
+            },
+            {
                 "name": "random_n4",
                 "data": random_scenario_dict(
                     4, seed=0, h=0.01, duration=2.0, orders=(1, 3), params=RANDOM_PARAMS
@@ -85,6 +116,12 @@ def scenario_cases(smoke: bool) -> list[dict]:
         ]
     cases = [
         {"name": "paper_example_theorem", "data": _paper_dict(), "twin": "reference"},
+        {
+            "name": "paper_example_tuned",
+            "data": _paper_dict(TUNED),
+            "twin": "reference",
+            "seed_offset": UNSEEN_SEED_OFFSET,
+        },
     ]
     for n in (16, 64):
         cases.append(
@@ -103,9 +140,7 @@ def scenario_cases(smoke: bool) -> list[dict]:
 
 def with_initial_seed(data: dict, seed: int, source: str) -> Scenario:
     """The scenario with its initial values drawn from ``seed`` (same plants, costs, graph)."""
-    d = dict(data)
-    d["initial"] = {**data.get("initial", {}), "seed": int(seed)}
-    return scenario_from_dict(d, source)
+    return scenario_from_dict(with_initial_draw(data, seed), source)
 
 
 def _spread(values: list[float | None]) -> dict:
@@ -147,6 +182,7 @@ def summarise(runs: list[dict], n_agents: int) -> dict:
 def run_case(case: dict, seeds: list[int], log=print) -> dict:
     """Every mode and initial condition of one case; raw per-agent counts and summaries."""
     twin = run_twin if case["twin"] == "reference" else run_twin_vectorised
+    seeds = case_seeds(case, seeds)
     modes = []
     for comm, control in MODES:
         runs = []

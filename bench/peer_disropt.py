@@ -299,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.worker:
         return _worker(args.worker)
-    from communication import scenario_cases
+    from communication import case_seeds, scenario_cases
 
     mpirun = _mpirun()
     if mpirun is None:
@@ -312,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     for case in cases:
         n = len(case["data"]["agents"])
         print(f"peer: {case['name']} (N = {n})", flush=True)
-        rows.append(run_case(case, seeds, iterations, n <= MPI_MAX_N, mpirun))
+        rows.append(run_case(case, case_seeds(case, seeds), iterations, n <= MPI_MAX_N, mpirun))
     doc = {
         "benchmark": "peer_disropt",
         "smoke": args.smoke,

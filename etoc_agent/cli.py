@@ -283,6 +283,17 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
             )
             row += f" {t['comm_events']:>8} {t['control_events']:>8} {'yes' if same else 'NO':>5}"
         print(row)
+    ticks = round(summary["t_final"] / rec.run["h"]) + 1 if summary["t_final"] else 0
+    if ticks and summary["agents"]:
+        share = {
+            kind: [100 * a[kind] / ticks for a in summary["agents"]]
+            for kind in ("comm_events", "control_events")
+        }
+        print(
+            f"share of the {ticks} ticks: broadcasts {min(share['comm_events']):.1f}-"
+            f"{max(share['comm_events']):.1f} %, control updates "
+            f"{min(share['control_events']):.1f}-{max(share['control_events']):.1f} %"
+        )
     print("messages per topic:")
     for topic, count in summary["topics"].items():
         print(f"  {topic:<28} {count:>7}")

@@ -163,12 +163,15 @@ def _describe(t: Trial) -> str:
     )
 
 
-def _header(cmd: str, opts: dict, res: TuneResult, best: Trial, broken: list[str]) -> str:
+def _header(
+    cmd: str, source: str, opts: dict, res: TuneResult, best: Trial, broken: list[str]
+) -> str:
     k = opts["seeds"]
     draws = f", then seeds {DRAW_SEED_BASE + 1}..{DRAW_SEED_BASE + k - 1}" if k > 1 else ""
     lines = [
         "Tuned by etoc tune (etoc_plant_sim/tune.py):",
         f"  {cmd}",
+        f"Agents, costs, graph and initial values: those of {source} (its comments say why).",
         f"Objective: the median over {k} initial conditions (the scenario's own{draws} drawn",
         "  from initial.range) of the broadcasts, summed over agents, up to the tick from",
         f"  which max_i |y_i - y*| <= {opts['tol']:g} holds until t = {opts['horizon']:g} s;",
@@ -275,7 +278,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         out_data = dict(data)
         out_data["params"] = {**data["params"], **best.params}
         out_data["name"] = f"{data.get('name', Path(args.scenario).stem)}_tuned"
-        text = _header(cmd, opts, res, best, broken) + yaml.safe_dump(
+        text = _header(cmd, args.scenario, opts, res, best, broken) + yaml.safe_dump(
             out_data, sort_keys=False, default_flow_style=None, width=100
         )
         scenario_from_dict(yaml.safe_load(text), str(args.out))  # what is written loads

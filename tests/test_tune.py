@@ -231,3 +231,19 @@ def test_infeasible_trials_rank_after_feasible_ones():
         assert not bad.feasible and bad.settled_runs == 0 and bad.score >= INFEASIBLE
         assert bad.broadcasts is None and bad.t_settle is None
     assert not math.isfinite(diverged.final_error) or diverged.final_error > 1.0
+
+
+def test_the_tuned_paper_example_meets_the_demo_promise(root):
+    """What scripts/demo.sh runs: every agent within 1e-3 of y*, events <= 10 % of the ticks."""
+    from etoc_plant_sim.twin import run_twin
+
+    path = root / "scenarios" / "paper_example_tuned.yaml"
+    header = path.read_text().splitlines()[1]
+    assert header.lstrip("# ").startswith("etoc tune scenarios/paper_example.yaml ")
+    assert "--seeds 5" in header and "--out scenarios/paper_example_tuned.yaml" in header
+    assert "paper_example_tuned.yaml" in (root / "scripts" / "demo.sh").read_text()
+    res = run_twin(load_scenario(path), sample_every=0, record_events=False)
+    ticks = res.n_ticks + 1
+    assert res.max_abs_error < 1e-3
+    for i in res.agent_ids:
+        assert res.comm_counts[i] <= 0.1 * ticks and res.control_counts[i] <= 0.1 * ticks
