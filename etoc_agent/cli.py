@@ -1,16 +1,19 @@
 """``etoc`` command line: ``simulate``, ``audit``, ``compare`` over the ROS-free core;
-``inspect``, ``plot``, ``report`` over a recorded bag or a ``simulate --out`` folder.
+``inspect``, ``plot``, ``report`` over a recorded bag or a ``simulate --out`` folder;
+``recover`` for a bag whose recorder was killed.
 
-Every expected failure (``EtocError``, YAML errors, unreadable file) becomes one line
-``etoc: error: <message>`` on stderr and exit status 2, never a traceback.
+Conventions, as Unix tools have them: every expected failure (``EtocError``, YAML errors,
+unreadable file) becomes one line ``etoc: error: <message>`` on stderr and exit status 2,
+never a traceback; output into a closed pipe (``etoc inspect BAG | head``) ends the
+command quietly (SIGPIPE's default action); ``etoc --version`` prints the version.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -20,12 +23,12 @@ import yaml
 from etoc_plant_sim.audit import audit
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.scenario import Scenario, load_scenario
-from etoc_plant_sim.twin import TwinResult, run_twin
+from etoc_plant_sim.twin import run_twin
 
 from . import tune_cmd
-from .outdir import atomic_dir
+from .records.twin_folder import write_twin_folder
 
-__all__ = ["EXIT_ERROR", "build_parser", "main", "write_outputs"]
+__all__ = ["EXIT_ERROR", "build_parser", "main", "version"]
 
 EXIT_ERROR = 2
 
@@ -58,9 +61,21 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_ERROR, f"{self.prog}: error: {message}\n")
 
 
+class _Version(argparse.Action):
+    """``--version``, looked up only when asked (reading package metadata is file I/O)."""
+
+    def __init__(self, option_strings: list[str], dest: str, help: str | None = None) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:  # type: ignore[override]
+        print(f"etoc {version()}")
+        parser.exit(0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser; add a subcommand with a subparser plus ``@_command(name)``."""
     parser = _Parser(prog="etoc", description="event-triggered optimal consensus")
+    parser.add_argument("--version", action=_Version, help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="run the in-process twin on a scenario")
     sim.add_argument("scenario", help="scenario YAML file")
@@ -81,6 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument(
         "--csv", type=Path, metavar="DIR", help="also write one CSV per topic into DIR"
     )
+    rec = sub.add_parser(
+        "recover", help="make a bag cut short by a killed recorder valid and indexed again"
+    )
+    rec.add_argument("bag", help="bag directory (or its .mcap file)")
     source_help = "bag directory (or its .mcap file, or launch.sh's --out) or simulate --out folder"
     plo = sub.add_parser("plot", help="figures of a recorded or twin run (PNG, paper column)")
     plo.add_argument("source", help=source_help)
@@ -100,80 +119,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def version() -> str:
+    """The installed package's version (pyproject.toml's)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        return installed("etoc")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def _load(path: str) -> Scenario:
     return load_scenario(path)
-
-
-def _run_record(result: TwinResult, scenario: Scenario | None, scenario_file: str | None) -> dict:
-    """``run.json`` of a twin output folder: what a reader needs without the scenario file."""
-    run = {
-        "source": "twin",
-        "scenario": result.scenario,
-        "scenario_file": str(Path(scenario_file).resolve()) if scenario_file else None,
-        "h": result.h,
-        "duration": scenario.params.duration if scenario else result.n_ticks * result.h,
-        "n_ticks": result.n_ticks,
-        "agent_ids": list(result.agent_ids),
-        "y_star": result.y_star,
-    }
-    if scenario is not None:
-        run["modes"] = {
-            "communication": scenario.params.comm_mode,
-            "control": scenario.params.control_mode,
-        }
-    return run
-
-
-def write_outputs(
-    result: TwinResult,
-    out: Path,
-    scenario: Scenario | None = None,
-    scenario_file: str | Path | None = None,
-) -> None:
-    """Write events.csv, trajectory.csv, summary.json, run.json atomically (temp dir, rename).
-
-    ``scenario`` is the scenario the twin ran (with any h/duration overrides applied) and
-    ``scenario_file`` its path; run.json records both so the folder describes itself.
-    """
-    with atomic_dir(out) as tmp:
-        with open(tmp / "events.csv", "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["tick", "t", "agent", "kind", "z", "v", "u"])
-            for e in result.events:
-                w.writerow(
-                    [
-                        e["tick"],
-                        repr(e["t"]),
-                        e["agent"],
-                        e["kind"],
-                        repr(e["z"]),
-                        repr(e["v"]),
-                        repr(e["u"]),
-                    ]
-                )
-        nx = max((len(r["x"]) for r in result.trajectory), default=0)
-        with open(tmp / "trajectory.csv", "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(
-                ["tick", "t", "agent", *[f"x{k + 1}" for k in range(nx)], "y", "z", "v", "u"]
-            )
-            for r in result.trajectory:
-                xs = [repr(q) for q in r["x"]] + [""] * (nx - len(r["x"]))
-                w.writerow(
-                    [
-                        r["tick"],
-                        repr(r["t"]),
-                        r["agent"],
-                        *xs,
-                        repr(r["y"]),
-                        repr(r["z"]),
-                        repr(r["v"]),
-                        repr(r["u"]),
-                    ]
-                )
-        (tmp / "summary.json").write_text(json.dumps(result.summary(), indent=2) + "\n")
-        run = _run_record(result, scenario, None if scenario_file is None else str(scenario_file))
-        (tmp / "run.json").write_text(json.dumps(run, indent=2) + "\n")
 
 
 def _progress_printer() -> Callable[[int, int], None]:
@@ -211,7 +169,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         record_events=record,
     )
     if args.out is not None:
-        write_outputs(result, args.out, sc, args.scenario)
+        write_twin_folder(result, args.out, sc, args.scenario)
     summary = result.summary()
     if args.json:
         print(json.dumps(summary))
@@ -237,17 +195,18 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 @_command("inspect")
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from .recording import inspect_summary, read_bag
+    from .records.reader import read_bag
+    from .records.summary import inspect_summary
 
     rec = read_bag(args.bag)
     summary = inspect_summary(rec)
     if args.csv is not None:
-        from .frames import export_csv, from_recording
+        from .records.frames import export_csv, from_recording
 
         export_csv(from_recording(rec), args.csv)
     twin = None
     if args.twin:
-        run = read_bag(args.bag).run
+        run = rec.run
         twin = run_twin(
             load_scenario(run["scenario_file"]),
             duration=run["duration"],
@@ -297,10 +256,34 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     print("messages per topic:")
     for topic, count in summary["topics"].items():
         print(f"  {topic:<28} {count:>7}")
+    recovered = summary["recovered"]
     if not summary["file_complete"]:
         print("the recording was cut short: this is what it holds up to its last chunk")
+    elif recovered:
+        print(
+            f"recovered by etoc recover: {recovered['messages']} messages "
+            f"({recovered['complete_chunks']} complete chunks, "
+            f"{recovered['torn_chunk_messages']} from a torn last chunk), "
+            f"{recovered['lost_bytes']} bytes lost"
+        )
     if args.csv is not None:
         print(f"wrote one CSV per topic into {args.csv}")
+    return 0
+
+
+@_command("recover")
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from .records.recover import recover
+
+    done = recover(args.bag)
+    if done.reindexed_only:
+        print(f"{done.path}: intact ({done.messages} messages): metadata.yaml regenerated")
+        return 0
+    print(
+        f"{done.path}: recovered {done.messages} messages ({done.complete_chunks} complete "
+        f"chunks, {done.torn_chunk_messages} from a torn last chunk, {done.lost_bytes} bytes "
+        f"lost); ended {done.ended}: {done.detail}"
+    )
     return 0
 
 
@@ -406,6 +389,9 @@ def _cmd_audit(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``etoc``; returns the exit status."""
+    if argv is None and hasattr(signal, "SIGPIPE"):
+        # As Unix tools do: a reader that goes away (``| head``) ends us quietly.
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     try:

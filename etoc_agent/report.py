@@ -24,8 +24,9 @@ from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.metrics import TOLERANCES, baseline_count, interval_stats, time_to_tolerance
 from etoc_plant_sim.scenario import load_scenario
 
-from .frames import RunData, read, write_csv_files
 from .outdir import atomic_dir
+from .records.frames import RunData, read, write_csv_files
+from .records.model import link_totals
 
 __all__ = [
     "DPI",
@@ -283,6 +284,7 @@ def fault_numbers(run: RunData) -> dict[str, Any]:
     last = traj[traj["tick"] == traj["tick"].max()]
     result = (run.run or {}).get("result") or {}
     links = result.get("links", [])
+    totals = link_totals(result)
     z0 = {int(a): float(z) for a, z in zip(first["agent"], first["z"], strict=True)}
     held = [
         {
@@ -299,11 +301,10 @@ def fault_numbers(run: RunData) -> dict[str, Any]:
         "sum_v_initial": float(first["v"].sum()) if len(first) else None,
         "sum_v_final": float(last["v"].sum()) if len(last) else None,
         "links": links,
-        "links_accounted": all(link.get("accounted") for link in links) if links else None,
-        "injected_drops": sum(link.get("injected_drops") or 0 for link in links),
-        "gaps": sum(link.get("gaps") or 0 for link in links),
-        "invalid_messages": sum((result.get("invalid_messages") or {}).values())
-        + sum(link.get("invalid") or 0 for link in links),
+        "links_accounted": totals.accounted,
+        "injected_drops": totals.injected_drops,
+        "gaps": totals.gaps,
+        "invalid_messages": totals.invalid_messages,
         "unexpected_publishers": result.get("unexpected_publishers") or {},
         "held_links": held,
         "y_star": run.y_star,

@@ -54,7 +54,6 @@ from etoc_msgs_schema import (
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.plan import FORMAT, RunPlan
 
-from .bag import RESULT_METADATA, RUN_METADATA, BagWriter
 from .contracts import (
     EXIT_BAD_INPUT,
     EXIT_FAULT,
@@ -70,8 +69,10 @@ from .faults import parse_fault
 from .inbox import Inbox
 from .params import declare
 from .qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
+from .records.model import RESULT_METADATA, RUN_METADATA, link_report
+from .records.writer import BagWriter
 from .run_config import cpu_seconds, make_executor, peak_rss_mib, rss_mib
-from .watch import AgentWatch, clock_fault, diagnose_stall, link_report
+from .watch import AgentWatch, clock_fault, diagnose_stall
 
 __all__ = ["SupervisorNode", "main"]
 
@@ -136,10 +137,7 @@ class SupervisorNode(Node):
         self.intruders: dict[str, list[str]] = {}
 
         p = self.plan.params
-        self.bag = BagWriter(
-            Path(bag_dir),
-            custom_data={"etoc.scenario": scenario_file, "etoc.clock_mode": self.clock_mode},
-        )
+        self.bag = BagWriter(Path(bag_dir))
         self.bag.add_metadata(
             RUN_METADATA,
             {
@@ -399,6 +397,7 @@ class SupervisorNode(Node):
 
     # -- watching and ending -------------------------------------------------------------
     def _watchdog(self) -> None:
+        self.bag.maybe_sync()  # on disk within SYNC_S even when no message arrives
         if self.exit_code is not None:
             return
         now = time.monotonic()
@@ -500,7 +499,7 @@ class SupervisorNode(Node):
         result["links"] = link_report(
             {i: tuple(self.plan.agent(i).in_weights) for i in self.ids},
             {i: a.latest_seq for i, a in self.agents.items()},
-            self.agents,
+            {i: a.final for i, a in self.agents.items()},
         )
         result["invalid_messages"] = dict(self.invalid)
         result["gaps_seen_by_recorder"] = {
@@ -515,7 +514,6 @@ class SupervisorNode(Node):
             result["clock_skew_seconds"] = {
                 str(i): _spread(a.skews) for i, a in self.agents.items() if a.skews
             }
-        self.bag.custom_data["etoc.ended"] = result["ended"]
         self.bag.add_metadata(RESULT_METADATA, result)
         self.result = result
 

@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["AgentWatch", "clock_fault", "diagnose_stall", "link_report"]
+__all__ = ["AgentWatch", "clock_fault", "diagnose_stall"]
 
 
 @dataclass
@@ -67,31 +67,3 @@ def diagnose_stall(
         )
         return f"tick {tick} stalled for {timeout:.1f} s: {waits} (a broadcast was lost)"
     return None
-
-
-def link_report(
-    in_neighbours: dict[int, tuple[int, ...]], sent: dict[int, int], agents: dict[int, AgentWatch]
-) -> list[dict[str, Any]]:
-    """Per link ``j -> i``: broadcasts sent by j, and what i accounted for in its FINAL."""
-    links = []
-    for i, senders in sorted(in_neighbours.items()):
-        final = agents[i].final or {}
-        for j in senders:
-            got = final.get(j, {})
-            received = got.get("received")
-            injected = got.get("injected", 0)
-            links.append(
-                {
-                    "from": j,
-                    "to": i,
-                    "sent": sent.get(j, 0),
-                    "received": received,
-                    "gaps": got.get("gaps"),
-                    "invalid": got.get("invalid"),
-                    "injected_drops": injected,
-                    "accounted": received is not None
-                    and received + injected == sent.get(j, 0)
-                    and got.get("gaps") == 0,
-                }
-            )
-    return links

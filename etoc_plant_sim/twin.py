@@ -46,6 +46,7 @@ from .step import (
     plant_step,
     threshold,
 )
+from .summary import agent_summary, run_summary
 
 __all__ = ["TwinResult", "run_twin", "run_twin_vectorised"]
 
@@ -86,24 +87,19 @@ class TwinResult:
 
     def summary(self) -> dict:
         """The JSON object of ``etoc simulate --json``."""
-        return {
-            "scenario": self.scenario,
-            "y_star": self.y_star,
-            "t_final": self.t_final,
-            "max_abs_error": self.max_abs_error,
-            "agents": [
-                {
-                    "id": i,
-                    "comm_events": self.comm_counts[i],
-                    "control_events": self.control_counts[i],
-                    "y": self.final[i]["y"],
-                    "z": self.final[i]["z"],
-                    "min_comm_interval": self.min_comm_interval[i],
-                    "min_control_interval": self.min_control_interval[i],
-                }
-                for i in self.agent_ids
-            ],
-        }
+        agents = [
+            agent_summary(
+                i,
+                self.comm_counts[i],
+                self.control_counts[i],
+                self.final[i]["y"],
+                self.final[i]["z"],
+                self.min_comm_interval[i],
+                self.min_control_interval[i],
+            )
+            for i in self.agent_ids
+        ]
+        return run_summary(self.scenario, self.y_star, self.t_final, agents)
 
 
 class _Recorder:

@@ -156,5 +156,15 @@ if [ -n "$progress" ]; then
 fi
 wait "$supervisor" || status=$?
 grep -h "etoc-supervisor: error" "$out/logs/supervisor.log" >&2 || true
+if [ "$status" -gt 128 ] && [ "$status" -ne 130 ]; then
+  # Killed (SIGKILL, OOM, a crash): its bag has no summary. 130 is its own Ctrl-C exit.
+  signal_name=$(kill -l "$(( status - 128 ))" 2>/dev/null || echo "signal $(( status - 128 ))")
+  echo "launch.sh: error: the supervisor died (SIG$signal_name, status $status); stopping the agents" >&2
+  stop_children
+  if [ -e "$out/bag" ]; then
+    echo "launch.sh: recovering the bag: etoc recover $out/bag" >&2
+    etoc recover "$out/bag" >&2 || echo "launch.sh: error: etoc recover failed on $out/bag" >&2
+  fi
+fi
 echo "launch.sh: bag: $out/bag"
 exit "$status"

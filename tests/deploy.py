@@ -67,7 +67,7 @@ def wait_running(out: Path, timeout: float = 60) -> None:
 
 def recorded_clock_ticks(out: Path) -> int:
     """How many /clock messages the (still growing) bag holds so far."""
-    from etoc_agent.recording import read_bag
+    from etoc_agent.records.reader import read_bag
     from etoc_plant_sim.errors import EtocError
 
     try:

@@ -1,19 +1,19 @@
-"""Faults in real runs: injected faults, forged messages, a killed supervisor, two runs at once."""
+"""Faults in real runs: injected faults, forged messages, two runs at once (a killed
+supervisor: test_crash.py)."""
 
 from __future__ import annotations
 
 import math
-import os
-import signal
 import subprocess
 
 import pytest
 
-from etoc_agent.recording import inspect_summary, read_bag
+from etoc_agent.records.reader import read_bag
+from etoc_agent.records.summary import inspect_summary
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
 
-from .deploy import FAST, PAPER, alive, launch, pids, start, wait_mid_run
+from .deploy import FAST, PAPER, launch, start, wait_mid_run
 from .rosenv import fresh_domain_id, wait_until
 
 pytestmark = pytest.mark.ros
@@ -115,26 +115,6 @@ def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
     assert rec.result["invalid_messages"]["/etoc/agent_1/state"] == 3
     assert "etoc_intruder" in rec.result["unexpected_publishers"]["/etoc/agent_1/state"]
     assert "etoc_intruder" in rec.result["unexpected_publishers"]["/etoc/agent_99/state"]
-
-
-def test_a_killed_supervisor_leaves_a_bag_that_reads_up_to_its_last_chunk(tmp_path):
-    out = tmp_path / "svkill"
-    proc = start(PAPER, out, "--duration", "60")
-    wait_mid_run(out, ticks=400, proc=proc)
-    supervisor, *agents = pids(out)
-    os.kill(supervisor, signal.SIGKILL)
-    stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 128 + signal.SIGKILL, stdout + stderr
-    wait_until(lambda: not any(alive(p) for p in agents), 15)
-    rec = read_bag(out / "bag")
-    summary = inspect_summary(rec)
-    assert not summary["file_complete"] and summary["ended"] == "cut short"
-    assert summary["topics"]["/clock"] > 100
-    for i, reports in rec.tick_reports().items():
-        ticks = [m.tick for m in reports]
-        assert ticks == list(range(-1, len(ticks) - 1)), f"agent {i}"
-    done = subprocess.run(["etoc", "inspect", str(out / "bag")], capture_output=True, text=True)
-    assert done.returncode == 0 and "cut short" in done.stdout
 
 
 def test_two_runs_at_once_do_not_see_each_other(tmp_path):

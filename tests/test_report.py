@@ -18,9 +18,8 @@ import pytest
 from matplotlib.image import imread
 
 from etoc_agent.cli import main
-from etoc_agent.frames import read as read_frames
-from etoc_agent.recording import read as read_via_recording
-from etoc_agent.recording import read_bag
+from etoc_agent.records.frames import read as read_frames
+from etoc_agent.records.reader import read_bag
 from etoc_agent.report import DPI, FIGSIZE, FIGURES, _fault_lines, fault_numbers, report
 from etoc_plant_sim.metrics import baseline_count, time_to_tolerance, twin_time_to_tolerance
 from etoc_plant_sim.scenario import load_scenario
@@ -228,9 +227,9 @@ def test_plot_writes_the_five_figures(twin_dir, tmp_path, capsys):
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".")]
 
 
-def test_read_is_exposed_by_recording_and_tables_have_the_documented_columns(twin_dir):
-    run = read_via_recording(twin_dir)
-    assert run.source == "twin" and run.scenario_file == read_frames(twin_dir).scenario_file
+def test_tables_have_the_documented_columns(twin_dir):
+    run = read_frames(twin_dir)
+    assert run.source == "twin" and run.scenario_file
     assert list(run.events.columns) == ["tick", "t", "agent", "kind"]
     assert list(run.states.columns) == ["agent", "seq", "tick", "t", "z", "v"]
     assert list(run.controls.columns) == ["agent", "seq", "tick", "t", "u", "z", "x1", "x2", "x3"]

@@ -7,7 +7,8 @@ import json
 import pytest
 import yaml
 
-from etoc_agent.recording import inspect_summary, read_bag
+from etoc_agent.records.reader import read_bag
+from etoc_agent.records.summary import inspect_summary
 from etoc_plant_sim.generate import random_scenario_dict
 
 from .deploy import launch

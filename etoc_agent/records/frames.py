@@ -1,4 +1,4 @@
-"""One run as pandas tables, from a recorded bag or from an ``etoc simulate --out`` folder.
+"""Where a run becomes tables: pandas frames of a bag or of an ``etoc simulate --out`` folder.
 
 ``read(path)`` detects the source and returns a :class:`RunData` whose tables have the same
 columns for both, so plots and reports treat a distributed run and a twin run alike:
@@ -15,7 +15,6 @@ twin's events and trajectory).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,13 +22,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from etoc_msgs_schema import agent_topic_id
 from etoc_plant_sim.errors import EtocError
 
-from .outdir import atomic_dir
+from ..outdir import atomic_dir
+from .reader import Recording, expand_trajectory, read_bag
+from .twin_folder import TWIN_FILES, is_twin_folder, read_twin_folder
 
 __all__ = ["RunData", "export_csv", "from_recording", "read", "topic_csv_name", "write_csv_files"]
-
-_TWIN_FILES = ("events.csv", "trajectory.csv", "summary.json")
 
 
 @dataclass
@@ -64,10 +64,6 @@ class RunData:
         return int(self.trajectory["tick"].max()) if len(self.trajectory) else 0
 
 
-def _is_twin_dir(path: Path) -> bool:
-    return path.is_dir() and all((path / f).is_file() for f in _TWIN_FILES)
-
-
 def _bag_path(path: Path) -> Path | None:
     """The bag at ``path``: an .mcap file, a bag directory, or a launch.sh ``--out`` folder."""
     if path.is_file() and path.suffix == ".mcap":
@@ -85,46 +81,23 @@ def read(path: str | Path) -> RunData:
     path = Path(path)
     if not path.exists():
         raise EtocError(f"{path}: no such file or directory")
-    if _is_twin_dir(path):
+    if is_twin_folder(path):
         return _read_twin(path)
     bag = _bag_path(path)
     if bag is not None:
-        return _read_bag(bag)
+        return from_recording(read_bag(bag))
     raise EtocError(
         f"{path}: neither a bag (a directory with an .mcap file) nor an `etoc simulate --out` "
-        f"folder ({', '.join(_TWIN_FILES)})"
+        f"folder ({', '.join(TWIN_FILES)})"
     )
 
 
 # -- twin folders ---------------------------------------------------------------------------
 
 
-def _csv(path: Path) -> pd.DataFrame:
-    try:
-        # the files hold repr() floats; pandas >= 3 parses them back bit for bit
-        return pd.read_csv(path)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise EtocError(f"{path}: not a readable CSV: {' '.join(str(exc).split())}") from None
-
-
-def _require(df: pd.DataFrame, columns: list[str], path: Path) -> None:
-    missing = [c for c in columns if c not in df.columns]
-    if missing:
-        raise EtocError(f"{path}: expected columns {columns}, missing {missing}")
-
-
 def _read_twin(path: Path) -> RunData:
-    try:
-        summary = json.loads((path / "summary.json").read_text())
-        run = json.loads((path / "run.json").read_text()) if (path / "run.json").is_file() else {}
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise EtocError(f"{path}: summary.json or run.json is not valid JSON: {exc}") from None
-    events = _csv(path / "events.csv")
-    traj = _csv(path / "trajectory.csv")
-    _require(events, ["tick", "t", "agent", "kind", "z", "v", "u"], path / "events.csv")
-    _require(traj, ["tick", "t", "agent", "y", "z", "v", "u"], path / "trajectory.csv")
-    if not isinstance(summary, dict) or "agents" not in summary:
-        raise EtocError(f"{path / 'summary.json'}: not an `etoc simulate` summary")
+    folder = read_twin_folder(path)
+    summary, run, events, traj = folder.summary, folder.run, folder.events, folder.trajectory
     ids = [int(a["id"]) for a in summary["agents"]]
     if run.get("h"):
         h = float(run["h"])
@@ -195,22 +168,12 @@ def _frame(msgs: list[Any]) -> pd.DataFrame:
     return pd.DataFrame([_flatten(m) for m in msgs])
 
 
-def _read_bag(path: Path) -> RunData:
-    from .recording import read_bag
-
-    return from_recording(read_bag(path))
-
-
-def from_recording(rec: Any) -> RunData:
-    """The tables of an already decoded :class:`etoc_agent.recording.Recording`."""
-    from etoc_msgs_schema import agent_topic_id
-
+def from_recording(rec: Recording) -> RunData:
+    """The tables of an already decoded :class:`~etoc_agent.records.reader.Recording`."""
     path = Path(rec.path)
     run = rec.run
     h = float(run["h"])
     ids = [int(i) for i in run["agent_ids"]]
-    from .recording import expand_trajectory
-
     topics = {}
     for topic, msgs in sorted(rec.messages.items()):
         parsed = agent_topic_id(topic)

@@ -1,9 +1,12 @@
-"""A rosbag2-style bag directory: ``metadata.yaml`` beside one MCAP file, ``ros2`` profile.
+"""Where a bag is written: ``metadata.yaml`` beside one MCAP file, ``ros2`` profile.
 
-The supervisor hands over raw CDR bytes; nothing here imports rclpy. The MCAP file is
-written in small chunks and flushed as it goes, and ``metadata.yaml`` is written when
-the bag opens and again when it finishes, so an interrupted run still leaves a bag
-that the ``mcap`` readers and ``rosbags`` open.
+The supervisor hands over raw CDR bytes; nothing here imports rclpy. Crash safety:
+
+- the chunk in progress is closed and the file fsynced at most ``SYNC_S`` apart, so a
+  killed writer loses at most that much of the recording (``etoc recover`` keeps the rest);
+- ``metadata.yaml`` is rewritten atomically at each sync with the counts that are on disk;
+- on finishing, the final ``metadata.yaml`` is in place *before* the MCAP's summary and
+  footer are written, so a finished MCAP never sits beside a stale ``metadata.yaml``.
 """
 
 from __future__ import annotations
@@ -20,14 +23,20 @@ from mcap.writer import CompressionType, Writer
 
 from etoc_msgs_schema import definition, type_hash
 
-__all__ = ["RESULT_METADATA", "RUN_METADATA", "BagWriter", "QosDict"]
+from .model import (
+    RESULT_METADATA,
+    RUN_METADATA,
+    QosDict,
+    TopicCount,
+    bag_info,
+    custom_data,
+    write_bag_info,
+)
 
-RUN_METADATA = "etoc.run"
-RESULT_METADATA = "etoc.result"
-BAG_VERSION = 9
+__all__ = ["CHUNK_BYTES", "SYNC_S", "BagWriter"]
+
 CHUNK_BYTES = 64 * 1024
-
-QosDict = dict[str, Any]
+SYNC_S = 0.5  # wall seconds between syncs (chunk closed, fsync, metadata.yaml)
 
 
 @dataclass
@@ -44,7 +53,8 @@ class BagWriter:
     """Writes one bag; ``finish()`` is safe to call twice and on every exit path."""
 
     directory: Path
-    custom_data: dict[str, str] = field(default_factory=dict)
+    sync_s: float = SYNC_S
+    _records: dict[str, dict[str, Any]] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
         self.directory = Path(self.directory)
@@ -55,12 +65,12 @@ class BagWriter:
         self._writer.start(profile="ros2", library="etoc")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, _Channel] = {}
-        self._first_ns: int | None = None
+        self._first_ns = 0
         self._last_ns = 0
         self._finished = False
-        self._last_flush = time.monotonic()
-        self._written = self._file.tell()
-        self._write_metadata()
+        self._pending = False
+        self._last_sync = time.monotonic()
+        self._sync(final=False)
 
     # -- writing -------------------------------------------------------------------------
     def add_channel(self, topic: str, type_name: str, qos: list[QosDict]) -> None:
@@ -91,44 +101,46 @@ class BagWriter:
             return
         channel = self._channels[topic]
         now = time.time_ns() if log_time_ns is None else log_time_ns
-        if self._first_ns is None:
-            self._first_ns = now
+        self._first_ns = self._first_ns or now
         self._last_ns = max(self._last_ns, now)
         channel.count += 1
+        self._pending = True
         self._writer.add_message(
             channel.id, log_time=now, data=bytes(data), publish_time=now, sequence=channel.count
         )
-        # A chunk just went to the file (its position moved): push it to the disk at once,
-        # so a killed writer loses at most the chunk it was filling.
-        position = self._file.tell()
-        if position != self._written or time.monotonic() - self._last_flush > 0.5:
-            self._written = position
-            self.flush()
+        self.maybe_sync()
 
     def add_metadata(self, name: str, data: dict[str, Any]) -> None:
-        """An MCAP metadata record; values are stored as JSON strings."""
-        if not self._finished:
-            self._writer.add_metadata(name, {k: json.dumps(v) for k, v in data.items()})
-
-    def flush(self) -> None:
+        """An MCAP metadata record (values as JSON strings), on disk when this returns."""
+        if self._finished:
+            return
+        self._records[name] = data
+        self._writer.add_metadata(name, {k: json.dumps(v) for k, v in data.items()})
         self._file.flush()
         os.fsync(self._file.fileno())
-        self._last_flush = time.monotonic()
+
+    def maybe_sync(self) -> None:
+        """Sync if ``sync_s`` has passed since the last one; call it from a timer too, so
+        a quiet run is still on disk within ``sync_s``."""
+        if not self._finished and time.monotonic() - self._last_sync >= self.sync_s:
+            self._sync(final=False)
 
     def counts(self) -> dict[str, int]:
         return {c.topic: c.count for c in self._channels.values()}
 
     # -- finishing -----------------------------------------------------------------------
     def finish(self) -> None:
-        """Write the MCAP summary and the final ``metadata.yaml``; idempotent."""
+        """Write the final ``metadata.yaml``, then the MCAP summary and footer; idempotent."""
         if self._finished:
             return
         self._finished = True
         try:
+            self._sync(final=True)
             self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
         finally:
             self._file.close()
-            self._write_metadata()
 
     def __enter__(self) -> BagWriter:
         return self
@@ -136,43 +148,24 @@ class BagWriter:
     def __exit__(self, *exc: object) -> None:
         self.finish()
 
-    def _write_metadata(self) -> None:
-        start = self._first_ns or 0
-        duration = max(0, self._last_ns - start) if self._first_ns else 0
-        total = sum(c.count for c in self._channels.values())
-        info = {
-            "version": BAG_VERSION,
-            "storage_identifier": "mcap",
-            "relative_file_paths": [self.mcap_name],
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": total,
-            "topics_with_message_count": [
-                {
-                    "topic_metadata": {
-                        "name": c.topic,
-                        "type": c.type_name,
-                        "serialization_format": "cdr",
-                        "offered_qos_profiles": c.qos,
-                        "type_description_hash": type_hash(c.type_name),
-                    },
-                    "message_count": c.count,
-                }
-                for c in self._channels.values()
-            ],
-            "compression_format": "",
-            "compression_mode": "",
-            "files": [
-                {
-                    "path": self.mcap_name,
-                    "starting_time": {"nanoseconds_since_epoch": start},
-                    "duration": {"nanoseconds": duration},
-                    "message_count": total,
-                }
-            ],
-            "custom_data": dict(self.custom_data),
-            "ros_distro": "jazzy",
-        }
-        tmp = self.directory / "metadata.yaml.tmp"
-        tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))
-        os.replace(tmp, self.directory / "metadata.yaml")
+    def _sync(self, final: bool) -> None:
+        """Close the chunk in progress, fsync, and say in metadata.yaml what is on disk.
+
+        ``final``: every message counts (the footer follows); the MCAP is not fsynced here,
+        since the summary written next has to be too.
+        """
+        if self._pending:
+            self._writer.flush()  # the chunk in progress goes to the file, whatever its size
+            self._pending = False
+        if not final:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        # Every message added so far is in the file now: those are the counts.
+        topics = [
+            TopicCount(c.topic, c.type_name, c.qos, type_hash(c.type_name), c.count)
+            for c in self._channels.values()
+        ]
+        custom = custom_data(self._records.get(RUN_METADATA), self._records.get(RESULT_METADATA))
+        info = bag_info(self.mcap_name, topics, self._first_ns, self._last_ns, custom)
+        write_bag_info(self.directory, info)
+        self._last_sync = time.monotonic()

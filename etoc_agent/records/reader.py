@@ -1,4 +1,4 @@
-"""Read an etoc bag back: one sequential pass with the ``mcap`` stream reader.
+"""Where a bag is read: one sequential pass with the ``mcap`` stream reader.
 
 Agents publish their per-tick reports in batches (``Trajectory``, many ticks per
 message); :meth:`Recording.per_agent` ``("telemetry")`` expands them back into one
@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 from collections import defaultdict
 from dataclasses import dataclass, field
-from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -27,9 +26,9 @@ from mcap_ros2.decoder import DecoderFactory
 from etoc_msgs_schema import agent_topic_id, cdr
 from etoc_plant_sim.errors import EtocError
 
-from .bag import RESULT_METADATA, RUN_METADATA
+from .model import RESULT_METADATA, RUN_METADATA, ResultRecord, RunRecord
 
-__all__ = ["Recording", "expand_trajectory", "inspect_summary", "read_bag", "traffic"]
+__all__ = ["Recording", "expand_trajectory", "mcap_file", "read_bag"]
 
 _REPORT = cdr.message_class("etoc_msgs/msg/Telemetry")
 _TIME = cdr.message_class("builtin_interfaces/msg/Time")
@@ -83,8 +82,8 @@ class Recording:
     """Everything in one bag, decoded; ``messages[topic]`` in file order."""
 
     path: Path
-    run: dict[str, Any]
-    result: dict[str, Any] | None
+    run: RunRecord
+    result: ResultRecord | None
     messages: dict[str, list[Any]] = field(default_factory=lambda: defaultdict(list))
     types: dict[str, str] = field(default_factory=dict)
     complete: bool = False
@@ -127,7 +126,8 @@ class Recording:
         return found
 
 
-def _mcap_file(path: Path) -> Path:
+def mcap_file(path: Path) -> Path:
+    """The MCAP file of a bag directory (or ``path`` itself if it is a file)."""
     if path.is_file():
         return path
     files = sorted(path.glob("*.mcap"))
@@ -141,7 +141,7 @@ def read_bag(path: str | Path) -> Recording:
     path = Path(path)
     if not path.exists():
         raise EtocError(f"{path}: no such bag")
-    mcap_path = _mcap_file(path)
+    mcap_path = mcap_file(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     decoders: dict[int, Any] = {}
@@ -177,104 +177,3 @@ def read_bag(path: str | Path) -> Recording:
     rec.run = meta[RUN_METADATA]
     rec.result = meta.get(RESULT_METADATA)
     return rec
-
-
-def inspect_summary(rec: Recording) -> dict[str, Any]:
-    """The ``etoc simulate --json`` shape for a recorded run, plus what only a bag knows."""
-    h = float(rec.run["h"])
-    y_star = float(rec.run["y_star"])
-    states, controls, telemetry = (rec.per_agent(k) for k in ("state", "control", "telemetry"))
-    agents = []
-    last_tick = 0
-    for i in rec.run["agent_ids"]:
-        reports = [m for m in telemetry.get(i, []) if m.tick >= 0]
-        final = max(reports, key=lambda m: m.tick) if reports else None
-        if final is not None:
-            last_tick = max(last_tick, final.tick + 1)
-        agents.append(
-            {
-                "id": i,
-                "comm_events": len(states.get(i, [])),
-                "control_events": len(controls.get(i, [])),
-                "y": final.y if final else None,
-                "z": final.z if final else None,
-                "min_comm_interval": _min_interval([m.tick for m in states.get(i, [])], h),
-                "min_control_interval": _min_interval([m.tick for m in controls.get(i, [])], h),
-            }
-        )
-    errors = [abs(a["y"] - y_star) for a in agents if a["y"] is not None]
-    result = rec.result or {}
-    links = result.get("links", [])
-    sums = [
-        sum(m.v for reports in telemetry.values() for m in reports if m.tick == tick)
-        for tick in (-1, last_tick - 1)
-    ]
-    return {
-        "scenario": rec.run["scenario"],
-        "y_star": y_star,
-        "t_final": last_tick * h,
-        "max_abs_error": max(errors) if errors else None,
-        "agents": agents,
-        "topics": {topic: len(msgs) for topic, msgs in sorted(rec.messages.items())},
-        "clock_mode": rec.run["clock_mode"],
-        "ended_normally": rec.ended_normally,
-        "ended": result.get("ended", "cut short"),
-        "detail": result.get("detail", "the recording stops without a result record"),
-        "file_complete": rec.complete,
-        "fault": rec.run.get("fault"),
-        "links": links,
-        "gaps": sum(link.get("gaps") or 0 for link in links),
-        "invalid_messages": sum((result.get("invalid_messages") or {}).values())
-        + sum(link.get("invalid") or 0 for link in links),
-        "unexpected_publishers": result.get("unexpected_publishers", {}),
-        "sum_v": {"initial": sums[0], "final": sums[1]},
-    }
-
-
-def traffic(rec: Recording) -> dict[str, Any]:
-    """Messages per simulated second in the bag: events (state, control) and the rest
-    (acknowledgements, batches, reports, /clock, ticks, status, plan), against the
-    budget of issue 11 for realtime runs: 3 per agent + 10."""
-    t = float((rec.result or {}).get("t_final") or 0.0) or float(rec.run["n_ticks"]) * float(
-        rec.run["h"]
-    )
-    by_kind: dict[str, int] = {}
-    for topic, msgs in rec.messages.items():
-        parsed = agent_topic_id(topic)
-        kind = parsed[1] if parsed else topic
-        by_kind[kind] = by_kind.get(kind, 0) + len(msgs)
-    events = by_kind.get("state", 0) + by_kind.get("control", 0)
-    other = sum(by_kind.values()) - events
-    n = len(rec.run["agent_ids"])
-    return {
-        "simulated_s": t,
-        "agents": n,
-        "events_per_s": events / t if t else None,
-        "non_events_per_s": other / t if t else None,
-        "budget_per_s": 3 * n + 10,
-        "by_kind": by_kind,
-    }
-
-
-def _min_interval(ticks: list[int], h: float) -> float | None:
-    ticks = sorted(ticks)
-    gaps = [b - a for a, b in pairwise(ticks)]
-    return min(gaps) * h if gaps else None
-
-
-def read(path: str | Path):
-    """The run at ``path`` (bag or ``etoc simulate --out`` folder) as pandas tables.
-
-    A thin re-export of :func:`etoc_agent.frames.read`, imported lazily so that reading a bag
-    with :func:`read_bag` does not pull in pandas.
-    """
-    from .frames import read as read_frames
-
-    return read_frames(path)
-
-
-def export_csv(run_or_path, out_dir: str | Path) -> list[Path]:
-    """One CSV per topic of a bag (or events/trajectory of a twin run): see ``frames``."""
-    from .frames import export_csv as export
-
-    return export(run_or_path, out_dir)
