@@ -36,6 +36,7 @@ from etoc_plant_sim.generate import random_scenario_dict  # noqa: E402
 
 H = 0.01
 PEAK = re.compile(r"peak RSS ([0-9.]+) MiB")
+TICKING_CPU = re.compile(r"([0-9.]+) s of it while ticking")
 
 
 def round_trip(samples: int) -> dict:
@@ -153,6 +154,12 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
     result = read_bag(out / "bag").result
     agent_peaks, supervisor_peak = _peaks(out)
     tick_cost = result["wall_seconds"] / ticks
+    agent_cpu = sum(
+        float(m[-1])
+        for log in (out / "logs").glob("agent_*.log")
+        if (m := TICKING_CPU.findall(log.read_text()))
+    )
+    cpu_per_tick = (agent_cpu + result["supervisor_cpu_s_ticking"]) / ticks
     return {
         "agents": n,
         "agents_per_process": per_process,
@@ -171,6 +178,12 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
             "median": statistics.median(agent_peaks) if agent_peaks else None,
         },
         "peak_rss_mib_supervisor": supervisor_peak,
+        # CPU seconds of every process while ticking, per tick: moves much less with the
+        # machine's load than the wall-clock figures; h / (that / cores) bounds the
+        # real-time factor a quiet machine could reach.
+        "cpu_s_per_tick": cpu_per_tick,
+        "cpu_bound_real_time_factor": H / (cpu_per_tick / os.cpu_count()),
+        "load_average_1min": os.getloadavg()[0],
     }
 
 

@@ -72,6 +72,7 @@ class AgentNode(Node):
         self.agent_id = agent_id
         self.run = values
         self.protocol: AgentProtocol | None = None
+        self.cpu_at_start: float | None = None  # CPU seconds when the run's first tick came
         self.error: str | None = None  # bad input (a plan that does not name this agent)
         self._decode_state = cdr.decoder("etoc_msgs/msg/StateBroadcast")
         self._pubs = {
@@ -135,13 +136,13 @@ class AgentNode(Node):
                 raw=True,
             )
         decode_tick = cdr.decoder("etoc_msgs/msg/Tick")
-        self.create_subscription(
-            Tick,
-            TICK_TOPIC,
-            lambda data: self._send(p.on_tick(decode_tick(data), time.monotonic(), time.time())),
-            TICK_QOS,
-            raw=True,
-        )
+
+        def on_tick(data: bytes) -> None:
+            if self.cpu_at_start is None:
+                self.cpu_at_start = cpu_seconds()
+            self._send(p.on_tick(decode_tick(data), time.monotonic(), time.time()))
+
+        self.create_subscription(Tick, TICK_TOPIC, on_tick, TICK_QOS, raw=True)
         # Wall time: these must fire whatever the supervisor does.
         steady = RclClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(
@@ -209,11 +210,14 @@ def main(args: Sequence[str] | None = None) -> int:
                 node.get_logger().error(node.failed)
                 status = EXIT_FAULT
         protocols = [n.protocol for n in nodes if n.protocol is not None]
+        started = min((n.cpu_at_start for n in nodes if n.cpu_at_start is not None), default=None)
+        ticking = cpu_seconds() - started if started is not None else 0.0
         nodes[0].get_logger().info(
             f"agents {[n.agent_id for n in nodes]} done: "
             f"{sum(p.comm_events for p in protocols)} broadcasts, "
             f"{sum(p.control_events for p in protocols)} control updates; "
-            f"peak RSS {peak_rss_mib():.1f} MiB; CPU {cpu_seconds():.2f} s"
+            f"peak RSS {peak_rss_mib():.1f} MiB; CPU {cpu_seconds():.2f} s, "
+            f"{ticking:.3f} s of it while ticking"
         )
     except EtocError as exc:
         print(f"etoc-agent: error: {exc}", file=sys.stderr)

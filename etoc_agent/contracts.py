@@ -72,7 +72,7 @@ FINAL_WAIT_S = 2.0
 # Lockstep: how many ticks the fastest agent may run ahead of the slowest one's completed
 # tick. The supervisor grants it in steps of half (Tick.msg); it keeps every topic's
 # backlog far inside the QoS history depth of 100, so the recorder loses nothing.
-LOCKSTEP_LEAD_TICKS = 32
+LOCKSTEP_LEAD_TICKS = 64
 # An agent publishes its trajectory batch every this many simulated seconds (and at
 # least every agent_timeout / 4 wall seconds, so that a batch doubles as liveness).
 BATCH_SIM_S = 1.0

@@ -17,8 +17,10 @@ from __future__ import annotations
 import os
 import signal
 import statistics
+import struct
 import sys
 import time
+from array import array
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -121,6 +123,7 @@ class SupervisorNode(Node):
         self.detail = ""
         self._running_since: float | None = None
         self._rss_at_start: float | None = None
+        self._cpu_at_start: float | None = None
         self._ready_unix: float | None = None
         self._start_unix: float | None = None
         self._sim_now = 0.0
@@ -173,7 +176,7 @@ class SupervisorNode(Node):
             self._status(RunStatus.STARTING, f"fault injection: {self.fault.describe()}")
         self._publish(self._plan_pub, PLAN_TOPIC, Plan(format=FORMAT, plan=self.plan.to_json()))
         self._status(RunStatus.STARTING, "waiting for every agent's t = 0 broadcast")
-        self._publish(self._clock_pub, CLOCK_TOPIC, Clock(clock=time_msg(0.0)))
+        self._publish_clock(0.0)
         self.create_timer(0.1, self._watchdog)
         self._realtime_timer = None
 
@@ -183,9 +186,18 @@ class SupervisorNode(Node):
         return self.create_publisher(cls, topic, qos)
 
     def _publish(self, pub, topic: str, msg: object) -> None:
-        data = serialize_message(msg)
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
         pub.publish(data)
         self.bag.write(topic, data)
+
+    def _publish_clock(self, t: float) -> None:
+        """``/clock`` = t, encoded here (plain CDR: sec, nanosec): in lockstep it goes out
+        every tick, and rclpy's message object and serialisation were a tenth of the
+        supervisor's time per tick (py-spy)."""
+        ns = round(t * 1e9)
+        self._publish(
+            self._clock_pub, CLOCK_TOPIC, _CDR_HEADER + _CLOCK.pack(ns // 10**9, ns % 10**9)
+        )
 
     def _record_raw(self, cls: type, topic: str, handler, qos=EVENT_QOS):
         self.bag.add_channel(topic, _type_name(cls), [qos_dict(qos)])
@@ -322,6 +334,7 @@ class SupervisorNode(Node):
         self._running_since = time.monotonic()
         self._ready_unix = time.time()
         self._rss_at_start = rss_mib()
+        self._cpu_at_start = cpu_seconds()
         self.get_logger().info(
             f"all {len(self.ids)} agents ready after "
             f"{self._running_since - self._started_wall:.2f} s; {self.n_ticks} ticks of "
@@ -343,8 +356,9 @@ class SupervisorNode(Node):
         return Tick(
             tick=self._horizon if self.clock_mode == "lockstep" and not stop else max(self.tick, 0),
             stamp=time_msg(self._sim_now if stop else self.tick * self.h),
-            agent_ids=self.ids,
-            latest_seq=[self.agents[i].latest_seq for i in self.ids],
+            # array.array: rclpy takes it without checking every element in Python.
+            agent_ids=array("I", self.ids),
+            latest_seq=array("Q", [self.agents[i].latest_seq for i in self.ids]),
             stop=stop,
             start_unix=self._start_unix or 0.0,
             real_time_factor=self.rtf if self._start_unix else 0.0,
@@ -361,7 +375,7 @@ class SupervisorNode(Node):
         self.tick += 1
         self._tick_started = time.monotonic()
         self._sim_now = self.tick * self.h
-        self._publish(self._clock_pub, CLOCK_TOPIC, Clock(clock=time_msg(self._sim_now)))
+        self._publish_clock(self._sim_now)
         if self.tick >= self.n_ticks:
             self._begin_stop()
         elif self.tick > self._horizon - LOCKSTEP_LEAD_TICKS // 2 and self._horizon < self.n_ticks:
@@ -377,7 +391,7 @@ class SupervisorNode(Node):
         now = self._realtime_now()
         self.tick = min(self.n_ticks, max(0, int(now / self.h + 1e-9)))
         self._sim_now = self.tick * self.h
-        self._publish(self._clock_pub, CLOCK_TOPIC, Clock(clock=time_msg(self._sim_now)))
+        self._publish_clock(self._sim_now)
         if self.tick >= self.n_ticks and all(
             a.acked_tick == self.n_ticks - 1 for a in self.agents.values()
         ):
@@ -492,6 +506,8 @@ class SupervisorNode(Node):
             "wall_seconds": wall,
             "startup_seconds": (self._running_since or time.monotonic()) - self._started_wall,
             "ready_unix_time": self._ready_unix,
+            # CPU seconds the supervisor spent from the first tick to the end.
+            "supervisor_cpu_s_ticking": cpu_seconds() - (self._cpu_at_start or cpu_seconds()),
             "supervisor_rss_mib": {
                 "running": self._rss_at_start,
                 "end": rss_mib(),
@@ -523,6 +539,10 @@ class SupervisorNode(Node):
         if code is not None:
             self._finish(code, detail)
         self.bag.finish()
+
+
+_CLOCK = struct.Struct("<iI")  # builtin_interfaces/Time after the CDR header
+_CDR_HEADER = cdr.ENCAPSULATION_CDR_LE + b"\x00\x00"
 
 
 def _spread(values: list[float]) -> dict[str, float]:
