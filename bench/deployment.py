@@ -188,7 +188,9 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
 
 
 def per_process(n: int) -> int:
-    return 1 if n <= 4 else 4 if n <= 16 else 8
+    """1 up to N = 4, then 4, 8 (the issue's limit for N = 64) and 16 beyond: on 2 cores
+    a lockstep tick through 16 busy processes is mostly waiting for the scheduler."""
+    return 1 if n <= 4 else 4 if n <= 16 else 8 if n <= 64 else 16
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -149,11 +149,14 @@ def _lockstep_rows(doc: dict, label: str) -> list[str]:
     rows = []
     for r in doc["lockstep"]:
         mem = r["peak_rss_mib_per_agent_process"]
+        cpu = r.get("cpu_s_per_tick")
         rows.append(
             f"| {label} | {r['agents']} | {r['processes']} | {r['ticks']} | "
             f"{r['tick_cost_s'] * 1e3:.2f} | {r['tick_cost_over_round_trip']:.1f} | "
-            f"{r['real_time_factor']:.2f} | {r['startup_s']:.1f} | "
-            f"{_fmt(mem['median'], 1)} / {_fmt(mem['max'], 1)} |"
+            f"{r['real_time_factor']:.2f} | {_fmt(None if cpu is None else cpu * 1e3, 2)} | "
+            f"{_fmt(r.get('cpu_bound_real_time_factor'), 2)} | {r['startup_s']:.1f} | "
+            f"{_fmt(mem['median'], 1)} / {_fmt(mem['max'], 1)} | "
+            f"{_fmt(r.get('load_average_1min'), 1)} |"
         )
     return rows
 
@@ -177,9 +180,14 @@ def _deployment(doc: dict, before: dict | None = None) -> list[str]:
             "",
         ]
     out += [
+        "CPU per tick: every process's CPU seconds while ticking, per tick; the CPU-bound "
+        "real-time factor is h / (that / cores), what a quiet machine could reach. The last "
+        "column is the machine's 1-minute load average when the row was measured (2 cores).",
+        "",
         "| runtime | N | processes | ticks | tick cost (ms) | tick cost / round trip | "
-        "real-time factor | start-up (s) | peak RSS per agent process (MiB, median / max) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "real-time factor | CPU per tick (ms) | CPU-bound real-time factor | start-up (s) | "
+        "peak RSS per agent process (MiB, median / max) | load |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     out += (_lockstep_rows(before, "before") if before else []) + _lockstep_rows(doc, "after")
     out.append("")

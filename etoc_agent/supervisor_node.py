@@ -397,9 +397,11 @@ class SupervisorNode(Node):
         ):
             self._begin_stop()
 
-    def _progress(self, now: float) -> None:
+    def _progress(self, now: float, final: bool = False) -> None:
         """One line for launch.sh to show on a terminal: tick, simulated time, speed."""
-        if not self.progress_file or now - self._last_progress < 0.25 or self.tick < 0:
+        if not self.progress_file or self.tick < 0:
+            return
+        if now - self._last_progress < 0.25 and not final:
             return
         self._last_progress = now
         wall = now - (self._running_since or now)
@@ -531,6 +533,7 @@ class SupervisorNode(Node):
             result["clock_skew_seconds"] = {
                 str(i): _spread(a.skews) for i, a in self.agents.items() if a.skews
             }
+        self._progress(time.monotonic(), final=True)
         self.bag.custom_data["etoc.ended"] = result["ended"]
         self.bag.add_metadata(RESULT_METADATA, result)
         self.result = result
