@@ -214,3 +214,62 @@ def test_etoc_inspect_rejects_what_is_not_a_bag_in_one_line(tmp_path, target):
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert str(path) in done.stderr
+
+
+def _layout_paths(node) -> list[str]:
+    """Every message path a Foxglove layout names (series, x axes, raw-message topics)."""
+    found = []
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key in ("value", "topicPath") and isinstance(value, str):
+                found.append(value)
+            else:
+                found += _layout_paths(value)
+    elif isinstance(node, list):
+        for item in node:
+            found += _layout_paths(item)
+    return found
+
+
+def _schema_fields(text: str) -> dict[str, dict[str, str]]:
+    """``{type: {field: field type}}`` of a ``ros2msg`` schema and its dependencies."""
+    types: dict[str, dict[str, str]] = {}
+    name = ""
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line.startswith("MSG: "):
+            name = line[5:].strip()
+        elif line and not line.startswith("===") and "=" not in line.split()[-1]:
+            ftype, fname = line.split()[:2]
+            types.setdefault(name, {})[fname] = ftype.split("[")[0]
+    return types
+
+
+def test_the_foxglove_layout_names_only_topics_and_fields_of_the_bag(lockstep_run):
+    bag, twin = lockstep_run
+    layout = json.loads((Path(__file__).parents[1] / "docs/foxglove/etoc.json").read_text())
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        summary = make_reader(f).get_summary()
+    schema_of = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+    paths = _layout_paths(layout["configById"])
+    assert paths
+    for path in paths:
+        topic = max((t for t in schema_of if path == t or path.startswith(t + ".")), key=len)
+        fields = _schema_fields(schema_of[topic].data.decode())
+        kind = ""  # the top-level message
+        for part in filter(None, path[len(topic) :].split(".")):
+            name = part.split("[")[0]
+            assert name in fields[kind], f"{path}: no field {name} in {schema_of[topic].name}"
+            ftype = fields[kind][name]
+            kind = next((k for k in fields if k and k.replace("/msg/", "/") == ftype), "")
+    # what the layout is for: y, z, u and the events of every agent, and the run status
+    for i in twin.agent_ids:
+        for wanted in (
+            f"/etoc/agent_{i}/trajectory.y[:]",
+            f"/etoc/agent_{i}/trajectory.z[:]",
+            f"/etoc/agent_{i}/trajectory.u[:]",
+            f"/etoc/agent_{i}/state.tick",
+            f"/etoc/agent_{i}/control.tick",
+        ):
+            assert wanted in paths
+    assert "/etoc/status.phase" in paths
