@@ -12,11 +12,11 @@ run ended.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -34,12 +34,14 @@ pytestmark = pytest.mark.ros
 
 THEOREM = ROOT / "scenarios" / "paper_example_theorem.yaml"
 MAGIC = b"\x89MCAP0\r\n"
+LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # a light poll: the run has the CPU
 
 
 def live_counts(bag: Path) -> dict[str, int]:
     """Per topic, the messages metadata.yaml says are on disk (empty before the first)."""
     try:
-        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        text = (bag / "metadata.yaml").read_text()
+        info = yaml.load(text, Loader=LOADER)["rosbag2_bagfile_information"]
     except (OSError, yaml.YAMLError, TypeError, KeyError):
         return {}
     return {
@@ -114,6 +116,10 @@ def check(out: Path, on_disk: dict[str, int], ended: str) -> dict[str, int]:
     assert f"ended {ended}" in done.stdout.splitlines()[0], done.stdout
     rec = read_bag(bag)
     assert rec.complete and rec.result["ended"] == ended
+    print(  # the numbers README's fault table states (pytest -s)
+        f"\n{out.name}: on disk at the kill {sum(on_disk.values())} messages, after recovery "
+        f"{sum(counts.values())}; {rec.result.get('recovered')}; {rec.result['detail']}"
+    )
     for i, reports in rec.tick_reports().items():  # gapless up to the cut
         ticks = [m.tick for m in reports]
         assert ticks == list(range(-1, len(ticks) - 1)), f"agent {i}"
@@ -149,21 +155,22 @@ def test_killed_mid_run_and_metadata_was_live(tmp_path):
     out = tmp_path / "mid"
     h = load_scenario(THEOREM).params.h
     proc = start(THEOREM, out, "--duration", "20")
-    rewrites: list[tuple[float, int]] = []  # (wall time, message_count) at each change
+    rewrites: set[int] = set()  # the mtime (ns) of each version of metadata.yaml seen
 
     def four_seconds_in() -> bool:
-        counts = live_counts(out / "bag")
-        total = sum(counts.values())
-        if counts and (not rewrites or rewrites[-1][1] != total):
-            rewrites.append((time.monotonic(), total))
-        return counts.get("/clock", 0) * h >= 4.0
+        meta = out / "bag" / "metadata.yaml"
+        with contextlib.suppress(OSError):
+            rewrites.add(meta.stat().st_mtime_ns)
+        return live_counts(out / "bag").get("/clock", 0) * h >= 4.0
 
     wait_until(four_seconds_in, 120, lambda: still_running(proc, 0.02))
     _, on_disk = kill_supervisor(out, proc)
     counts = check(out, on_disk, "cut short")
     assert counts["/clock"] * h >= 4.0
-    gaps = [b[0] - a[0] for a, b in itertools.pairwise(rewrites)]
-    assert len(gaps) >= 3 and max(gaps) <= 1.0, gaps  # rewritten at most 1 s apart, live
+    # rewritten at most 1 s apart while it ran (a rewrite the poll missed only widens a gap)
+    gaps = [(b - a) / 1e9 for a, b in itertools.pairwise(sorted(rewrites))]
+    assert len(gaps) >= 3 and max(gaps) <= 1.0, gaps
+    print(f"metadata.yaml rewrites: {len(gaps) + 1}, at most {max(gaps):.3f} s apart")
     tick = read_bag(out / "bag").result["ticks_completed"]
     assert tick == counts["/clock"] - 1  # the last /clock is t_k (the first is t = 0)
 

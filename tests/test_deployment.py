@@ -202,18 +202,21 @@ def test_etoc_inspect_prints_the_simulate_shape_with_topic_counts(lockstep_run):
     assert summary["ended_normally"] is True
 
 
+@pytest.mark.parametrize("command", ["inspect", "recover"])
 @pytest.mark.parametrize("target", ["missing", "empty_dir", "not_mcap"])
-def test_etoc_inspect_rejects_what_is_not_a_bag_in_one_line(tmp_path, target):
+def test_inspect_and_recover_reject_what_is_not_a_bag_in_one_line(tmp_path, target, command):
     path = tmp_path / target
     if target == "empty_dir":
         path.mkdir()
     elif target == "not_mcap":
         path.mkdir()
         (path / "x_0.mcap").write_bytes(b"this is not mcap")
-    done = subprocess.run(["etoc", "inspect", str(path)], capture_output=True, text=True)
-    assert done.returncode == 2
+    before = sorted((p.name, p.stat().st_size) for p in tmp_path.rglob("*"))
+    done = subprocess.run(["etoc", command, str(path)], capture_output=True, text=True)
+    assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert str(path) in done.stderr
+    assert sorted((p.name, p.stat().st_size) for p in tmp_path.rglob("*")) == before
 
 
 def _layout_paths(node) -> list[str]:

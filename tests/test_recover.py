@@ -210,22 +210,6 @@ def test_metadata_says_what_is_on_disk_while_recording(tmp_path):
     bag.finish()
 
 
-@pytest.mark.parametrize("target", ["missing", "empty_dir", "not_mcap"])
-def test_bad_input_is_one_line_and_status_2(tmp_path, target):
-    path = tmp_path / target
-    if target == "empty_dir":
-        path.mkdir()
-    elif target == "not_mcap":
-        path.mkdir()
-        (path / "x_0.mcap").write_bytes(b"this is not mcap")
-    before = sorted(p.name for p in tmp_path.rglob("*"))
-    done = subprocess.run(["etoc", "recover", str(path)], capture_output=True, text=True)
-    assert done.returncode == 2 and done.stdout == ""
-    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
-    assert str(path) in done.stderr
-    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing half-written
-
-
 def test_inspect_into_a_closed_pipe_ends_quietly(finished):
     proc = subprocess.Popen(
         [sys.executable, "-m", "etoc_agent.cli", "inspect", str(finished), "--json"],
