@@ -59,9 +59,7 @@ from etoc_plant_sim.plan import FORMAT, RunPlan
 from .bag import RESULT_METADATA, RUN_METADATA, BagWriter
 from .contracts import (
     EXIT_BAD_INPUT,
-    EXIT_FAULT,
     EXIT_INTERRUPTED,
-    LOCKSTEP_LEAD_TICKS,
     RUN_DEFAULTS,
     SUPERVISOR_DEFAULTS,
     SUPERVISOR_NODE,
@@ -71,14 +69,13 @@ from .convert import time_msg
 from .faults import parse_fault
 from .inbox import Inbox
 from .params import declare
+from .protocol import Publish
 from .qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
 from .run_config import cpu_seconds, make_executor, peak_rss_mib, rss_mib
-from .watch import AgentWatch, clock_fault, diagnose_stall, link_report
+from .supervision import RunClock
+from .watch import link_report
 
 __all__ = ["SupervisorNode", "main"]
-
-# Realtime: wall seconds between t = 0 being announced and t = 0 itself.
-START_MARGIN_S = 0.2
 
 
 def resolve_plan(scenario_file: str, duration: float, h: float) -> RunPlan:
@@ -116,20 +113,23 @@ class SupervisorNode(Node):
         self.ids = self.plan.ids
         self.h = self.plan.params.h
         self.n_ticks = self.plan.params.n_ticks
-        self.tolerance = float(run["clock_tolerance"]) * self.rtf  # simulated seconds
-        self.agents = {i: AgentWatch() for i in self.ids}
-        self.tick = -1  # the tick in progress; -1 while starting
+        self.clock = RunClock(
+            ids=self.ids,
+            h=self.h,
+            n_ticks=self.n_ticks,
+            clock_mode=self.clock_mode,
+            agent_timeout=self.agent_timeout,
+            startup_timeout=self.startup_timeout,
+            tolerance=float(run["clock_tolerance"]) * self.rtf,  # simulated seconds
+            rtf=self.rtf,
+            started=self._started_wall,
+        )
+        self.agents = self.clock.agents
         self.exit_code: int | None = None
         self.detail = ""
-        self._running_since: float | None = None
         self._rss_at_start: float | None = None
         self._cpu_at_start: float | None = None
         self._ready_unix: float | None = None
-        self._start_unix: float | None = None
-        self._sim_now = 0.0
-        self._tick_started = time.monotonic()
-        self._horizon = -1  # lockstep: the last tick granted to the agents
-        self._stopping_since: float | None = None
         self._last_graph_check = 0.0
         self._last_progress = 0.0
         self.fault = parse_fault(str(run["fault"]), set(self.ids))
@@ -215,23 +215,29 @@ class SupervisorNode(Node):
     def _status(self, phase: int, detail: str) -> None:
         msg = RunStatus(
             phase=phase,
-            stamp=time_msg(self._sim_now),
+            stamp=time_msg(self.clock.sim_now),
             clock_mode=self.clock_mode,
             detail=detail,
         )
         self._publish(self._status_pub, STATUS_TOPIC, msg)
 
-    # -- agents' messages ----------------------------------------------------------------
+    # -- agents' messages: checked here, then handed to the protocol --------------------
+    def _matched(self) -> bool:
+        """Before the start: every agent listens for ticks and can reach the recorder."""
+        if self.clock.tick >= 0:
+            return True
+        if self._tick_pub.get_subscription_count() < len(self.ids):
+            return False
+        return all(sub.get_publisher_count() >= 1 for sub in self._ack_subs)
+
     def _on_state(self, agent_id: int):
         def handle(msg: StateBroadcast) -> None:
             why = self.checks.offer(agent_id, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v)
             if why is not None:
                 self._invalid(state_topic(agent_id), why)
                 return
-            watch = self.agents[agent_id]
-            watch.state_seen = max(watch.state_seen, msg.seq)
-            if self.tick < 0:
-                self._maybe_start()
+            now, wall = time.monotonic(), time.time()
+            self._do(self.clock.on_state(agent_id, msg.seq, now, wall, self._matched()))
 
         return handle
 
@@ -240,58 +246,17 @@ class SupervisorNode(Node):
             if msg.agent_id != agent_id:
                 self._invalid(telemetry_topic(agent_id), f"agent id {msg.agent_id}")
                 return
-            watch = self.agents[agent_id]
-            watch.last_heard = time.monotonic()
-            if msg.tick == Telemetry.WAITING:
-                watch.waiting_for = list(msg.waiting_for)
-            elif msg.tick == Telemetry.FINAL:
-                watch.final = {
-                    j: {"received": r, "gaps": g, "invalid": b, "injected": x}
-                    for j, r, g, b, x in zip(
-                        msg.link_from,
-                        msg.link_received,
-                        msg.link_gaps,
-                        msg.link_invalid,
-                        msg.link_injected,
-                        strict=True,
-                    )
-                }
-                if self._stopping_since is not None and all(
-                    a.final is not None for a in self.agents.values()
-                ):
-                    self._finish(0, "run completed")
-            elif msg.tick == Telemetry.READY:
-                watch.waiting_for = []
-                watch.ready = True
-                watch.latest_seq = msg.latest_seq
-                self._maybe_start()
+            now, wall = time.monotonic(), time.time()
+            self._do(self.clock.on_report(agent_id, msg, now, wall, self._matched()))
 
         return handle
 
     def _on_ack(self, agent_id: int):
-        """Lockstep: the agents pace each other; the supervisor checks the order of each
-        agent's acknowledgements and moves /clock to the slowest agent's completed tick."""
-
         def handle(msg: Ack) -> None:
             if msg.agent_id != agent_id:
                 self._invalid(ack_topic(agent_id), f"agent id {msg.agent_id}")
                 return
-            watch = self.agents[agent_id]
-            watch.last_heard = time.monotonic()
-            watch.waiting_for = []
-            if self.clock_mode != "lockstep" or self.tick < 0:
-                return
-            if msg.tick != watch.acked_tick + 1:
-                self._fault(
-                    f"agent {agent_id} acknowledged tick {msg.tick} after tick {watch.acked_tick}"
-                )
-                return
-            watch.acked_tick = msg.tick
-            watch.latest_seq = msg.seq
-            if msg.tick + 1 > self.tick:  # possibly the slowest agent
-                done = min(a.acked_tick for a in self.agents.values())
-                while self.tick <= done and self._stopping_since is None:
-                    self._next_tick()
+            self._do(self.clock.on_ack(agent_id, msg.tick, msg.seq, time.monotonic()))
 
         return handle
 
@@ -300,114 +265,67 @@ class SupervisorNode(Node):
             if msg.agent_id != agent_id:
                 self._invalid(trajectory_topic(agent_id), f"agent id {msg.agent_id}")
                 return
-            watch = self.agents[agent_id]
-            watch.last_heard = time.monotonic()
-            if self.clock_mode != "realtime" or not len(msg.tick):
-                return
-            watch.acked_tick = msg.tick[-1]
-            watch.latest_seq = msg.latest_seq[-1]
-            skew = self._realtime_now() - msg.clock_now
-            watch.skews.append(skew)
-            for k, seen in zip(msg.tick, msg.clock_seen, strict=True):
-                watch.lags.append(seen + skew - (k + 1) * self.h)
-            problem = clock_fault(agent_id, watch, self.tolerance)
-            if problem is not None:
-                self._fault(f"{problem} (t = {self._sim_now:.3f} s)")
-            elif self.tick >= self.n_ticks and all(
-                a.acked_tick == self.n_ticks - 1 for a in self.agents.values()
-            ):
-                self._begin_stop()
+            self._do(self.clock.on_batch(agent_id, msg, time.monotonic(), time.time()))
 
         return handle
 
-    # -- the clock -----------------------------------------------------------------------
-    def _maybe_start(self) -> None:
-        if self.tick >= 0 or self.exit_code is not None:
-            return
-        if not all(a.ready and a.state_seen >= 1 for a in self.agents.values()):
-            return
-        if self._tick_pub.get_subscription_count() < len(self.ids):
-            return  # retried by the watchdog until every agent listens for ticks
-        if any(sub.get_publisher_count() < 1 for sub in self._ack_subs):
-            return  # and until every agent's acknowledgements can reach the supervisor
-        self._status(RunStatus.RUNNING, f"{len(self.ids)} agents ready")
-        self._running_since = time.monotonic()
+    # -- what the protocol asks for -------------------------------------------------------
+    def _do(self, outs: list[Publish]) -> None:
+        for out in outs:
+            if out.kind == "clock":
+                self._publish_clock(out.data)
+            elif out.kind == "tick":
+                self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(out.data))
+            elif out.kind == "running":
+                self._running(out.data)
+            elif out.kind == "end":
+                code, detail = out.data
+                if code:
+                    self.get_logger().error(detail)
+                self._finish(code, detail)
+
+    def _running(self, detail: str) -> None:
+        self._status(RunStatus.RUNNING, detail)
         self._ready_unix = time.time()
         self._rss_at_start = rss_mib()
         self._cpu_at_start = cpu_seconds()
         self.get_logger().info(
             f"all {len(self.ids)} agents ready after "
-            f"{self._running_since - self._started_wall:.2f} s; {self.n_ticks} ticks of "
+            f"{self.clock.running_since - self._started_wall:.2f} s; {self.n_ticks} ticks of "
             f"{self.h} s, clock {self.clock_mode}"
         )
-        for watch in self.agents.values():
-            watch.last_heard = time.monotonic()
-        self.tick = 0
-        if self.clock_mode == "lockstep":
-            self._send_tick()
-        else:
-            # Announce t = 0 on the wall clock; agents then keep time on their own clocks.
-            self._start_unix = time.time() + START_MARGIN_S
-            self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(False))
-            # /clock for tools only: once per simulated second.
-            self._realtime_timer = self.create_timer(1.0 / self.rtf, self._realtime_step)
+        if self.clock_mode == "realtime":  # /clock for tools only: once per simulated second
+            self._realtime_timer = self.create_timer(
+                1.0 / self.rtf,
+                lambda: self._do(self.clock.on_clock_timer(time.monotonic(), time.time())),
+            )
 
     def _tick_msg(self, stop: bool) -> Tick:
+        c = self.clock
+        start = c.start_unix or 0.0
         return Tick(
-            tick=self._horizon if self.clock_mode == "lockstep" and not stop else max(self.tick, 0),
-            stamp=time_msg(self._sim_now if stop else self.tick * self.h),
+            tick=c.horizon if self.clock_mode == "lockstep" and not stop else max(c.tick, 0),
+            stamp=time_msg(c.sim_now if stop else max(c.tick, 0) * self.h),
             # array.array: rclpy takes it without checking every element in Python.
             agent_ids=array("I", self.ids),
             latest_seq=array("Q", [self.agents[i].latest_seq for i in self.ids]),
             stop=stop,
-            start_unix=self._start_unix or 0.0,
-            real_time_factor=self.rtf if self._start_unix else 0.0,
+            start_unix=start,
+            real_time_factor=self.rtf if start else 0.0,
         )
-
-    def _send_tick(self) -> None:
-        """Lockstep: grant the agents ticks up to ``LOCKSTEP_LEAD_TICKS`` past the slowest."""
-        self._tick_started = time.monotonic()
-        self._horizon = self.tick + LOCKSTEP_LEAD_TICKS - 1
-        self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(False))
-
-    def _next_tick(self) -> None:
-        """Every agent has completed tick ``self.tick``: /clock to t_{tick+1}."""
-        self.tick += 1
-        self._tick_started = time.monotonic()
-        self._sim_now = self.tick * self.h
-        self._publish_clock(self._sim_now)
-        if self.tick >= self.n_ticks:
-            self._begin_stop()
-        elif self.tick > self._horizon - LOCKSTEP_LEAD_TICKS // 2 and self._horizon < self.n_ticks:
-            self._send_tick()
-
-    def _realtime_now(self) -> float:
-        """The supervisor's own simulated clock (realtime)."""
-        return (time.time() - self._start_unix) * self.rtf if self._start_unix else 0.0
-
-    def _realtime_step(self) -> None:
-        if self.exit_code is not None or self.tick >= self.n_ticks:
-            return
-        now = self._realtime_now()
-        self.tick = min(self.n_ticks, max(0, int(now / self.h + 1e-9)))
-        self._sim_now = self.tick * self.h
-        self._publish_clock(self._sim_now)
-        if self.tick >= self.n_ticks and all(
-            a.acked_tick == self.n_ticks - 1 for a in self.agents.values()
-        ):
-            self._begin_stop()
 
     def _progress(self, now: float, final: bool = False) -> None:
         """One line for launch.sh to show on a terminal: tick, simulated time, speed."""
-        if not self.progress_file or self.tick < 0:
+        c = self.clock
+        if not self.progress_file or c.tick < 0:
             return
         if now - self._last_progress < 0.25 and not final:
             return
         self._last_progress = now
-        wall = now - (self._running_since or now)
-        t = self.tick * self.h if self.clock_mode == "lockstep" else self._realtime_now()
+        wall = now - (c.running_since or now)
+        t = c.tick * self.h if self.clock_mode == "lockstep" else c.realtime_now(time.time())
         rtf = t / wall if wall > 0 else 0.0
-        line = f"tick {self.tick}/{self.n_ticks}  t = {t:.2f} s  real-time factor {rtf:.2f}"
+        line = f"tick {c.tick}/{self.n_ticks}  t = {t:.2f} s  real-time factor {rtf:.2f}"
         tmp = f"{self.progress_file}.tmp"
         with open(tmp, "w") as f:
             f.write(line + "\n")
@@ -418,36 +336,12 @@ class SupervisorNode(Node):
         if self.exit_code is not None:
             return
         now = time.monotonic()
-        if self.tick < 0:
-            self._maybe_start()
-            if self.tick < 0 and now - self._started_wall > self.startup_timeout:
-                missing = [i for i, a in self.agents.items() if not (a.ready and a.state_seen)]
-                self._fault(
-                    f"agents {missing} not ready within the start-up timeout of "
-                    f"{self.startup_timeout:.0f} s"
-                    if missing
-                    else "agents do not all subscribe to the tick topic"
-                )
-            return
-        self._progress(now)
-        if now - self._last_graph_check > 1.0:
-            self._last_graph_check = now
-            self._check_publishers()
-        if self._stopping_since is not None:
-            if now - self._stopping_since > self.agent_timeout:
-                late = [i for i, a in self.agents.items() if a.final is None]
-                self._fault(f"agents {late} sent no final report after the stop tick")
-            return
-        lockstep = self.clock_mode == "lockstep"
-        stall = diagnose_stall(
-            self.agents, self.tick, now, self.agent_timeout, lockstep, self._tick_started
-        )
-        if stall is not None:
-            self._fault(f"{stall} (tick {self.tick}, t = {self.tick * self.h:.3f} s)")
-        elif not lockstep and self.tick >= self.n_ticks:
-            stale = [i for i, a in self.agents.items() if a.acked_tick != self.n_ticks - 1]
-            if stale and now - max(a.last_heard for a in self.agents.values()) > 1.0:
-                self._fault(f"agents {stale} did not report the last tick")
+        if self.clock.tick >= 0:
+            self._progress(now)
+            if now - self._last_graph_check > 1.0:
+                self._last_graph_check = now
+                self._check_publishers()
+        self._do(self.clock.on_watchdog(now, time.time(), self._matched()))
 
     def _check_publishers(self) -> None:
         """Report any publisher on an /etoc topic that the scenario does not account for."""
@@ -476,37 +370,28 @@ class SupervisorNode(Node):
         self.invalid[topic] = self.invalid.get(topic, 0) + 1
         self.get_logger().warning(f"dropped an invalid message on {topic}: {why}")
 
-    def _begin_stop(self) -> None:
-        """The last tick is done: stop the agents and wait for their final link reports."""
-        if self._stopping_since is None and self.exit_code is None:
-            self._stopping_since = time.monotonic()
-            self._publish_stop()
-
-    def _publish_stop(self) -> None:
-        self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(True))
-
     def _fault(self, detail: str) -> None:
-        self.get_logger().error(detail)
-        self._finish(EXIT_FAULT, detail)
+        self._do(self.clock._fault(detail))
 
     def _finish(self, code: int, detail: str) -> None:
         """End the run: stop the agents, write the result, finish the bag."""
         if self.exit_code is not None:
             return
         self.exit_code, self.detail = code, detail
-        if self._stopping_since is None:
-            self._publish_stop()
+        if self.clock.stopping_since is None:
+            self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(True))
         phase = RunStatus.FINISHED if code == 0 else RunStatus.FAULT
         self._status(phase, detail)
-        wall = time.monotonic() - (self._running_since or self._started_wall)
+        running_since = self.clock.running_since
+        wall = time.monotonic() - (running_since or self._started_wall)
         result = {
             "ended": {0: "normal", EXIT_INTERRUPTED: "interrupted"}.get(code, "fault"),
             "exit_code": code,
             "detail": detail,
-            "ticks_completed": max(self.tick, 0),
-            "t_final": self._sim_now,
+            "ticks_completed": max(self.clock.tick, 0),
+            "t_final": self.clock.sim_now,
             "wall_seconds": wall,
-            "startup_seconds": (self._running_since or time.monotonic()) - self._started_wall,
+            "startup_seconds": (running_since or time.monotonic()) - self._started_wall,
             "ready_unix_time": self._ready_unix,
             # CPU seconds the supervisor spent from the first tick to the end.
             "supervisor_cpu_s_ticking": cpu_seconds() - (self._cpu_at_start or cpu_seconds()),

@@ -1,0 +1,119 @@
+"""The supervisor's clock protocol without DDS: start, the lockstep clock and horizon,
+faults named within the timeout, realtime clock checks, the end of a run."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+
+from etoc_agent.contracts import LOCKSTEP_LEAD_TICKS
+from etoc_agent.protocol import FINAL, READY, WAITING
+from etoc_agent.supervision import RunClock
+
+IDS = (1, 2, 3)
+
+
+def _clock(mode: str = "lockstep", n_ticks: int = 200) -> RunClock:
+    return RunClock(IDS, 0.01, n_ticks, mode, 2.0, 30.0, 1.0, started=0.0)
+
+
+def _report(code: int, **fields) -> SimpleNamespace:
+    base = dict(tick=code, latest_seq=1, waiting_for=[], link_from=[], link_received=[],
+                link_gaps=[], link_invalid=[], link_injected=[])  # fmt: skip
+    return SimpleNamespace(**{**base, **fields})
+
+
+def _kinds(outs) -> list[str]:
+    return [o.kind for o in outs]
+
+
+def _started(mode: str = "lockstep", n_ticks: int = 200) -> RunClock:
+    c = _clock(mode, n_ticks)
+    for i in IDS:
+        assert c.on_state(i, 1, 0.1, 100.0, True) == []
+    outs = []
+    for i in IDS:
+        outs += c.on_report(i, _report(READY), 0.2, 100.0, True)
+    assert _kinds(outs) == ["running", "tick"]
+    return c
+
+
+def test_the_run_starts_only_when_every_agent_is_ready_and_matched():
+    c = _clock()
+    for i in IDS:
+        c.on_state(i, 1, 0.1, 100.0, True)
+        assert c.on_report(i, _report(READY), 0.2, 100.0, i != 3 and False) == []
+    assert c.tick == -1
+    assert _kinds(c.on_watchdog(0.3, 100.0, True)) == ["running", "tick"]
+    assert c.tick == 0 and c.horizon == LOCKSTEP_LEAD_TICKS - 1
+
+
+def test_clock_follows_the_slowest_agent_and_the_horizon_moves_on():
+    c = _started()
+    clocks = []
+    for k in range(40):
+        for i in (1, 2):
+            assert c.on_ack(i, k, 1, 1.0) == []  # agent 3 is the slowest
+    for k in range(40):
+        outs = c.on_ack(3, k, 1, 1.0)
+        clocks += [o.data for o in outs if o.kind == "clock"]
+        if k == LOCKSTEP_LEAD_TICKS // 2 - 1:  # tick 32 in progress: half the lead used
+            assert "tick" in _kinds(outs) and c.horizon > LOCKSTEP_LEAD_TICKS
+    assert clocks == pytest.approx([(k + 1) * 0.01 for k in range(40)])
+
+
+def test_an_acknowledgement_out_of_order_ends_the_run_naming_the_agent():
+    c = _started()
+    c.on_ack(2, 0, 1, 1.0)
+    outs = c.on_ack(2, 2, 1, 1.0)
+    assert outs[0].kind == "end" and outs[0].data == (1, "agent 2 acknowledged tick 2 after tick 0")
+
+
+def test_the_run_ends_after_the_last_tick_and_every_final_report():
+    c = _started(n_ticks=3)
+    outs = []
+    for k in range(3):
+        for i in IDS:
+            outs += c.on_ack(i, k, 1, 1.0)
+    assert outs[-1].kind == "tick" and outs[-1].data is True  # the stop message
+    assert c.on_report(1, _report(FINAL), 1.1, 100.0, True) == []
+    assert c.on_report(2, _report(FINAL), 1.1, 100.0, True) == []
+    assert c.on_report(3, _report(FINAL), 1.1, 100.0, True)[0].data == (0, "run completed")
+
+
+def test_a_silent_agent_is_named_and_a_blocked_one_is_listed_as_blocked():
+    c = _started()
+    c.on_ack(1, 0, 1, 1.0)
+    c.on_report(3, _report(WAITING, waiting_for=[2]), 2.0, 100.0, True)
+    assert c.on_watchdog(2.1, 100.0, True) == []
+    outs = c.on_watchdog(3.5, 100.0, True)  # agent 2 silent since 0.2 s (timeout 2 s)
+    code, detail = outs[0].data
+    assert code == 1 and detail.startswith("agent 2 stopped answering")
+    assert "blocked waiting for them: agents [3]" in detail
+
+
+def test_realtime_names_a_drifting_clock_and_stops_after_the_last_tick():
+    c = _started("realtime", n_ticks=100)
+    assert c.start_unix == pytest.approx(100.2)
+    batch = SimpleNamespace(tick=[0, 1], latest_seq=[1, 1], clock_seen=[0.01, 0.02], clock_now=0.02)
+    assert c.on_batch(1, batch, 1.0, 100.2 + 0.021) == []
+    late = SimpleNamespace(tick=[2], latest_seq=[1], clock_seen=[0.03], clock_now=-2.97)
+    outs = c.on_batch(2, late, 1.0, 100.2 + 0.03)
+    assert outs[0].kind == "end" and "agent 2's clock drifts: +3.000 s" in outs[0].data[1]
+
+    c = _started("realtime", n_ticks=100)
+    assert [o.data for o in c.on_clock_timer(1.0, 100.2 + 0.5)] == [pytest.approx(0.5)]
+    last = SimpleNamespace(tick=[99], latest_seq=[4], clock_seen=[1.0], clock_now=1.0)
+    for i in IDS:
+        assert c.on_batch(i, last, 1.5, 100.2 + 1.0) == []  # the clock is not at the end yet
+    outs = c.on_clock_timer(1.6, 100.2 + 1.001)
+    assert _kinds(outs) == ["clock", "tick"] and outs[-1].data is True
+
+
+def test_agents_not_ready_in_time_are_named():
+    c = _clock()
+    c.on_state(1, 1, 0.1, 100.0, True)
+    c.on_report(1, _report(READY), 0.2, 100.0, True)
+    outs = c.on_watchdog(31.0, 130.0, True)
+    assert outs[0].data == (1, "agents [2, 3] not ready within the start-up timeout of 30 s")
