@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .scenario import MODES, Scenario
+from .summary import inter_event_times, interval_stats
 from .twin import TwinResult, run_twin
 
 __all__ = [
@@ -53,20 +54,6 @@ def baseline_count(n_ticks: int) -> int:
     ``duration / h + 1``.
     """
     return int(n_ticks) + 1
-
-
-def inter_event_times(ticks: Sequence[int], h: float) -> np.ndarray:
-    """Gaps between consecutive events, in seconds (ticks sorted first)."""
-    ticks = np.sort(np.asarray(ticks, dtype=np.int64))
-    return np.diff(ticks).astype(float) * h
-
-
-def interval_stats(ticks: Sequence[int], h: float) -> dict[str, float | None]:
-    """``{"min": ..., "median": ...}`` of the inter-event times (``None`` with < 2 events)."""
-    gaps = inter_event_times(ticks, h)
-    if gaps.size == 0:
-        return {"min": None, "median": None}
-    return {"min": float(gaps.min()), "median": float(np.median(gaps))}
 
 
 def twin_time_to_tolerance(result: TwinResult, tol: float) -> dict[int, float | None]:

@@ -1,24 +1,44 @@
 """The one summary of a run: per agent its event counts, last output and shortest gaps.
 
 ``etoc simulate --json`` (the twin), ``etoc inspect`` (a bag) and ``etoc report`` (either)
-all build their per-agent numbers with :func:`agent_summary` and the run's with
+all build their per-agent numbers with :func:`agent_summary` (``etoc report`` adds the
+median and the baseline through the same :func:`interval_stats`) and the run's with
 :func:`run_summary`, so the three never disagree on what a count or an interval is.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from itertools import pairwise
 from typing import Any
 
-__all__ = ["agent_summary", "min_interval", "run_summary"]
+import numpy as np
+
+__all__ = [
+    "agent_summary",
+    "inter_event_times",
+    "interval_stats",
+    "min_interval",
+    "run_summary",
+]
+
+
+def inter_event_times(ticks: Sequence[int], h: float) -> np.ndarray:
+    """Gaps between consecutive events, in seconds (ticks sorted first)."""
+    ticks = np.sort(np.asarray(ticks, dtype=np.int64))
+    return np.diff(ticks).astype(float) * h
+
+
+def interval_stats(ticks: Sequence[int], h: float) -> dict[str, float | None]:
+    """``{"min": ..., "median": ...}`` of the inter-event times (``None`` with < 2 events)."""
+    gaps = inter_event_times(ticks, h)
+    if gaps.size == 0:
+        return {"min": None, "median": None}
+    return {"min": float(gaps.min()), "median": float(np.median(gaps))}
 
 
 def min_interval(ticks: Sequence[int], h: float) -> float | None:
     """Shortest time between two events (``None`` with fewer than two)."""
-    ticks = sorted(ticks)
-    gaps = [b - a for a, b in pairwise(ticks)]
-    return min(gaps) * h if gaps else None
+    return interval_stats(ticks, h)["min"]
 
 
 def agent_summary(
