@@ -51,7 +51,7 @@ from .contracts import (
     RUN_DEFAULTS,
     agent_node_name,
 )
-from .convert import ack_msg, control_msg, report_msg, state_msg, trajectory_msg
+from .convert import ack_bytes, control_msg, report_msg, state_msg, trajectory_msg
 from .faults import parse_fault
 from .params import declare
 from .protocol import AgentProtocol, Publish
@@ -168,7 +168,7 @@ class AgentNode(Node):
             elif kind == "control":
                 self._pubs["control"].publish(control_msg(i, data[0], data[1]))
             elif kind == "ack":
-                self._pubs["ack"].publish(ack_msg(i, *data))
+                self._pubs["ack"].publish(ack_bytes(i, *data))
             elif kind == "batch":
                 self._pubs["batch"].publish(trajectory_msg(i, data))
             elif kind == "report":

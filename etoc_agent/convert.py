@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 
 from builtin_interfaces.msg import Time
 from etoc_msgs.msg import Ack, ControlUpdate, StateBroadcast, Telemetry, Trajectory
@@ -12,6 +13,7 @@ from etoc_plant_sim.step import StepOutput
 from .protocol import Batch, Report
 
 __all__ = [
+    "ack_bytes",
     "ack_msg",
     "control_msg",
     "report_msg",
@@ -52,6 +54,17 @@ def control_msg(agent_id: int, seq: int, out: StepOutput) -> ControlUpdate:
 
 def ack_msg(agent_id: int, tick: int, seq: int) -> Ack:
     return Ack(agent_id=agent_id, tick=tick, seq=seq)
+
+
+# Plain little-endian CDR of Ack: uint32 agent_id, 4 bytes of padding, int64 tick, uint64 seq.
+_ACK = struct.Struct("<I4xqQ")
+_CDR_LE = b"\x00\x01\x00\x00"
+
+
+def ack_bytes(agent_id: int, tick: int, seq: int) -> bytes:
+    """The serialized Ack, packed here: one is published per agent and tick, and building
+    an rclpy message for it was a fifth of the publish (bench: 47 vs 38 us per publish)."""
+    return _CDR_LE + _ACK.pack(agent_id, tick, seq)
 
 
 def report_msg(agent_id: int, report: Report) -> Telemetry:
