@@ -6,7 +6,7 @@ import math
 import struct
 
 from builtin_interfaces.msg import Time
-from etoc_msgs.msg import Ack, ControlUpdate, StateBroadcast, Telemetry, Trajectory
+from etoc_msgs.msg import ControlUpdate, StateBroadcast, Telemetry, Trajectory
 
 from etoc_plant_sim.step import StepOutput
 
@@ -14,7 +14,6 @@ from .protocol import Batch, Report
 
 __all__ = [
     "ack_bytes",
-    "ack_msg",
     "control_msg",
     "report_msg",
     "seconds",
@@ -50,10 +49,6 @@ def control_msg(agent_id: int, seq: int, out: StepOutput) -> ControlUpdate:
         x=[float(v) for v in out.x],
         z=out.z,
     )
-
-
-def ack_msg(agent_id: int, tick: int, seq: int) -> Ack:
-    return Ack(agent_id=agent_id, tick=tick, seq=seq)
 
 
 # Plain little-endian CDR of Ack: uint32 agent_id, 4 bytes of padding, int64 tick, uint64 seq.
