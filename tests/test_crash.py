@@ -17,6 +17,7 @@ import itertools
 import os
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -25,6 +26,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from etoc_agent.records.reader import read_bag
+from etoc_agent.records.writer import SYNC_S
 from etoc_plant_sim.scenario import load_scenario
 
 from .deploy import FAST, ROOT, alive, pids, start, still_running
@@ -156,9 +158,11 @@ def test_killed_mid_run_and_metadata_was_live(tmp_path):
     h = load_scenario(THEOREM).params.h
     proc = start(THEOREM, out, "--duration", "20")
     rewrites: set[int] = set()  # the mtime (ns) of each version of metadata.yaml seen
+    polls: list[int] = []  # when we looked (ns, the same clock as mtime)
 
     def four_seconds_in() -> bool:
         meta = out / "bag" / "metadata.yaml"
+        polls.append(time.time_ns())
         with contextlib.suppress(OSError):
             rewrites.add(meta.stat().st_mtime_ns)
         return live_counts(out / "bag").get("/clock", 0) * h >= 4.0
@@ -167,10 +171,17 @@ def test_killed_mid_run_and_metadata_was_live(tmp_path):
     _, on_disk = kill_supervisor(out, proc)
     counts = check(out, on_disk, "cut short")
     assert counts["/clock"] * h >= 4.0
-    # rewritten at most 1 s apart while it ran (a rewrite the poll missed only widens a gap)
-    gaps = [(b - a) / 1e9 for a, b in itertools.pairwise(sorted(rewrites))]
+    # Rewritten at most 1 s apart while it ran. Rewrites are at least SYNC_S apart, so
+    # between two we saw, none was missed if we looked at least every SYNC_S in between;
+    # an interval in which this poll was starved for longer says nothing and is left out.
+    gaps = []
+    for a, b in itertools.pairwise(sorted(rewrites)):
+        looks = [p for p in polls if p >= a]
+        looks = looks[: next((n for n, p in enumerate(looks) if p >= b), len(looks)) + 1]
+        if all(q - p < SYNC_S * 1e9 for p, q in itertools.pairwise(looks)):
+            gaps.append((b - a) / 1e9)
     assert len(gaps) >= 3 and max(gaps) <= 1.0, gaps
-    print(f"metadata.yaml rewrites: {len(gaps) + 1}, at most {max(gaps):.3f} s apart")
+    print(f"metadata.yaml: {len(gaps)} intervals seen whole, at most {max(gaps):.3f} s")
     tick = read_bag(out / "bag").result["ticks_completed"]
     assert tick == counts["/clock"] - 1  # the last /clock is t_k (the first is t = 0)
 
