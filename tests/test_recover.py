@@ -225,3 +225,33 @@ def test_inspect_into_a_closed_pipe_ends_quietly(finished):
 def test_version():
     done = subprocess.run(["etoc", "--version"], capture_output=True, text=True)
     assert done.returncode == 0 and done.stdout.startswith("etoc 0.")
+
+
+def test_of_a_torn_uncompressed_chunk_every_whole_record_is_kept(tmp_path):
+    """The partial path itself: a chunk stored without compression, torn in its middle,
+    gives back each of its records that is whole."""
+    from mcap.writer import CompressionType, Writer
+
+    from etoc_msgs_schema import definition
+
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    mcap = bag / "bag_0.mcap"
+    with open(mcap, "wb") as f:
+        w = Writer(f, chunk_size=4096, compression=CompressionType.NONE)
+        w.start(profile="ros2", library="test")
+        schema = w.register_schema(CLOCK, "ros2msg", definition(CLOCK).encode())
+        channel = w.register_channel("/clock", "cdr", schema, {})
+        for k in range(400):
+            w.add_message(channel, 10**9 + k, clock_cdr(k), 10**9 + k, k)
+        w.finish()
+    with open(mcap, "rb") as f:
+        first, second = make_reader(f).get_summary().chunk_indexes[:2]
+    cut = second.chunk_start_offset + second.chunk_length // 2
+    mcap.write_bytes(mcap.read_bytes()[:cut])
+    done = recover(bag)
+    assert done.complete_chunks == 1 and done.torn_chunk_messages > 10
+    with open(mcap, "rb") as f:
+        times = [m.log_time for _, _, m in make_reader(f).iter_messages()]
+    assert times == [10**9 + k for k in range(len(times))]
+    assert len(times) == done.messages > first.message_end_time - first.message_start_time + 1
