@@ -168,7 +168,9 @@ def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):
 
 def test_ctrl_c_stops_every_child_and_finishes_the_bag(tmp_path):
     out = tmp_path / "int"
-    proc = start(PAPER, out, "--duration", "60")
+    # 60000 ticks: the lean lockstep runtime does 6000 in a few seconds, and SIGINT must land
+    # mid-run even when the first recorded chunk is seen late (a CI run finished first)
+    proc = start(PAPER, out, "--duration", "600")
     wait_mid_run(out, proc=proc)
     children = pids(out)
     proc.send_signal(signal.SIGINT)
