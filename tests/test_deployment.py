@@ -144,7 +144,8 @@ def test_realtime_mode_converges_and_counts_stay_near_the_twin(tmp_path):
 
 def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):
     out = tmp_path / "kill"
-    proc = start(PAPER, out, "--duration", "60", "--agent-timeout", "2")
+    # 60000 ticks, so the kill lands mid-run with the fast lockstep runtime
+    proc = start(PAPER, out, "--duration", "600", "--agent-timeout", "2")
     wait_mid_run(out, proc=proc)
     supervisor, *agents = pids(out)
     victim = agents[1]  # agent 2's process
