@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 from pathlib import Path
 
@@ -32,7 +33,15 @@ def start(scenario: Path, out: Path, *options: str) -> subprocess.Popen:
         text=True,
         cwd=ROOT,
         env=dict(os.environ),
+        # As from a terminal: a shell started in the background by a non-interactive shell
+        # (as CI may start the suite) inherits SIGINT ignored, and bash cannot trap a signal
+        # ignored on entry, so launch.sh's Ctrl-C handling would never run.
+        preexec_fn=_default_sigint,
     )
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def launch(scenario: Path, out: Path, *options: str, timeout: float = 240) -> tuple[int, str]:

@@ -169,8 +169,7 @@ def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):
 
 def test_ctrl_c_stops_every_child_and_finishes_the_bag(tmp_path):
     out = tmp_path / "int"
-    # 60000 ticks: the lean lockstep runtime does 6000 in a few seconds, and SIGINT must land
-    # mid-run even when the first recorded chunk is seen late (a CI run finished first)
+    # 60000 ticks: the lean lockstep runtime does 6000 in a few seconds; SIGINT lands mid-run
     proc = start(PAPER, out, "--duration", "600")
     wait_mid_run(out, proc=proc)
     children = pids(out)
