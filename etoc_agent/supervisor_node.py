@@ -55,6 +55,7 @@ from etoc_msgs_schema import (
 )
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.plan import FORMAT, RunPlan
+from etoc_plant_sim.scenario_yaml import agent_ids
 
 from .contracts import (
     EXIT_BAD_INPUT,
@@ -109,8 +110,25 @@ class SupervisorNode(Node):
         self.startup_timeout = float(run["startup_timeout"])
         self.progress_file = str(run["progress_file"])
         scenario_file = str(Path(str(run["scenario_file"])).resolve())
+        # Endpoints first, from the agent ids alone (a strict YAML read): DDS discovery
+        # then matches them with the agents' in its own threads while this thread
+        # resolves the plan, the slow part of start-up.
+        self.ids = agent_ids(scenario_file)
+        self._channels: list[tuple[str, str, object]] = []  # for the bag, once it exists
+        self._clock_pub = self._publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
+        self._tick_pub = self._publisher(Tick, TICK_TOPIC, TICK_QOS)
+        self._status_pub = self._publisher(RunStatus, STATUS_TOPIC, EVENT_QOS)
+        self._plan_pub = self._publisher(Plan, PLAN_TOPIC, PLAN_QOS)
+        self._ack_subs = []
+        for i in self.ids:
+            self._ack_subs.append(self._record_raw(Ack, ack_topic(i), self._on_ack(i), ACK_QOS))
+            self._record_raw(StateBroadcast, state_topic(i), self._on_state(i))
+            self._record_raw(ControlUpdate, control_topic(i), None)
+            self._record_raw(Telemetry, telemetry_topic(i), self._on_telemetry(i))
+            self._record_raw(Trajectory, trajectory_topic(i), self._on_trajectory(i))
         self.plan = resolve_plan(scenario_file, float(run["duration"]), float(run["h"]))
-        self.ids = self.plan.ids
+        if self.plan.ids != self.ids:  # the same file read twice: only if it changed
+            raise EtocError(f"{scenario_file}: agents: changed while the supervisor read it")
         self.h = self.plan.params.h
         self.n_ticks = self.plan.params.n_ticks
         self.clock = RunClock(
@@ -139,7 +157,10 @@ class SupervisorNode(Node):
         self.intruders: dict[str, list[str]] = {}
 
         p = self.plan.params
+        # The bag last: bad input leaves nothing behind.
         self.bag = BagWriter(Path(bag_dir))
+        for topic, type_name, qos in self._channels:
+            self.bag.add_channel(topic, type_name, [qos_dict(qos)])
         self.bag.add_metadata(
             RUN_METADATA,
             {
@@ -157,17 +178,6 @@ class SupervisorNode(Node):
                 "modes": {"communication": p.comm_mode, "control": p.control_mode},
             },
         )
-        self._clock_pub = self._publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
-        self._tick_pub = self._publisher(Tick, TICK_TOPIC, TICK_QOS)
-        self._status_pub = self._publisher(RunStatus, STATUS_TOPIC, EVENT_QOS)
-        self._plan_pub = self._publisher(Plan, PLAN_TOPIC, PLAN_QOS)
-        self._ack_subs = []
-        for i in self.ids:
-            self._ack_subs.append(self._record_raw(Ack, ack_topic(i), self._on_ack(i), ACK_QOS))
-            self._record_raw(StateBroadcast, state_topic(i), self._on_state(i))
-            self._record_raw(ControlUpdate, control_topic(i), None)
-            self._record_raw(Telemetry, telemetry_topic(i), self._on_telemetry(i))
-            self._record_raw(Trajectory, trajectory_topic(i), self._on_trajectory(i))
         if self.fault is not None:
             self.get_logger().warning(f"FAULT INJECTION for this run: {self.fault.describe()}")
             self._status(RunStatus.STARTING, f"fault injection: {self.fault.describe()}")
@@ -179,7 +189,7 @@ class SupervisorNode(Node):
 
     # -- publishing and recording --------------------------------------------------------
     def _publisher(self, cls: type, topic: str, qos) -> object:
-        self.bag.add_channel(topic, _type_name(cls), [qos_dict(qos)])
+        self._channels.append((topic, _type_name(cls), qos))
         return self.create_publisher(cls, topic, qos)
 
     def _publish(self, pub, topic: str, msg: object) -> None:
@@ -197,7 +207,7 @@ class SupervisorNode(Node):
         )
 
     def _record_raw(self, cls: type, topic: str, handler, qos=EVENT_QOS):
-        self.bag.add_channel(topic, _type_name(cls), [qos_dict(qos)])
+        self._channels.append((topic, _type_name(cls), qos))
         # The raw bytes go to the bag as they are; the handler gets them decoded by the
         # schema-generated CDR decoder, several times cheaper than rclpy's (bench/).
         decode = cdr.decoder(_type_name(cls))

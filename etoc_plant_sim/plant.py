@@ -1,10 +1,16 @@
-"""LTI SISO plants: gains (LQR, regulator equations, K2), Lyapunov P, exact ZOH stepping."""
+"""LTI SISO plants: gains (LQR, regulator equations, K2), Lyapunov P, exact ZOH stepping.
+
+No python-control at run time: importing it cost the supervisor 0.7 s of its 1.4 s
+plan resolution (``python -X importtime``, most of it matplotlib and scipy.signal), and
+the supervisor resolves the plan on the start-up's critical path. ``lqr_gain`` runs the
+operations python-control 0.10's ``lqr`` runs without slycot, so the gains are the same
+bit for bit (``tests/test_plant.py`` compares them with ``control.lqr``).
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
 import scipy.linalg
 
@@ -86,7 +92,13 @@ class Gains:
 def lqr_gain(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """LQR gain with Q = I, R = 1, in the paper's sign convention ``u = K1 x``."""
     n = a.shape[0]
-    k, _, _ = control.lqr(a, b.reshape(n, 1), np.eye(n), np.eye(1))
+    # As python-control's lqr -> care(method="scipy"): the stabilising solution X of the
+    # continuous-time ARE, then K = R^-1 B^T X.
+    a2 = np.array(a, ndmin=2, dtype=float)
+    b2 = np.array(b.reshape(n, 1), ndmin=2, dtype=float)
+    r = np.eye(1)
+    x = scipy.linalg.solve_continuous_are(a2, b2, np.eye(n), r)
+    k = np.linalg.solve(r, b2.T @ x)
     return -np.asarray(k, dtype=float).reshape(-1)
 
 
@@ -163,6 +175,10 @@ def minimality(plant: Plant) -> tuple[int, int]:
     """Ranks of the controllability and observability matrices (minimal iff both = n)."""
     a, b, c = plant.A, plant.B, plant.C
     n = plant.order
-    ctrb = control.ctrb(a, b.reshape(n, 1))
-    obsv = control.obsv(a, c.reshape(1, n))
+    ctrb = np.empty((n, n))  # [B, AB, ..., A^(n-1) B]
+    obsv = np.empty((n, n))  # [C; CA; ...; C A^(n-1)]
+    ctrb[:, 0], obsv[0] = b, c
+    for k in range(1, n):
+        ctrb[:, k] = a @ ctrb[:, k - 1]
+        obsv[k] = obsv[k - 1] @ a
     return int(np.linalg.matrix_rank(ctrb)), int(np.linalg.matrix_rank(obsv))

@@ -80,3 +80,28 @@ def test_zoh_cached_per_h():
     first = p.discretise(0.01)
     assert p.discretise(0.01) is first
     assert p.discretise(0.02) is not first
+
+
+def test_lqr_gain_equals_python_controls_bit_for_bit():
+    """The gains behind every published event count came from control.lqr; the scipy
+    formulation that replaced it (no 0.7 s import) must not move them in the last bit."""
+    import control
+
+    from etoc_plant_sim.plant import lqr_gain, minimality
+
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 4, 6):
+        for _ in range(20):
+            a = rng.normal(size=(n, n))
+            b = rng.normal(size=n)
+            c = rng.normal(size=n)
+            k, _, _ = control.lqr(a, b.reshape(n, 1), np.eye(n), np.eye(1))
+            assert np.array_equal(lqr_gain(a, b), -np.asarray(k, dtype=float).reshape(-1))
+            ranks = (
+                np.linalg.matrix_rank(control.ctrb(a, b.reshape(n, 1))),
+                np.linalg.matrix_rank(control.obsv(a, c.reshape(1, n))),
+            )
+            assert minimality(Plant(a, b, c)) == ranks
+    # A chain of integrators, as in the paper's example: uncontrollable from the top.
+    a = np.diag([1.0, 1.0], k=1)
+    assert minimality(Plant(a, np.array([1.0, 0, 0]), np.array([1.0, 0, 0]))) == (1, 3)
