@@ -9,7 +9,7 @@ and realtime runs whose bag gives the traffic that is not events, per simulated 
 (``etoc_agent.records.summary.traffic``), and the clock skew and lag the supervisor recorded.
 
     python bench/deployment.py [--sizes 4,16,64,128] [--ticks 500] [--realtime 4,16]
-                               [--realtime-seconds 10] [--out FILE] [--smoke]
+                               [--one-process 4] [--realtime-seconds 10] [--out FILE] [--smoke]
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def round_trip(samples: int) -> dict:
     from etoc_msgs.msg import StateBroadcast
 
     from etoc_agent.qos import EVENT_QOS
-    from etoc_agent.run_config import make_executor
+    from etoc_agent.run_config import cpu_seconds, make_executor
 
     echo = subprocess.Popen([sys.executable, str(ROOT / "bench" / "rtt_echo.py")])
     rclpy.init()
@@ -65,13 +65,17 @@ def round_trip(samples: int) -> dict:
         if time.monotonic() > deadline:
             raise RuntimeError("echo peer never matched")
     times = []
+    cpu_began = 0.0
     for seq in range(1, samples + 21):
+        if seq == 21:  # the first round trips warm up discovery and allocation
+            cpu_began = cpu_seconds()
         began = time.perf_counter()
         ping.publish(StateBroadcast(seq=seq))
         while not got or got[-1] != seq:
             executor.spin_once(timeout_sec=1.0)
-        if seq > 20:  # the first round trips warm up discovery and allocation
+        if seq > 20:
             times.append(time.perf_counter() - began)
+    cpu_per_round_trip = (cpu_seconds() - cpu_began) / samples
     stop.publish(StateBroadcast(seq=0))
     echo.wait(timeout=30)
     node.destroy_node()
@@ -81,6 +85,9 @@ def round_trip(samples: int) -> dict:
         "median_s": statistics.median(times),
         "p10_s": statistics.quantiles(times, n=10)[0],
         "p90_s": statistics.quantiles(times, n=10)[-1],
+        # This process's CPU seconds per round trip: one publish and one delivery taken
+        # (what a message costs the processes at either end; the tick pays it per link).
+        "cpu_s_per_round_trip": cpu_per_round_trip,
     }
 
 
@@ -90,7 +97,7 @@ def _launch(
     """Run launch.sh on a random scenario; (out dir, start Unix time, total wall seconds)."""
     scenario = workdir / f"bench_n{n}.yaml"
     scenario.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=ticks * H)))
-    out = workdir / f"run_n{n}{'_'.join(('', *options)).replace('-', '')}"
+    out = workdir / f"run_n{n}_k{per_process}{'_'.join(('', *options)).replace('-', '')}"
     began, began_unix = time.perf_counter(), time.time()
     proc = subprocess.run(
         [
@@ -198,6 +205,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--sizes", default="4,16,64,128")
     parser.add_argument("--realtime", default="4,16", help="N of the realtime traffic runs")
+    parser.add_argument(
+        "--one-process",
+        default="4",
+        help="N of extra lockstep runs with every agent node in one process (local bus)",
+    )
     parser.add_argument("--realtime-seconds", type=float, default=10.0)
     parser.add_argument("--ticks", type=int, default=500)
     parser.add_argument("--rtt-samples", type=int, default=1000)
@@ -214,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
             # Several agent nodes per process beyond N = 4: 2 cores cannot switch between
             # 16 or 64 busy Python processes every tick without losing most of the time.
             runs.append(deployment(n, ticks, per_process(n), Path(tmp)))
+        for n in [] if args.smoke else [int(s) for s in args.one_process.split(",") if s]:
+            runs.append(deployment(n, ticks, n, Path(tmp)))
         realtime_sizes = [4] if args.smoke else [int(s) for s in args.realtime.split(",") if s]
         seconds = 1.0 if args.smoke else args.realtime_seconds
         rt_runs = [realtime(n, seconds, per_process(n), Path(tmp)) for n in realtime_sizes]

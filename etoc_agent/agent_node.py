@@ -12,6 +12,9 @@ reports on its trajectory topic, and READY / WAITING / FINAL on its telemetry to
 Run one agent per process, or several in one process (still one node each)::
 
     etoc-agent --agent-ids 1,2,3 [--ros-args -p clock_mode:=realtime ...]
+
+Nodes of one process take each other's broadcasts and acknowledgements straight from the
+sender (``local_bus.py``), not through DDS; they still publish everything on DDS.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ from .contracts import (
 )
 from .convert import ack_bytes, control_msg, report_msg, state_msg, trajectory_msg
 from .faults import parse_fault
+from .local_bus import LocalAck, LocalBus
 from .params import declare
 from .protocol import AgentProtocol, Publish
 from .qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
@@ -64,12 +68,14 @@ __all__ = ["AgentNode", "main"]
 class AgentNode(Node):
     """An agent of the run; ``done`` once the supervisor ends the run (or it fails)."""
 
-    def __init__(self, agent_id: int) -> None:
+    def __init__(self, agent_id: int, bus: LocalBus) -> None:
         super().__init__(
             agent_node_name(agent_id), parameter_overrides=[Parameter("agent_id", value=agent_id)]
         )
         values = declare(self, {**AGENT_DEFAULTS, **RUN_DEFAULTS})
         self.agent_id = agent_id
+        self.bus = bus  # the other agents of this process
+        self._local_out: list[int] = []  # co-located out-neighbours
         self.run = values
         self.protocol: AgentProtocol | None = None
         self.cpu_at_start: float | None = None  # CPU seconds when the run's first tick came
@@ -116,7 +122,13 @@ class AgentNode(Node):
         p = self.protocol
         if p.mine is not None:
             self.get_logger().warning(f"FAULT INJECTION: {p.mine.describe()}")
-        for j in p.neighbours:
+        i = self.agent_id
+        remote = [j for j in p.neighbours if not self.bus.wants(i, j)]
+        self._local_out = [
+            k for k in plan.ids if k != i and self.bus.wants(k, i) and i in plan.agent(k).in_weights
+        ]
+        self.bus.listen(i, self._on_local)
+        for j in remote:
             self.create_subscription(
                 StateBroadcast,
                 state_topic(j),
@@ -127,7 +139,7 @@ class AgentNode(Node):
                 raw=True,
             )
         decode_ack = cdr.decoder("etoc_msgs/msg/Ack")
-        for j in p.neighbours:
+        for j in remote:
             self.create_subscription(
                 Ack,
                 ack_topic(j),
@@ -159,16 +171,26 @@ class AgentNode(Node):
             )
         self._send(p.start(time.monotonic()))
 
+    def _on_local(self, kind: str, sender: int, msg) -> None:
+        """A co-located in-neighbour's broadcast or acknowledgement (``LocalBus``)."""
+        p, now = self.protocol, time.monotonic()
+        self._send(p.on_state(sender, msg, now) if kind == "state" else p.on_ack(sender, msg, now))
+
     def _send(self, publishes: list[Publish]) -> None:
         i = self.agent_id
         for out in publishes:
             kind, data = out.kind, out.data
             if kind == "state":
-                self._pubs["state"].publish(state_msg(i, data))
+                msg = state_msg(i, data)
+                self._pubs["state"].publish(msg)
+                if self._local_out:
+                    self.bus.post("state", i, msg, self._local_out)
             elif kind == "control":
                 self._pubs["control"].publish(control_msg(i, data[0], data[1]))
             elif kind == "ack":
                 self._pubs["ack"].publish(ack_bytes(i, *data))
+                if self._local_out:
+                    self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
             elif kind == "batch":
                 self._pubs["batch"].publish(trajectory_msg(i, data))
             elif kind == "report":
@@ -195,14 +217,18 @@ def main(args: Sequence[str] | None = None) -> int:
     options = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     nodes: list[AgentNode] = []
     executor = make_executor()
+    bus = LocalBus()
+    for agent_id in options.agent_ids:
+        bus.host(agent_id)
     status = 0
     try:
         for agent_id in options.agent_ids:
-            node = AgentNode(agent_id)
+            node = AgentNode(agent_id, bus)
             nodes.append(node)
             executor.add_node(node)
         while rclpy.ok() and not all(n.done for n in nodes):
-            executor.spin_once(timeout_sec=0.5)
+            executor.spin_once(timeout_sec=0.0 if bus.pending else 0.5)
+            bus.drain()
         for node in nodes:
             if node.error:
                 raise EtocError(node.error)

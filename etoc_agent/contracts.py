@@ -19,6 +19,7 @@ __all__ = [
     "EXIT_OK",
     "FINAL_WAIT_S",
     "HEARTBEAT_S",
+    "LOCKSTEP_BATCH_TICKS",
     "LOCKSTEP_LEAD_TICKS",
     "RUN_DEFAULTS",
     "SUPERVISOR_DEFAULTS",
@@ -73,9 +74,16 @@ FINAL_WAIT_S = 2.0
 # tick. The supervisor grants it in steps of half (Tick.msg); it keeps every topic's
 # backlog far inside the QoS history depth of 100, so the recorder loses nothing.
 LOCKSTEP_LEAD_TICKS = 64
-# An agent publishes its trajectory batch every this many simulated seconds (and at
-# least every agent_timeout / 4 wall seconds, so that a batch doubles as liveness).
+# Realtime: an agent publishes its trajectory batch every this many simulated seconds
+# (and at least every agent_timeout / 4 wall seconds, so that a batch doubles as
+# liveness).
 BATCH_SIM_S = 1.0
+# Lockstep: a batch every this many ticks. The batches are how the supervisor learns
+# each agent's completed tick, so that it stays off the per-tick path (py-spy: receiving
+# and recording every acknowledgement was a third of its time, and each agent's
+# acknowledgement went to one more reader); 16 leaves the horizon's half-lead of 32
+# ticks to spare.
+LOCKSTEP_BATCH_TICKS = 16
 
 
 def main() -> int:

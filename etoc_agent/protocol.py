@@ -17,11 +17,13 @@ slowest agent completes ticks (``LOCKSTEP_LEAD_TICKS``).
 Realtime: a tick-0 message announces the wall time of t = 0 and the real-time factor;
 the agent then steps on its own clock at period h with whatever broadcasts have arrived.
 
-Either way the per-tick reports are collected into batches (:class:`Batch`) published
-about once per simulated second, and at least every ``agent_timeout / 4`` wall seconds
-so that a batch doubles as liveness. The stop message ends the run: the agent flushes
-its batch, waits up to ``FINAL_WAIT_S`` for the announced last broadcasts, and reports
-FINAL with its link counters.
+Either way the per-tick reports are collected into batches (:class:`Batch`), published
+every ``LOCKSTEP_BATCH_TICKS`` ticks in lockstep (and whenever the agent reaches the
+horizon or the last tick: they are how the supervisor learns each agent's completed
+tick), about once per simulated second in realtime, and at least every
+``agent_timeout / 4`` wall seconds so that a batch doubles as liveness. The stop message
+ends the run: the agent flushes its batch, waits up to ``FINAL_WAIT_S`` for the announced
+last broadcasts, and reports FINAL with its link counters.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from typing import Any
 
 from etoc_plant_sim.step import AgentStep, StepOutput
 
-from .contracts import BATCH_SIM_S, FINAL_WAIT_S, HEARTBEAT_S
+from .contracts import BATCH_SIM_S, FINAL_WAIT_S, HEARTBEAT_S, LOCKSTEP_BATCH_TICKS
 from .faults import Fault
 from .inbox import Inbox, LinkCounters
 
@@ -110,7 +112,14 @@ class AgentProtocol:
         )
         self.freeze_at = mine.at_time if mine and mine.kind == "freeze" else math.inf
         self.clock_offset = mine.offset if mine and mine.kind == "skew" else 0.0
-        self.batch_ticks = max(1, round(BATCH_SIM_S / self.h))
+        # Lockstep batches are what tells the supervisor how far each agent has got (it
+        # does not listen to the per-tick acknowledgements), so they come often enough
+        # for it to move the horizon on before anyone reaches it.
+        self.batch_ticks = (
+            LOCKSTEP_BATCH_TICKS
+            if self.clock_mode == "lockstep"
+            else max(1, round(BATCH_SIM_S / self.h))
+        )
         self.batch_wall = self.agent_timeout / 4
         self.silence_timeout = self.agent_timeout * 6
         self._horizon = -1  # lockstep: the last tick the supervisor has granted
@@ -273,6 +282,9 @@ class AgentProtocol:
             for j in self.neighbours:
                 self.inbox.prune(j, k)
                 self._acks[j].pop(k - 1, None)
+        at_horizon = self.step.tick > min(self._horizon, self.n_ticks - 1)
+        if self.clock_mode == "lockstep" and self._rows and at_horizon:
+            out += self._flush(math.nan)  # the supervisor must know, to move the horizon on
         return out
 
     def _advance(

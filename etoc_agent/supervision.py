@@ -8,9 +8,11 @@ drives it without DDS).
 
 Start: once every agent is READY and its t = 0 broadcast is seen (and the node says every
 agent's subscriptions are matched), lockstep grants the first horizon, realtime announces
-the wall time of t = 0. Lockstep: each agent's acknowledgements must come in order;
-``/clock`` follows the slowest agent's completed tick, and the horizon moves on with it.
-Realtime: the supervisor's own clock runs from the announced start; each trajectory
+the wall time of t = 0. Each agent's trajectory batches must cover its ticks in order,
+without gaps. Lockstep: the batches give each agent's completed tick (the supervisor
+does not take the per-tick acknowledgements, which only the agents' out-neighbours
+need); ``/clock`` follows the slowest agent's completed tick, and the horizon moves on
+with it. Realtime: the supervisor's own clock runs from the announced start; each
 batch gives the agent's skew and lags, checked against ``tolerance``. Either way a silent
 or blocked agent is named after ``agent_timeout``, and the stop tick is followed by each
 agent's FINAL report.
@@ -101,34 +103,23 @@ class RunClock:
             return self.try_start(now, wall, matched)
         return []
 
-    def on_ack(self, agent_id: int, tick: int, seq: int, now: float) -> list[Publish]:
-        """Lockstep: agent ``agent_id`` has completed ``tick``."""
-        watch = self.agents[agent_id]
-        watch.last_heard = now
-        watch.waiting_for = []
-        if not self.lockstep or self.tick < 0 or self.ended:
-            return []
-        if tick != watch.acked_tick + 1:
-            return self._fault(
-                f"agent {agent_id} acknowledged tick {tick} after tick {watch.acked_tick}"
-            )
-        watch.acked_tick = tick
-        watch.latest_seq = seq
-        out: list[Publish] = []
-        if tick + 1 > self.tick:  # possibly the slowest agent
-            done = min(a.acked_tick for a in self.agents.values())
-            while self.tick <= done and self.stopping_since is None:
-                out += self._next_tick(now)
-        return out
-
     def on_batch(self, agent_id: int, msg: Any, now: float, wall: float) -> list[Publish]:
-        """A trajectory batch: liveness; in realtime also the agent's clock readings."""
+        """A trajectory batch: liveness and the agent's completed tick; in realtime also
+        its clock readings."""
         watch = self.agents[agent_id]
         watch.last_heard = now
-        if self.lockstep or not len(msg.tick) or self.ended:
+        if not len(msg.tick) or self.ended or self.tick < 0:
             return []
-        watch.acked_tick = msg.tick[-1]
-        watch.latest_seq = msg.latest_seq[-1]
+        first, last = int(msg.tick[0]), int(msg.tick[-1])
+        if first != watch.acked_tick + 1 or last - first + 1 != len(msg.tick):
+            return self._fault(
+                f"agent {agent_id} reported ticks {first}..{last} after tick {watch.acked_tick}"
+            )
+        watch.acked_tick = last
+        watch.latest_seq = int(msg.latest_seq[-1])
+        watch.waiting_for = []
+        if self.lockstep:
+            return self._follow_slowest(now)
         skew = self.realtime_now(wall) - msg.clock_now
         watch.skews.append(skew)
         for k, seen in zip(msg.tick, msg.clock_seen, strict=True):
@@ -161,9 +152,13 @@ class RunClock:
         self.horizon = self.tick + LOCKSTEP_LEAD_TICKS - 1
         return [Publish("tick", False)]
 
-    def _next_tick(self, now: float) -> list[Publish]:
-        """Every agent has completed tick ``self.tick``: /clock to t_{tick+1}."""
-        self.tick += 1
+    def _follow_slowest(self, now: float) -> list[Publish]:
+        """Lockstep: /clock to the slowest agent's completed tick; the horizon and the
+        stop follow it."""
+        done = min(a.acked_tick for a in self.agents.values())
+        if done < self.tick or self.stopping_since is not None:
+            return []
+        self.tick = done + 1
         self._tick_started = now
         self.sim_now = self.tick * self.h
         out = [Publish("clock", self.sim_now)]

@@ -26,7 +26,6 @@ from pathlib import Path
 
 import rclpy
 from etoc_msgs.msg import (
-    Ack,
     ControlUpdate,
     Plan,
     RunStatus,
@@ -70,7 +69,7 @@ from .faults import parse_fault
 from .inbox import Inbox
 from .params import declare
 from .protocol import Publish
-from .qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
+from .qos import CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
 from .records.model import RESULT_METADATA, RUN_METADATA, link_report
 from .records.writer import BagWriter
 from .run_config import cpu_seconds, make_executor, peak_rss_mib, rss_mib
@@ -119,13 +118,15 @@ class SupervisorNode(Node):
         self._tick_pub = self._publisher(Tick, TICK_TOPIC, TICK_QOS)
         self._status_pub = self._publisher(RunStatus, STATUS_TOPIC, EVENT_QOS)
         self._plan_pub = self._publisher(Plan, PLAN_TOPIC, PLAN_QOS)
-        self._ack_subs = []
+        # Not the per-tick acknowledgements: only each agent's out-neighbours need them,
+        # and what they say (tick, sequence number) is in every trajectory row.
+        self._batch_subs = []
         for i in self.ids:
-            self._ack_subs.append(self._record_raw(Ack, ack_topic(i), self._on_ack(i), ACK_QOS))
             self._record_raw(StateBroadcast, state_topic(i), self._on_state(i))
             self._record_raw(ControlUpdate, control_topic(i), None)
             self._record_raw(Telemetry, telemetry_topic(i), self._on_telemetry(i))
-            self._record_raw(Trajectory, trajectory_topic(i), self._on_trajectory(i))
+            batches = self._record_raw(Trajectory, trajectory_topic(i), self._on_trajectory(i))
+            self._batch_subs.append(batches)
         self.plan = resolve_plan(scenario_file, float(run["duration"]), float(run["h"]))
         if self.plan.ids != self.ids:  # the same file read twice: only if it changed
             raise EtocError(f"{scenario_file}: agents: changed while the supervisor read it")
@@ -235,7 +236,7 @@ class SupervisorNode(Node):
             return True
         if self._tick_pub.get_subscription_count() < len(self.ids):
             return False
-        return all(sub.get_publisher_count() >= 1 for sub in self._ack_subs)
+        return all(sub.get_publisher_count() >= 1 for sub in self._batch_subs)
 
     def _on_state(self, agent_id: int):
         def handle(msg: StateBroadcast) -> None:
@@ -255,15 +256,6 @@ class SupervisorNode(Node):
                 return
             now, wall = time.monotonic(), time.time()
             self._do(self.clock.on_report(agent_id, msg, now, wall, self._matched()))
-
-        return handle
-
-    def _on_ack(self, agent_id: int):
-        def handle(msg: Ack) -> None:
-            if msg.agent_id != agent_id:
-                self._invalid(ack_topic(agent_id), f"agent id {msg.agent_id}")
-                return
-            self._do(self.clock.on_ack(agent_id, msg.tick, msg.seq, time.monotonic()))
 
         return handle
 

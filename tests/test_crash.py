@@ -25,6 +25,7 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from etoc_agent.contracts import LOCKSTEP_BATCH_TICKS, LOCKSTEP_LEAD_TICKS
 from etoc_agent.records.reader import read_bag
 from etoc_agent.records.writer import SYNC_S
 from etoc_plant_sim.scenario import load_scenario
@@ -165,12 +166,16 @@ def test_killed_mid_run_and_metadata_was_live(tmp_path):
         polls.append(time.time_ns())
         with contextlib.suppress(OSError):
             rewrites.add(meta.stat().st_mtime_ns)
-        return live_counts(out / "bag").get("/clock", 0) * h >= 4.0
+        batches = live_counts(out / "bag").get("/etoc/agent_1/trajectory", 0)
+        return batches * LOCKSTEP_BATCH_TICKS * h >= 4.0
 
     wait_until(four_seconds_in, 120, lambda: still_running(proc, 0.02))
     _, on_disk = kill_supervisor(out, proc)
-    counts = check(out, on_disk, "cut short")
-    assert counts["/clock"] * h >= 4.0
+    check(out, on_disk, "cut short")
+    rec = read_bag(out / "bag")
+    last = rec.messages["/clock"][-1].clock  # the slowest agent's completed tick, t_k
+    tick = round((last.sec + last.nanosec * 1e-9) / h)
+    assert tick * h >= 4.0 - LOCKSTEP_LEAD_TICKS * h  # at most the lead behind agent 1
     # Rewritten at most 1 s apart while it ran. Rewrites are at least SYNC_S apart, so
     # between two we saw, none was missed if we looked at least every SYNC_S in between;
     # an interval in which this poll was starved for longer says nothing and is left out.
@@ -182,8 +187,7 @@ def test_killed_mid_run_and_metadata_was_live(tmp_path):
             gaps.append((b - a) / 1e9)
     assert len(gaps) >= 3 and max(gaps) <= 1.0, gaps
     print(f"metadata.yaml: {len(gaps)} intervals seen whole, at most {max(gaps):.3f} s")
-    tick = read_bag(out / "bag").result["ticks_completed"]
-    assert tick == counts["/clock"] - 1  # the last /clock is t_k (the first is t = 0)
+    assert rec.result["ticks_completed"] == tick  # the cut is where the last /clock says
 
 
 def test_killed_while_stopping(tmp_path):

@@ -17,6 +17,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from etoc_agent.contracts import LOCKSTEP_BATCH_TICKS
 from etoc_agent.records.reader import read_bag
 from etoc_agent.records.summary import inspect_summary, traffic
 from etoc_plant_sim.scenario import load_scenario
@@ -69,6 +70,27 @@ def test_final_states_agree_with_the_twin_to_1e_9(lockstep_run):
         assert max(abs(a - b) for a, b in zip(mine, theirs, strict=True)) <= 1e-9
 
 
+def test_agents_sharing_a_process_equal_the_twin_event_for_event(tmp_path):
+    """Two agents per process: links inside a process go through the local bus, the
+    others through DDS; the run must not be able to tell."""
+    out = tmp_path / "shared"
+    status, output = launch(PAPER, out, "--duration", str(DURATION), "--agents-per-process", "2")
+    assert status == 0, output
+    assert len(list((out / "logs").glob("agent_*.log"))) == 2
+    twin = run_twin(load_scenario(PAPER), duration=DURATION)
+    rec = read_bag(out / "bag")
+    states, controls = rec.per_agent("state"), rec.per_agent("control")
+    for i in twin.agent_ids:
+        twin_comm = [e["tick"] for e in twin.events if e["agent"] == i and e["kind"] == "comm"]
+        twin_ctrl = [e["tick"] for e in twin.events if e["agent"] == i and e["kind"] == "control"]
+        assert sorted(m.tick for m in states[i]) == twin_comm, f"agent {i} broadcasts"
+        assert sorted(m.tick for m in controls[i]) == twin_ctrl, f"agent {i} control updates"
+        last = max(rec.per_agent("telemetry")[i], key=lambda m: m.tick)
+        assert abs(last.z - twin.final[i]["z"]) <= 1e-9 and abs(last.y - twin.final[i]["y"]) <= 1e-9
+    summary = inspect_summary(rec)
+    assert all(x["accounted"] and x["received"] == x["sent"] for x in summary["links"])
+
+
 def test_every_broadcast_is_a_communication_event_and_nothing_else_is(lockstep_run):
     bag, _ = lockstep_run
     rec = read_bag(bag)
@@ -119,7 +141,10 @@ def test_the_bag_opens_with_mcap_ros2_and_rosbags_and_every_message_decodes(lock
         assert count == total
         assert all(c.ext.offered_qos_profiles for c in reader.connections)
     assert summary["ended_normally"] and summary["clock_mode"] == "lockstep"
-    assert summary["topics"]["/clock"] == round(DURATION / 0.01) + 1
+    # t = 0, then each time the slowest agent's batch moves it on (the last tick included).
+    n_ticks = round(DURATION / 0.01)
+    assert summary["topics"]["/clock"] == 1 + math.ceil(n_ticks / LOCKSTEP_BATCH_TICKS)
+    assert not any(t.endswith("/ack") for t in summary["topics"])  # the agents' business
 
 
 def test_realtime_mode_converges_and_counts_stay_near_the_twin(tmp_path):

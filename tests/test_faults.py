@@ -130,7 +130,7 @@ def test_two_runs_at_once_do_not_see_each_other(tmp_path):
         assert {t for t in summary["topics"] if "/agent_" in t} == {
             f"/etoc/agent_{i}/{k}"
             for i in expected
-            for k in ("state", "control", "telemetry", "trajectory", "ack")
+            for k in ("state", "control", "telemetry", "trajectory")  # acks: not recorded
         }
 
 

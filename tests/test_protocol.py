@@ -3,11 +3,14 @@ realtime steps on the agent's own clock, and the supervisor's checks name the ag
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
+from etoc_agent.contracts import BATCH_SIM_S, LOCKSTEP_BATCH_TICKS
 from etoc_agent.faults import parse_fault
 from etoc_agent.protocol import FINAL, READY, WAITING, AgentProtocol
 from etoc_agent.watch import AgentWatch, clock_fault
@@ -125,11 +128,20 @@ def test_lockstep_equals_the_twin_event_for_event(path):
     assert len(finals) == len(plan.ids) and all(not r.waiting_for for r in finals)
 
 
-def test_batches_come_about_once_per_simulated_second():
+def test_batches_come_every_16_ticks_in_lockstep_and_once_per_simulated_second_in_realtime():
     plan = _plan(FAST)
     wire = _run_lockstep(plan)
     per_agent = len(wire.kinds("batch")) / len(plan.ids)
-    assert per_agent == pytest.approx(DURATION / 1.0, abs=1)
+    assert per_agent == math.ceil(plan.params.n_ticks / LOCKSTEP_BATCH_TICKS)
+
+    plan, agents, wire = _realtime()
+    for i, a in agents.items():
+        wire.send(i, a.on_tick(wire.tick(0, start_unix=1000.0), 0.0, 999.9))
+    for wall in np.arange(1000.0, 1000.0 + DURATION + 0.5, 0.01):  # the agents' timer
+        for i, a in agents.items():
+            wire.send(i, a.on_clock(0.0, wall))
+    per_agent = len(wire.kinds("batch")) / len(plan.ids)
+    assert per_agent == pytest.approx(DURATION / BATCH_SIM_S, abs=1)
 
 
 def test_a_tick_waits_for_the_acknowledged_broadcast_and_reports_waiting():

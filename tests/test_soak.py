@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 import yaml
 
+from etoc_agent.contracts import LOCKSTEP_BATCH_TICKS
 from etoc_agent.records.reader import read_bag
 from etoc_agent.records.summary import inspect_summary
 from etoc_plant_sim.generate import random_scenario_dict
@@ -44,7 +46,8 @@ def test_soak_16_agents_every_message_accounted(tmp_path):
     for i in range(1, AGENTS + 1):
         assert [m.tick for m in reports[i]] == [-1, *range(TICKS), -2]
         assert summary["topics"][f"/etoc/agent_{i}/telemetry"] == 2  # READY, FINAL
-        assert summary["topics"][f"/etoc/agent_{i}/trajectory"] <= TICKS * 0.01 + 2  # ~1/s
+        batches = summary["topics"][f"/etoc/agent_{i}/trajectory"]
+        assert batches <= math.ceil(TICKS / LOCKSTEP_BATCH_TICKS) + 2  # one per 16 ticks
     rss = result["supervisor_rss_mib"]
     growth = rss["end"] - rss["running"]
     assert growth < 40, f"supervisor memory grew by {growth:.1f} MiB"

@@ -49,33 +49,41 @@ def test_the_run_starts_only_when_every_agent_is_ready_and_matched():
     assert c.tick == 0 and c.horizon == LOCKSTEP_LEAD_TICKS - 1
 
 
+def _batch(first: int, last: int, seq: int = 1) -> SimpleNamespace:
+    """A lockstep trajectory batch of ticks first..last (the fields the clock reads)."""
+    ticks = list(range(first, last + 1))
+    return SimpleNamespace(tick=ticks, latest_seq=[seq] * len(ticks), clock_seen=ticks, clock_now=0)
+
+
 def test_clock_follows_the_slowest_agent_and_the_horizon_moves_on():
     c = _started()
-    clocks = []
-    for k in range(40):
+    assert c.horizon == LOCKSTEP_LEAD_TICKS - 1
+    for first in range(0, 48, 16):
         for i in (1, 2):
-            assert c.on_ack(i, k, 1, 1.0) == []  # agent 3 is the slowest
-    for k in range(40):
-        outs = c.on_ack(3, k, 1, 1.0)
+            assert c.on_batch(i, _batch(first, first + 15), 1.0, 100.0) == []  # 3 is slowest
+    clocks, grants = [], []
+    for first in range(0, 48, 16):
+        outs = c.on_batch(3, _batch(first, first + 15), 1.0, 100.0)
         clocks += [o.data for o in outs if o.kind == "clock"]
-        if k == LOCKSTEP_LEAD_TICKS // 2 - 1:  # tick 32 in progress: half the lead used
-            assert "tick" in _kinds(outs) and c.horizon > LOCKSTEP_LEAD_TICKS
-    assert clocks == pytest.approx([(k + 1) * 0.01 for k in range(40)])
+        grants += [(c.tick, c.horizon)] if "tick" in _kinds(outs) else []
+    assert clocks == pytest.approx([0.16, 0.32, 0.48])  # the slowest agent's completed tick
+    # Past half the lead (tick 32 > 63 - 32) the horizon moves on by the lead.
+    assert grants == [(32, 32 + LOCKSTEP_LEAD_TICKS - 1)]
 
 
-def test_an_acknowledgement_out_of_order_ends_the_run_naming_the_agent():
+def test_a_batch_out_of_order_ends_the_run_naming_the_agent():
     c = _started()
-    c.on_ack(2, 0, 1, 1.0)
-    outs = c.on_ack(2, 2, 1, 1.0)
-    assert outs[0].kind == "end" and outs[0].data == (1, "agent 2 acknowledged tick 2 after tick 0")
+    c.on_batch(2, _batch(0, 15), 1.0, 100.0)
+    outs = c.on_batch(2, _batch(17, 20), 1.0, 100.0)
+    assert outs[0].kind == "end"
+    assert outs[0].data == (1, "agent 2 reported ticks 17..20 after tick 15")
 
 
 def test_the_run_ends_after_the_last_tick_and_every_final_report():
     c = _started(n_ticks=3)
     outs = []
-    for k in range(3):
-        for i in IDS:
-            outs += c.on_ack(i, k, 1, 1.0)
+    for i in IDS:
+        outs += c.on_batch(i, _batch(0, 2), 1.0, 100.0)
     assert outs[-1].kind == "tick" and outs[-1].data is True  # the stop message
     assert c.on_report(1, _report(FINAL), 1.1, 100.0, True) == []
     assert c.on_report(2, _report(FINAL), 1.1, 100.0, True) == []
@@ -84,7 +92,7 @@ def test_the_run_ends_after_the_last_tick_and_every_final_report():
 
 def test_a_silent_agent_is_named_and_a_blocked_one_is_listed_as_blocked():
     c = _started()
-    c.on_ack(1, 0, 1, 1.0)
+    c.on_batch(1, _batch(0, 0), 1.0, 100.0)
     c.on_report(3, _report(WAITING, waiting_for=[2]), 2.0, 100.0, True)
     assert c.on_watchdog(2.1, 100.0, True) == []
     outs = c.on_watchdog(3.5, 100.0, True)  # agent 2 silent since 0.2 s (timeout 2 s)
@@ -98,15 +106,17 @@ def test_realtime_names_a_drifting_clock_and_stops_after_the_last_tick():
     assert c.start_unix == pytest.approx(100.2)
     batch = SimpleNamespace(tick=[0, 1], latest_seq=[1, 1], clock_seen=[0.01, 0.02], clock_now=0.02)
     assert c.on_batch(1, batch, 1.0, 100.2 + 0.021) == []
-    late = SimpleNamespace(tick=[2], latest_seq=[1], clock_seen=[0.03], clock_now=-2.97)
+    late = SimpleNamespace(tick=[0], latest_seq=[1], clock_seen=[0.01], clock_now=-2.97)
     outs = c.on_batch(2, late, 1.0, 100.2 + 0.03)
     assert outs[0].kind == "end" and "agent 2's clock drifts: +3.000 s" in outs[0].data[1]
 
     c = _started("realtime", n_ticks=100)
     assert [o.data for o in c.on_clock_timer(1.0, 100.2 + 0.5)] == [pytest.approx(0.5)]
-    last = SimpleNamespace(tick=[99], latest_seq=[4], clock_seen=[1.0], clock_now=1.0)
+    ticks = list(range(100))
+    seen = [(k + 1) * 0.01 for k in ticks]
+    run = SimpleNamespace(tick=ticks, latest_seq=[4] * 100, clock_seen=seen, clock_now=1.0)
     for i in IDS:
-        assert c.on_batch(i, last, 1.5, 100.2 + 1.0) == []  # the clock is not at the end yet
+        assert c.on_batch(i, run, 1.5, 100.2 + 1.0) == []  # the clock is not at the end yet
     outs = c.on_clock_timer(1.6, 100.2 + 1.001)
     assert _kinds(outs) == ["clock", "tick"] and outs[-1].data is True
 
