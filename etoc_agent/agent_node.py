@@ -227,8 +227,13 @@ def main(args: Sequence[str] | None = None) -> int:
             nodes.append(node)
             executor.add_node(node)
         while rclpy.ok() and not all(n.done for n in nodes):
-            executor.spin_once(timeout_sec=0.0 if bus.pending else 0.5)
-            bus.drain()
+            executor.spin_once(timeout_sec=0.5)
+            # Only callbacks post to the bus: empty it before waiting on DDS again. A
+            # ring of co-located agents runs here until it needs a message from outside
+            # (at most the supervisor's horizon); py-spy showed a spin_once per round
+            # cost more than the deliveries themselves.
+            while bus.drain():
+                pass
         for node in nodes:
             if node.error:
                 raise EtocError(node.error)
