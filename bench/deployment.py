@@ -9,7 +9,8 @@ and realtime runs whose bag gives the traffic that is not events, per simulated 
 (``etoc_agent.records.summary.traffic``), and the clock skew and lag the supervisor recorded.
 
     python bench/deployment.py [--sizes 4,16,64,128] [--ticks 500] [--realtime 4,16]
-                               [--one-process 4] [--realtime-seconds 10] [--out FILE] [--smoke]
+                               [--one-process 4] [--record-acks 4,64]
+                               [--realtime-seconds 10] [--out FILE] [--smoke]
 """
 
 from __future__ import annotations
@@ -157,8 +158,11 @@ def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
     }
 
 
-def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
-    out, began_unix, total = _launch(n, ticks, per_process, workdir)
+def deployment(
+    n: int, ticks: int, per_process: int, workdir: Path, record_acks: bool = False
+) -> dict:
+    options = ("--record-acks",) if record_acks else ()
+    out, began_unix, total = _launch(n, ticks, per_process, workdir, *options)
     result = read_bag(out / "bag").result
     agent_peaks, supervisor_peak = _peaks(out)
     tick_cost = result["wall_seconds"] / ticks
@@ -172,6 +176,8 @@ def deployment(n: int, ticks: int, per_process: int, workdir: Path) -> dict:
         "agents": n,
         "agents_per_process": per_process,
         "processes": -(-n // per_process),
+        # The supervisor also took and recorded every per-tick acknowledgement.
+        "record_acks": record_acks,
         "ticks": ticks,
         "h_s": H,
         "tick_cost_s": tick_cost,
@@ -206,6 +212,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", default="4,16,64,128")
     parser.add_argument("--realtime", default="4,16", help="N of the realtime traffic runs")
     parser.add_argument(
+        "--record-acks",
+        default="4,64",
+        help="N of extra lockstep runs whose bag also records the acknowledgements",
+    )
+    parser.add_argument(
         "--one-process",
         default="4",
         help="N of extra lockstep runs with every agent node in one process (local bus)",
@@ -228,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
             runs.append(deployment(n, ticks, per_process(n), Path(tmp)))
         for n in [] if args.smoke else [int(s) for s in args.one_process.split(",") if s]:
             runs.append(deployment(n, ticks, n, Path(tmp)))
+        for n in [] if args.smoke else [int(s) for s in args.record_acks.split(",") if s]:
+            runs.append(deployment(n, ticks, per_process(n), Path(tmp), record_acks=True))
         realtime_sizes = [4] if args.smoke else [int(s) for s in args.realtime.split(",") if s]
         seconds = 1.0 if args.smoke else args.realtime_seconds
         rt_runs = [realtime(n, seconds, per_process(n), Path(tmp)) for n in realtime_sizes]

@@ -150,8 +150,9 @@ def _lockstep_rows(doc: dict, label: str) -> list[str]:
     for r in doc["lockstep"]:
         mem = r["peak_rss_mib_per_agent_process"]
         cpu = r.get("cpu_s_per_tick")
+        runtime = f"{label}, acks recorded" if r.get("record_acks") else label
         rows.append(
-            f"| {label} | {r['agents']} | {r['processes']} | {r['ticks']} | "
+            f"| {runtime} | {r['agents']} | {r['processes']} | {r['ticks']} | "
             f"{r['tick_cost_s'] * 1e3:.2f} | {r['tick_cost_over_round_trip']:.1f} | "
             f"{r['real_time_factor']:.2f} | {_fmt(None if cpu is None else cpu * 1e3, 2)} | "
             f"{_fmt(r.get('cpu_bound_real_time_factor'), 2)} | {r['startup_s']:.1f} | "
@@ -168,7 +169,18 @@ def _deployment(doc: dict, before: dict | None = None) -> list[str]:
         out += ["*(smoke run: not a measurement)*", ""]
     out += [
         f"rclpy round trip between two processes, same run: median {rtt['median_s'] * 1e6:.0f} us "
-        f"(p10 {rtt['p10_s'] * 1e6:.0f}, p90 {rtt['p90_s'] * 1e6:.0f}; {rtt['samples']} samples).",
+        f"(p10 {rtt['p10_s'] * 1e6:.0f}, p90 {rtt['p90_s'] * 1e6:.0f}; {rtt['samples']} samples)"
+        + (
+            f"; the pinging process spent {rtt['cpu_s_per_round_trip'] * 1e6:.0f} us of CPU per "
+            "round trip (one publish, one delivery taken)."
+            if "cpu_s_per_round_trip" in rtt
+            else "."
+        ),
+        "",
+        "`processes` = 1 at N = 4: all four agent nodes in one process (`--agents-per-process "
+        "4`), where they take each other's messages from the local bus instead of DDS. "
+        "*acks recorded*: `--record-acks`, the supervisor also takes and records every "
+        "agent's per-tick acknowledgement (DESIGN.md's every message on every topic).",
         "",
     ]
     if before:

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import rclpy
 from etoc_msgs.msg import (
+    Ack,
     ControlUpdate,
     Plan,
     RunStatus,
@@ -69,7 +70,7 @@ from .faults import parse_fault
 from .inbox import Inbox
 from .params import declare
 from .protocol import Publish
-from .qos import CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
+from .qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
 from .records.model import RESULT_METADATA, RUN_METADATA, link_report
 from .records.writer import BagWriter
 from .run_config import cpu_seconds, make_executor, peak_rss_mib, rss_mib
@@ -118,10 +119,12 @@ class SupervisorNode(Node):
         self._tick_pub = self._publisher(Tick, TICK_TOPIC, TICK_QOS)
         self._status_pub = self._publisher(RunStatus, STATUS_TOPIC, EVENT_QOS)
         self._plan_pub = self._publisher(Plan, PLAN_TOPIC, PLAN_QOS)
-        # Not the per-tick acknowledgements: only each agent's out-neighbours need them,
-        # and what they say (tick, sequence number) is in every trajectory row.
+        # Not the per-tick acknowledgements, unless asked: only each agent's out-neighbours
+        # need them, and what they say (tick, sequence number) is in every trajectory row.
         self._batch_subs = []
         for i in self.ids:
+            if run["record_acks"]:
+                self._record_raw(Ack, ack_topic(i), None, ACK_QOS)
             self._record_raw(StateBroadcast, state_topic(i), self._on_state(i))
             self._record_raw(ControlUpdate, control_topic(i), None)
             self._record_raw(Telemetry, telemetry_topic(i), self._on_telemetry(i))

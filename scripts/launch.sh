@@ -6,7 +6,7 @@
 #   scripts/launch.sh SCENARIO [--out DIR] [--clock lockstep|realtime] [--duration T]
 #                     [--h H] [--domain-id N] [--agents-per-process K]
 #                     [--real-time-factor F] [--agent-timeout S] [--startup-timeout S]
-#                     [--clock-tolerance S] [--fault SPEC]
+#                     [--clock-tolerance S] [--fault SPEC] [--record-acks]
 #                     [--netns WHO=NAMESPACE]...
 #
 # --netns starts the supervisor (WHO = supervisor) or agents (WHO = 1,2,...) inside an
@@ -27,6 +27,7 @@ out="" clock=lockstep domain="" per_process=1 fault=""
 run_params=() supervisor_params=()
 declare -A netns_of=()
 while [ $# -gt 0 ]; do
+  if [ "$1" = --record-acks ]; then supervisor_params+=(-p "record_acks:=true"); shift; continue; fi
   [ $# -ge 2 ] || die "$1: needs a value"
   case "$1" in
     --out) out="$2" ;;

@@ -91,6 +91,22 @@ def test_agents_sharing_a_process_equal_the_twin_event_for_event(tmp_path):
     assert all(x["accounted"] and x["received"] == x["sent"] for x in summary["links"])
 
 
+def test_recorded_acknowledgements_say_what_the_trajectory_rows_say(tmp_path):
+    """The bag leaves the acknowledgements out because the trajectory has them: with
+    --record-acks they are in, one per agent and tick, equal to the rows'."""
+    out = tmp_path / "acks"
+    status, output = launch(FAST, out, "--duration", "1", "--record-acks")
+    assert status == 0, output
+    rec = read_bag(out / "bag")
+    acks = rec.per_agent("ack")
+    rows = rec.tick_reports()
+    assert sorted(acks) == sorted(rows) and len(acks) >= 2
+    for i, reports in rows.items():
+        from_rows = [(m.tick, m.latest_seq) for m in reports if m.tick >= 0]
+        assert len(from_rows) == round(1 / 0.01)
+        assert sorted((m.tick, m.seq) for m in acks[i]) == from_rows, f"agent {i}"
+
+
 def test_every_broadcast_is_a_communication_event_and_nothing_else_is(lockstep_run):
     bag, _ = lockstep_run
     rec = read_bag(bag)
