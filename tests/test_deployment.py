@@ -163,9 +163,13 @@ def test_the_bag_opens_with_mcap_ros2_and_rosbags_and_every_message_decodes(lock
     assert not any(t.endswith("/ack") for t in summary["topics"])  # the agents' business
 
 
-def test_realtime_mode_converges_and_counts_stay_near_the_twin(tmp_path):
+@pytest.mark.parametrize("per_process", ["1", "3"])  # 3: one process, the local bus
+def test_realtime_mode_converges_and_counts_stay_near_the_twin(tmp_path, per_process):
     out = tmp_path / "rt"
-    status, output = launch(FAST, out, "--clock", "realtime", "--real-time-factor", "2")
+    status, output = launch(
+        FAST, out, "--clock", "realtime", "--real-time-factor", "2",
+        "--agents-per-process", per_process,
+    )  # fmt: skip
     assert status == 0, output
     rec = read_bag(out / "bag")
     summary = inspect_summary(rec)
