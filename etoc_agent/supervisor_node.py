@@ -380,6 +380,9 @@ class SupervisorNode(Node):
         """End the run: stop the agents, write the result, finish the bag."""
         if self.exit_code is not None:
             return
+        if self.context.ok():
+            # A last look: a short lockstep run can end between two watchdog checks.
+            self._check_publishers()
         self.exit_code, self.detail = code, detail
         if self.clock.stopping_since is None:
             self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(True))
