@@ -16,6 +16,7 @@ and realtime runs whose bag gives the traffic that is not events, per simulated 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import statistics
@@ -89,6 +90,57 @@ def round_trip(samples: int) -> dict:
         # This process's CPU seconds per round trip: one publish and one delivery taken
         # (what a message costs the processes at either end; the tick pays it per link).
         "cpu_s_per_round_trip": cpu_per_round_trip,
+    }
+
+
+def _barrier(senders: dict[int, list[int]], ticks: int, warmup: int, work_us: float) -> dict:
+    peers = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                str(ROOT / "bench" / "barrier_peer.py"),
+                *("--id", str(i), "--in", ",".join(map(str, senders[i]))),
+                *("--ticks", str(ticks), "--warmup", str(warmup), "--work-us", str(work_us)),
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        for i in senders
+    ]
+    lines = [p.communicate(timeout=600)[0] for p in peers]
+    if any(p.returncode for p in peers):
+        raise RuntimeError(f"barrier peers exited {[p.returncode for p in peers]}")
+    results = [json.loads(line.splitlines()[-1]) for line in lines]
+    cpu = sum(r["cpu_s_per_tick"] for r in results)
+    return {"tick_cost_s": max(r["tick_s"] for r in results), "cpu_s_per_tick": cpu}
+
+
+def barrier_floor(n: int, ticks: int, round_trip_s: float, work_us: list[float]) -> dict:
+    """The decentralised barrier with nothing but its acknowledgements on the wire: one
+    ``bench/barrier_peer.py`` process per agent of the N-agent bench scenario's graph. Its
+    tick is the least a lockstep tick with one process per agent can cost here; the rows
+    with busy work per tick show what each microsecond of an agent's own work adds."""
+    edges = random_scenario_dict(n, seed=n, h=H, duration=ticks * H)["graph"]["edges"]
+    senders = {i: sorted(j for j, k, _ in edges if k == i) for i in range(1, n + 1)}
+    warmup = min(200, ticks // 5)
+    bare = _barrier(senders, ticks, warmup, 0.0)
+    with_work = []
+    for w in work_us:
+        row = _barrier(senders, ticks, warmup, w)
+        row["work_s_per_tick"] = w * 1e-6
+        row["tick_cost_over_round_trip"] = row["tick_cost_s"] / round_trip_s
+        with_work.append(row)
+    return {
+        "agents": n,
+        "processes": n,
+        "ticks": ticks - warmup,
+        "tick_cost_s": bare["tick_cost_s"],
+        "tick_cost_over_round_trip": bare["tick_cost_s"] / round_trip_s,
+        # All peers' CPU per tick together, and what it takes in wall time on every core.
+        "cpu_s_per_tick": bare["cpu_s_per_tick"],
+        "cpu_bound_tick_s": bare["cpu_s_per_tick"] / os.cpu_count(),
+        "with_work": with_work,
+        "load_average_1min": os.getloadavg()[0],
     }
 
 
@@ -224,6 +276,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--realtime-seconds", type=float, default=10.0)
     parser.add_argument("--ticks", type=int, default=500)
     parser.add_argument("--rtt-samples", type=int, default=1000)
+    parser.add_argument(
+        "--barrier-ticks", type=int, default=3000, help="ticks of the DDS-only barrier (N = 4)"
+    )
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "deployment.json")
     parser.add_argument("--smoke", action="store_true", help="N = 4, 50 ticks: CI keeps it working")
     args = parser.parse_args(argv)
@@ -231,6 +286,12 @@ def main(argv: list[str] | None = None) -> int:
     ticks = 50 if args.smoke else args.ticks
     os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
     rtt = round_trip(100 if args.smoke else args.rtt_samples)
+    floor = barrier_floor(
+        4,
+        100 if args.smoke else args.barrier_ticks,
+        rtt["median_s"],
+        [] if args.smoke else [35, 70],
+    )
     runs = []
     with tempfile.TemporaryDirectory(prefix="etoc-bench-") as tmp:
         for n in sizes:
@@ -264,6 +325,7 @@ def main(argv: list[str] | None = None) -> int:
         "smoke": args.smoke,
         **machine(),
         "round_trip": rtt,
+        "barrier_floor": floor,
         "lockstep": runs,
         "memory": memory,
         "realtime": rt_runs,

@@ -203,6 +203,24 @@ def _deployment(doc: dict, before: dict | None = None) -> list[str]:
     ]
     out += (_lockstep_rows(before, "before") if before else []) + _lockstep_rows(doc, "after")
     out.append("")
+    floor = doc.get("barrier_floor")
+    if floor:
+        out += [
+            f"The floor under the N = {floor['agents']} row with one process per agent "
+            "(`bench/barrier_peer.py`): the same graph's decentralised barrier with nothing "
+            "but the acknowledgements, one process per peer, the agents' QoS and executor, no "
+            f"step and no supervisor. It ticks in {floor['tick_cost_s'] * 1e3:.2f} ms = "
+            f"{floor['tick_cost_over_round_trip']:.1f} round trips over {floor['ticks']} ticks, "
+            f"on {floor['cpu_s_per_tick'] * 1e3:.2f} ms of CPU per tick (all peers)"
+            + "".join(
+                f"; with {w['work_s_per_tick'] * 1e6:.0f} us of busy work per tick in each peer, "
+                f"{w['tick_cost_s'] * 1e3:.2f} ms = "
+                f"{w['tick_cost_over_round_trip']:.1f} round trips"
+                for w in floor.get("with_work", [])
+            )
+            + ".",
+            "",
+        ]
     mem = doc.get("memory")
     if mem:
         out += [

@@ -1,0 +1,96 @@
+"""One peer of the DDS-only lockstep barrier: the floor under the deployment's tick.
+
+It does what an agent process does on the wire each lockstep tick and nothing else: it
+publishes a raw ``Ack`` (id, tick, seq) on its own topic with the agents' QoS and
+executor, and goes on to the next tick once every in-neighbour's acknowledgement of this
+tick is in. No plan, no step, no batches, no supervisor. ``bench/deployment.py`` runs one
+per agent of its N = 4 scenario; the time per tick is what DDS and rclpy alone cost.
+
+    python bench/barrier_peer.py --id 2 --in 1,3 --ticks 3000 --warmup 200 [--work-us 35]
+
+``--work-us W`` spins W microseconds of CPU before each acknowledgement, where an agent
+would take its step: how the tick grows with the agent's own work per tick.
+
+Prints one JSON line: the wall and CPU seconds per tick over the ticks after the warm-up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import struct
+import sys
+import time
+
+import rclpy
+from etoc_msgs.msg import Ack
+
+sys.path.insert(0, __file__.rsplit("/", 2)[0])
+from etoc_agent.convert import ack_bytes
+from etoc_agent.qos import ACK_QOS
+from etoc_agent.run_config import cpu_seconds, make_executor
+
+TOPIC = "/etoc_bench/barrier_{}/ack"
+_TICK = struct.Struct("<q")  # Ack.tick: after the 4-byte CDR header, agent_id and padding
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--id", type=int, required=True)
+    parser.add_argument("--in", dest="senders", required=True, help="in-neighbour ids, a,b,c")
+    parser.add_argument("--ticks", type=int, required=True)
+    parser.add_argument("--warmup", type=int, default=200)
+    parser.add_argument("--work-us", type=float, default=0.0)
+    options = parser.parse_args()
+    senders = [int(s) for s in options.senders.split(",")]
+    rclpy.init()
+    executor = make_executor()
+    node = rclpy.create_node(f"etoc_bench_barrier_{options.id}")
+    executor.add_node(node)
+    publisher = node.create_publisher(Ack, TOPIC.format(options.id), ACK_QOS)
+    acked = dict.fromkeys(senders, -1)
+
+    def on_ack(data: bytes, sender: int) -> None:
+        acked[sender] = max(acked[sender], _TICK.unpack_from(data, 12)[0])
+
+    for j in senders:
+        node.create_subscription(
+            Ack, TOPIC.format(j), lambda data, j=j: on_ack(data, j), ACK_QOS, raw=True
+        )
+    began = cpu_began = 0.0
+    work_s = options.work_us * 1e-6
+    for tick in range(options.ticks):
+        if tick == options.warmup:
+            began, cpu_began = time.perf_counter(), cpu_seconds()
+        if work_s:
+            until = time.perf_counter() + work_s
+            while time.perf_counter() < until:
+                pass
+        publisher.publish(ack_bytes(options.id, tick, 0))
+        while min(acked.values()) < tick:
+            executor.spin_once(timeout_sec=1.0)
+    measured = options.ticks - options.warmup
+    print(
+        json.dumps(
+            {
+                "id": options.id,
+                "tick_s": (time.perf_counter() - began) / measured,
+                "cpu_s_per_tick": (cpu_seconds() - cpu_began) / measured,
+            }
+        ),
+        flush=True,
+    )
+    # Stay until every out-neighbour has taken the last acknowledgement (it is latched,
+    # but a peer leaving the graph early can still cut the last delivery short).
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and not publisher.wait_for_all_acked(
+        rclpy.duration.Duration(seconds=0.1)
+    ):
+        executor.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
