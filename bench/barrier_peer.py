@@ -6,10 +6,13 @@ executor, and goes on to the next tick once every in-neighbour's acknowledgement
 tick is in. No plan, no step, no batches, no supervisor. ``bench/deployment.py`` runs one
 per agent of its N = 4 scenario; the time per tick is what DDS and rclpy alone cost.
 
-    python bench/barrier_peer.py --id 2 --in 1,3 --ticks 3000 --warmup 200 [--work-us 35]
+    python bench/barrier_peer.py --id 2 --in 1,3 --ticks 3000 --warmup 200
+                                 [--work-us 35 | --scenario FILE]
 
 ``--work-us W`` spins W microseconds of CPU before each acknowledgement, where an agent
 would take its step: how the tick grows with the agent's own work per tick.
+``--scenario FILE`` takes the agent's real step there instead (``AgentStep.advance``, with
+the in-neighbours' t = 0 broadcasts held): the tick with the step and no protocol.
 
 Prints one JSON line: the wall and CPU seconds per tick over the ticks after the warm-up.
 """
@@ -21,6 +24,7 @@ import json
 import struct
 import sys
 import time
+from collections.abc import Callable
 
 import rclpy
 from etoc_msgs.msg import Ack
@@ -29,9 +33,24 @@ sys.path.insert(0, __file__.rsplit("/", 2)[0])
 from etoc_agent.convert import ack_bytes
 from etoc_agent.qos import ACK_QOS
 from etoc_agent.run_config import cpu_seconds, make_executor
+from etoc_plant_sim.scenario import load_scenario
+from etoc_plant_sim.step import AgentStep
 
 TOPIC = "/etoc_bench/barrier_{}/ack"
 _TICK = struct.Struct("<q")  # Ack.tick: after the 4-byte CDR header, agent_id and padding
+
+
+def agent_tick(path: str, agent_id: int) -> Callable[[], object]:
+    """Agent ``agent_id``'s next tick, with its in-neighbours' first broadcasts held."""
+    scenario = load_scenario(path)
+    steps = {
+        a.id: AgentStep(a, scenario.params, scenario.in_weights(a.id)) for a in scenario.agents
+    }
+    for s in steps.values():
+        s.start()
+    mine = steps[agent_id]
+    held = {j: steps[j].broadcast_value for j in mine.in_neighbours}
+    return lambda: mine.advance(mine.tick, held)
 
 
 def main() -> int:
@@ -41,8 +60,10 @@ def main() -> int:
     parser.add_argument("--ticks", type=int, required=True)
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--work-us", type=float, default=0.0)
+    parser.add_argument("--scenario", help="take this scenario's step of agent --id per tick")
     options = parser.parse_args()
     senders = [int(s) for s in options.senders.split(",")]
+    step = None if options.scenario is None else agent_tick(options.scenario, options.id)
     rclpy.init()
     executor = make_executor()
     node = rclpy.create_node(f"etoc_bench_barrier_{options.id}")
@@ -66,6 +87,8 @@ def main() -> int:
             until = time.perf_counter() + work_s
             while time.perf_counter() < until:
                 pass
+        if step is not None:
+            step()
         publisher.publish(ack_bytes(options.id, tick, 0))
         while min(acked.values()) < tick:
             executor.spin_once(timeout_sec=1.0)

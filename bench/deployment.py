@@ -7,10 +7,14 @@ real-time factor) and the start-up time; from the logs, each process's peak memo
 In the same run it measures the round trip of one message between two rclpy processes,
 and realtime runs whose bag gives the traffic that is not events, per simulated second
 (``etoc_agent.records.summary.traffic``), and the clock skew and lag the supervisor recorded.
+The floor under the N = 4 tick comes from the same graph's barrier alone
+(``bench/barrier_peer.py``: bare, with busy work per tick, with the agents' step), with
+what a sleep and wake-up costs a thread on this machine.
 
     python bench/deployment.py [--sizes 4,16,64,128] [--ticks 500] [--realtime 4,16]
                                [--one-process 4] [--record-acks 4,64]
-                               [--realtime-seconds 10] [--out FILE] [--smoke]
+                               [--realtime-seconds 10] [--barrier-ticks 3000]
+                               [--out FILE] [--smoke]
 """
 
 from __future__ import annotations
@@ -93,14 +97,40 @@ def round_trip(samples: int) -> dict:
     }
 
 
-def _barrier(senders: dict[int, list[int]], ticks: int, warmup: int, work_us: float) -> dict:
+def wake_costs(scenario_path: Path, agents: int, samples: int = 2000) -> dict:
+    """What a tick's sleeps cost on this machine: the thread CPU of one sleep and wake-up
+    (an agent's threads sleep between the messages of every tick), and the agents' step
+    taken hot (back to back) against right after such a wake-up."""
+    from barrier_peer import agent_tick
+
+    ticks = [agent_tick(str(scenario_path), i) for i in range(1, agents + 1)]
+
+    def loop(with_step: bool, sleep_s: float) -> float:
+        began = time.thread_time()
+        for k in range(samples):
+            if with_step:
+                ticks[k % agents]()
+            if sleep_s:
+                time.sleep(sleep_s)
+        return (time.thread_time() - began) / samples
+
+    sleep_only = loop(False, 3e-4)
+    return {
+        "sleep_s": 3e-4,
+        "cpu_s_per_sleep_wake": sleep_only,
+        "step_cpu_s_hot": loop(True, 0.0),
+        "step_cpu_s_after_wake": loop(True, 3e-4) - sleep_only,
+    }
+
+
+def _barrier(senders: dict[int, list[int]], ticks: int, warmup: int, *options: str) -> dict:
     peers = [
         subprocess.Popen(
             [
                 sys.executable,
                 str(ROOT / "bench" / "barrier_peer.py"),
                 *("--id", str(i), "--in", ",".join(map(str, senders[i]))),
-                *("--ticks", str(ticks), "--warmup", str(warmup), "--work-us", str(work_us)),
+                *("--ticks", str(ticks), "--warmup", str(warmup), *options),
             ],
             stdout=subprocess.PIPE,
             text=True,
@@ -115,21 +145,32 @@ def _barrier(senders: dict[int, list[int]], ticks: int, warmup: int, work_us: fl
     return {"tick_cost_s": max(r["tick_s"] for r in results), "cpu_s_per_tick": cpu}
 
 
-def barrier_floor(n: int, ticks: int, round_trip_s: float, work_us: list[float]) -> dict:
+def barrier_floor(
+    n: int, ticks: int, round_trip_s: float, work_us: list[float], workdir: Path
+) -> dict:
     """The decentralised barrier with nothing but its acknowledgements on the wire: one
     ``bench/barrier_peer.py`` process per agent of the N-agent bench scenario's graph. Its
     tick is the least a lockstep tick with one process per agent can cost here; the rows
-    with busy work per tick show what each microsecond of an agent's own work adds."""
-    edges = random_scenario_dict(n, seed=n, h=H, duration=ticks * H)["graph"]["edges"]
+    with busy work per tick show what each microsecond of an agent's own work adds, and
+    the row with the step what the agents' real step adds, without their protocol."""
+    scenario = random_scenario_dict(n, seed=n, h=H, duration=ticks * H)
+    path = workdir / f"barrier_n{n}.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    edges = scenario["graph"]["edges"]
     senders = {i: sorted(j for j, k, _ in edges if k == i) for i in range(1, n + 1)}
     warmup = min(200, ticks // 5)
-    bare = _barrier(senders, ticks, warmup, 0.0)
-    with_work = []
-    for w in work_us:
-        row = _barrier(senders, ticks, warmup, w)
-        row["work_s_per_tick"] = w * 1e-6
-        row["tick_cost_over_round_trip"] = row["tick_cost_s"] / round_trip_s
-        with_work.append(row)
+
+    def ratio(row: dict) -> dict:
+        return {**row, "tick_cost_over_round_trip": row["tick_cost_s"] / round_trip_s}
+
+    bare = _barrier(senders, ticks, warmup)
+    with_work = [
+        {
+            **ratio(_barrier(senders, ticks, warmup, "--work-us", str(w))),
+            "work_s_per_tick": w * 1e-6,
+        }
+        for w in work_us
+    ]
     return {
         "agents": n,
         "processes": n,
@@ -140,6 +181,8 @@ def barrier_floor(n: int, ticks: int, round_trip_s: float, work_us: list[float])
         "cpu_s_per_tick": bare["cpu_s_per_tick"],
         "cpu_bound_tick_s": bare["cpu_s_per_tick"] / os.cpu_count(),
         "with_work": with_work,
+        "with_step": ratio(_barrier(senders, ticks, warmup, "--scenario", str(path))),
+        "wake_costs": wake_costs(path, n, 200 if ticks < 1000 else 2000),
         "load_average_1min": os.getloadavg()[0],
     }
 
@@ -286,14 +329,15 @@ def main(argv: list[str] | None = None) -> int:
     ticks = 50 if args.smoke else args.ticks
     os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
     rtt = round_trip(100 if args.smoke else args.rtt_samples)
-    floor = barrier_floor(
-        4,
-        100 if args.smoke else args.barrier_ticks,
-        rtt["median_s"],
-        [] if args.smoke else [35, 70],
-    )
     runs = []
     with tempfile.TemporaryDirectory(prefix="etoc-bench-") as tmp:
+        floor = barrier_floor(
+            4,
+            100 if args.smoke else args.barrier_ticks,
+            rtt["median_s"],
+            [] if args.smoke else [35, 70],
+            Path(tmp),
+        )
         for n in sizes:
             # Several agent nodes per process beyond N = 4: 2 cores cannot switch between
             # 16 or 64 busy Python processes every tick without losing most of the time.

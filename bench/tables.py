@@ -218,9 +218,26 @@ def _deployment(doc: dict, before: dict | None = None) -> list[str]:
                 f"{w['tick_cost_over_round_trip']:.1f} round trips"
                 for w in floor.get("with_work", [])
             )
+            + (
+                f"; each peer taking its agent's real step per tick (`AgentStep.advance`, no "
+                f"protocol), {floor['with_step']['tick_cost_s'] * 1e3:.2f} ms = "
+                f"{floor['with_step']['tick_cost_over_round_trip']:.1f} round trips on "
+                f"{floor['with_step']['cpu_s_per_tick'] * 1e3:.2f} ms of CPU per tick"
+                if "with_step" in floor
+                else ""
+            )
             + ".",
             "",
         ]
+        wake = floor.get("wake_costs")
+        if wake:
+            out += [
+                f"On this machine one sleep of {wake['sleep_s'] * 1e6:.0f} us and the wake-up "
+                f"after it cost a thread {wake['cpu_s_per_sleep_wake'] * 1e6:.0f} us of CPU, "
+                f"and the agents' step {wake['step_cpu_s_hot'] * 1e6:.0f} us back to back but "
+                f"{wake['step_cpu_s_after_wake'] * 1e6:.0f} us right after a wake-up.",
+                "",
+            ]
     mem = doc.get("memory")
     if mem:
         out += [
