@@ -37,6 +37,7 @@ from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import AgentStep
 
 TOPIC = "/etoc_bench/barrier_{}/ack"
+STALL_S = 60.0  # a peer that waits this long for a tick's acks gives up (a peer died)
 _TICK = struct.Struct("<q")  # Ack.tick: after the 4-byte CDR header, agent_id and padding
 
 
@@ -90,8 +91,16 @@ def main() -> int:
         if step is not None:
             step()
         publisher.publish(ack_bytes(options.id, tick, 0))
+        stalled = time.monotonic() + STALL_S
         while min(acked.values()) < tick:
             executor.spin_once(timeout_sec=1.0)
+            if time.monotonic() > stalled:
+                missing = [j for j, k in acked.items() if k < tick]
+                print(
+                    f"barrier_peer {options.id}: no ack of tick {tick} from {missing}",
+                    file=sys.stderr,
+                )
+                return 1
     measured = options.ticks - options.warmup
     print(
         json.dumps(

@@ -137,7 +137,13 @@ def _barrier(senders: dict[int, list[int]], ticks: int, warmup: int, *options: s
         )
         for i in senders
     ]
-    lines = [p.communicate(timeout=600)[0] for p in peers]
+    try:
+        lines = [p.communicate(timeout=600)[0] for p in peers]
+    finally:
+        for p in peers:  # a peer that failed leaves the others waiting: stop them by pid
+            if p.poll() is None:
+                p.kill()
+                p.wait()
     if any(p.returncode for p in peers):
         raise RuntimeError(f"barrier peers exited {[p.returncode for p in peers]}")
     results = [json.loads(line.splitlines()[-1]) for line in lines]
