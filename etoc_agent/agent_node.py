@@ -32,6 +32,22 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from etoc_agent.contracts import (
+    AGENT_DEFAULTS,
+    EXIT_BAD_INPUT,
+    EXIT_FAULT,
+    EXIT_INTERRUPTED,
+    HEARTBEAT_S,
+    RUN_DEFAULTS,
+    agent_node_name,
+)
+from etoc_agent.convert import ack_bytes, control_msg, report_msg, state_msg, trajectory_msg
+from etoc_agent.faults import parse_fault
+from etoc_agent.local_bus import LocalAck, LocalBus
+from etoc_agent.params import declare
+from etoc_agent.protocol import AgentProtocol, Publish
+from etoc_agent.qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
+from etoc_agent.run_config import cpu_seconds, make_executor, peak_rss_mib
 from etoc_msgs_schema import (
     PLAN_TOPIC,
     TICK_TOPIC,
@@ -44,23 +60,6 @@ from etoc_msgs_schema import (
 )
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.plan import RunPlan, make_step
-
-from .contracts import (
-    AGENT_DEFAULTS,
-    EXIT_BAD_INPUT,
-    EXIT_FAULT,
-    EXIT_INTERRUPTED,
-    HEARTBEAT_S,
-    RUN_DEFAULTS,
-    agent_node_name,
-)
-from .convert import ack_bytes, control_msg, report_msg, state_msg, trajectory_msg
-from .faults import parse_fault
-from .local_bus import LocalAck, LocalBus
-from .params import declare
-from .protocol import AgentProtocol, Publish
-from .qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
-from .run_config import cpu_seconds, make_executor, peak_rss_mib
 
 __all__ = ["AgentNode", "main"]
 

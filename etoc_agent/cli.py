@@ -20,13 +20,12 @@ from pathlib import Path
 
 import yaml
 
+from etoc_agent import tune_cmd
+from etoc_agent.records.twin_folder import write_twin_folder
 from etoc_plant_sim.audit import audit
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.scenario import Scenario, load_scenario
 from etoc_plant_sim.twin import run_twin
-
-from . import tune_cmd
-from .records.twin_folder import write_twin_folder
 
 __all__ = ["EXIT_ERROR", "build_parser", "main", "version"]
 
@@ -195,13 +194,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 @_command("inspect")
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from .records.reader import read_bag
-    from .records.summary import inspect_summary
+    from etoc_agent.records.reader import read_bag
+    from etoc_agent.records.summary import inspect_summary
 
     rec = read_bag(args.bag)
     summary = inspect_summary(rec)
     if args.csv is not None:
-        from .records.frames import export_csv, from_recording
+        from etoc_agent.records.frames import export_csv, from_recording
 
         export_csv(from_recording(rec), args.csv)
     twin = None
@@ -273,7 +272,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
 @_command("recover")
 def _cmd_recover(args: argparse.Namespace) -> int:
-    from .records.recover import recover
+    from etoc_agent.records.recover import recover
 
     done = recover(args.bag)
     if done.reindexed_only:
@@ -289,7 +288,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
 @_command("plot")
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from .report import plot
+    from etoc_agent.report import plot
 
     written = plot(args.source, args.out)
     print(f"wrote {', '.join(p.name for p in written)} into {args.out}")
@@ -298,7 +297,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 @_command("report")
 def _cmd_report(args: argparse.Namespace) -> int:
-    from .report import report
+    from etoc_agent.report import report
 
     path = report(args.source, args.out)
     print(f"wrote {path}, report.json, the figures and csv/ into {args.out}")

@@ -8,9 +8,8 @@ import struct
 from builtin_interfaces.msg import Time
 from etoc_msgs.msg import ControlUpdate, StateBroadcast, Telemetry, Trajectory
 
+from etoc_agent.protocol import Batch, Report
 from etoc_plant_sim.step import StepOutput
-
-from .protocol import Batch, Report
 
 __all__ = [
     "ack_bytes",

@@ -11,10 +11,9 @@ from __future__ import annotations
 
 import sys
 
+from etoc_agent.contracts import EXIT_BAD_INPUT
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.scenario_yaml import agent_ids
-
-from .contracts import EXIT_BAD_INPUT
 
 
 def groups(ids: list[int], per_process: int) -> list[list[int]]:

@@ -9,9 +9,8 @@ from __future__ import annotations
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
+from etoc_agent.contracts import CLOCK_MODES
 from etoc_plant_sim.errors import EtocError
-
-from .contracts import CLOCK_MODES
 
 __all__ = ["declare"]
 

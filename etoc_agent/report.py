@@ -19,14 +19,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from etoc_agent.outdir import atomic_dir
+from etoc_agent.records.frames import RunData, read, write_csv_files
+from etoc_agent.records.model import link_totals
 from etoc_plant_sim.audit import audit
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.metrics import TOLERANCES, baseline_count, interval_stats, time_to_tolerance
 from etoc_plant_sim.scenario import load_scenario
-
-from .outdir import atomic_dir
-from .records.frames import RunData, read, write_csv_files
-from .records.model import link_totals
 
 __all__ = [
     "DPI",

@@ -24,9 +24,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from .contracts import EXIT_FAULT, EXIT_OK, LOCKSTEP_LEAD_TICKS
-from .protocol import FINAL, READY, WAITING, Publish
-from .watch import AgentWatch, clock_fault, diagnose_stall
+from etoc_agent.contracts import EXIT_FAULT, EXIT_OK, LOCKSTEP_LEAD_TICKS
+from etoc_agent.protocol import FINAL, READY, WAITING, Publish
+from etoc_agent.watch import AgentWatch, clock_fault, diagnose_stall
 
 __all__ = ["START_MARGIN_S", "RunClock"]
 

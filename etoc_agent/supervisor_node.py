@@ -40,6 +40,24 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
+from etoc_agent.contracts import (
+    EXIT_BAD_INPUT,
+    EXIT_INTERRUPTED,
+    RUN_DEFAULTS,
+    SUPERVISOR_DEFAULTS,
+    SUPERVISOR_NODE,
+    agent_node_name,
+)
+from etoc_agent.convert import time_msg
+from etoc_agent.faults import parse_fault
+from etoc_agent.inbox import Inbox
+from etoc_agent.params import declare
+from etoc_agent.protocol import Publish
+from etoc_agent.qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
+from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, link_report
+from etoc_agent.records.writer import BagWriter
+from etoc_agent.run_config import cpu_seconds, make_executor, peak_rss_mib, rss_mib
+from etoc_agent.supervision import RunClock
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
     PLAN_TOPIC,
@@ -56,25 +74,6 @@ from etoc_msgs_schema import (
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.plan import FORMAT, RunPlan
 from etoc_plant_sim.scenario_yaml import agent_ids
-
-from .contracts import (
-    EXIT_BAD_INPUT,
-    EXIT_INTERRUPTED,
-    RUN_DEFAULTS,
-    SUPERVISOR_DEFAULTS,
-    SUPERVISOR_NODE,
-    agent_node_name,
-)
-from .convert import time_msg
-from .faults import parse_fault
-from .inbox import Inbox
-from .params import declare
-from .protocol import Publish
-from .qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
-from .records.model import RESULT_METADATA, RUN_METADATA, link_report
-from .records.writer import BagWriter
-from .run_config import cpu_seconds, make_executor, peak_rss_mib, rss_mib
-from .supervision import RunClock
 
 __all__ = ["SupervisorNode", "main"]
 

@@ -23,10 +23,9 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
+from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, ResultRecord, RunRecord
 from etoc_msgs_schema import agent_topic_id, cdr
 from etoc_plant_sim.errors import EtocError
-
-from .model import RESULT_METADATA, RUN_METADATA, ResultRecord, RunRecord
 
 __all__ = ["Recording", "expand_trajectory", "mcap_file", "read_bag"]
 

@@ -35,10 +35,7 @@ from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
 
-from etoc_msgs_schema import CLOCK_TOPIC
-from etoc_plant_sim.errors import EtocError
-
-from .model import (
+from etoc_agent.records.model import (
     RESULT_METADATA,
     RUN_METADATA,
     TopicCount,
@@ -47,8 +44,10 @@ from .model import (
     cut_short_result,
     write_bag_info,
 )
-from .reader import mcap_file
-from .writer import CHUNK_BYTES
+from etoc_agent.records.reader import mcap_file
+from etoc_agent.records.writer import CHUNK_BYTES
+from etoc_msgs_schema import CLOCK_TOPIC
+from etoc_plant_sim.errors import EtocError
 
 __all__ = ["Recovery", "recover"]
 

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
+from etoc_agent.records.model import link_totals
+from etoc_agent.records.reader import Recording
 from etoc_msgs_schema import agent_topic_id
 from etoc_plant_sim.summary import agent_summary, min_interval, run_summary
-
-from .model import link_totals
-from .reader import Recording
 
 __all__ = ["inspect_summary", "traffic"]
 

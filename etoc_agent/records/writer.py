@@ -21,9 +21,7 @@ from typing import IO, Any
 import yaml
 from mcap.writer import CompressionType, Writer
 
-from etoc_msgs_schema import definition, type_hash
-
-from .model import (
+from etoc_agent.records.model import (
     RESULT_METADATA,
     RUN_METADATA,
     QosDict,
@@ -32,6 +30,7 @@ from .model import (
     custom_data,
     write_bag_info,
 )
+from etoc_msgs_schema import definition, type_hash
 
 __all__ = ["CHUNK_BYTES", "SYNC_S", "BagWriter"]
 
