@@ -32,7 +32,11 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from etoc_agent.contracts import (
+from etoc_agent.convert import ack_bytes, control_msg, report_msg, state_msg, trajectory_msg
+from etoc_agent.params import declare
+from etoc_agent.qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
+from etoc_agent.run_config import cpu_seconds, make_executor, peak_rss_mib
+from etoc_agent.runtime.contracts import (
     AGENT_DEFAULTS,
     EXIT_BAD_INPUT,
     EXIT_FAULT,
@@ -41,13 +45,9 @@ from etoc_agent.contracts import (
     RUN_DEFAULTS,
     agent_node_name,
 )
-from etoc_agent.convert import ack_bytes, control_msg, report_msg, state_msg, trajectory_msg
-from etoc_agent.faults import parse_fault
-from etoc_agent.local_bus import LocalAck, LocalBus
-from etoc_agent.params import declare
-from etoc_agent.protocol import AgentProtocol, Publish
-from etoc_agent.qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
-from etoc_agent.run_config import cpu_seconds, make_executor, peak_rss_mib
+from etoc_agent.runtime.faults import parse_fault
+from etoc_agent.runtime.local_bus import LocalAck, LocalBus
+from etoc_agent.runtime.protocol import AgentProtocol, Publish
 from etoc_msgs_schema import (
     PLAN_TOPIC,
     TICK_TOPIC,

@@ -8,7 +8,7 @@ import struct
 from builtin_interfaces.msg import Time
 from etoc_msgs.msg import ControlUpdate, StateBroadcast, Telemetry, Trajectory
 
-from etoc_agent.protocol import Batch, Report
+from etoc_agent.runtime.protocol import Batch, Report
 from etoc_plant_sim.step import StepOutput
 
 __all__ = [

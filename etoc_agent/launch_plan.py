@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 
-from etoc_agent.contracts import EXIT_BAD_INPUT
+from etoc_agent.runtime.contracts import EXIT_BAD_INPUT
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.scenario_yaml import agent_ids
 

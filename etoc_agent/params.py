@@ -1,7 +1,7 @@
 """Declaring the runtime's ROS parameters: read-only, typed by their defaults, checked.
 
 Read-only, so ``ros2 param set`` during a run is refused instead of silently ignored; the
-defaults live in :mod:`etoc_agent.contracts`.
+defaults live in :mod:`etoc_agent.runtime.contracts`.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from etoc_agent.contracts import CLOCK_MODES
+from etoc_agent.runtime.contracts import CLOCK_MODES
 from etoc_plant_sim.errors import EtocError
 
 __all__ = ["declare"]

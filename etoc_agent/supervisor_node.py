@@ -40,7 +40,13 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
-from etoc_agent.contracts import (
+from etoc_agent.convert import time_msg
+from etoc_agent.params import declare
+from etoc_agent.qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
+from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, link_report
+from etoc_agent.records.writer import BagWriter
+from etoc_agent.run_config import cpu_seconds, make_executor, peak_rss_mib, rss_mib
+from etoc_agent.runtime.contracts import (
     EXIT_BAD_INPUT,
     EXIT_INTERRUPTED,
     RUN_DEFAULTS,
@@ -48,16 +54,10 @@ from etoc_agent.contracts import (
     SUPERVISOR_NODE,
     agent_node_name,
 )
-from etoc_agent.convert import time_msg
-from etoc_agent.faults import parse_fault
-from etoc_agent.inbox import Inbox
-from etoc_agent.params import declare
-from etoc_agent.protocol import Publish
-from etoc_agent.qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
-from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, link_report
-from etoc_agent.records.writer import BagWriter
-from etoc_agent.run_config import cpu_seconds, make_executor, peak_rss_mib, rss_mib
-from etoc_agent.supervision import RunClock
+from etoc_agent.runtime.faults import parse_fault
+from etoc_agent.runtime.inbox import Inbox
+from etoc_agent.runtime.protocol import Publish
+from etoc_agent.runtime.supervision import RunClock
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
     PLAN_TOPIC,

@@ -22,7 +22,7 @@ die() { echo "launch.sh: error: $*" >&2; exit 2; }
 [ $# -ge 1 ] || usage
 scenario="$1"; shift
 [ -f "$scenario" ] || die "$scenario: no such scenario file"
-# Defaults are the nodes' own (etoc_agent/contracts.py): an option not given is not passed.
+# Defaults are the nodes' own (etoc_agent/runtime/contracts.py): an option not given is not passed.
 out="" clock=lockstep domain="" per_process=1 fault=""
 run_params=() supervisor_params=()
 declare -A netns_of=()

@@ -25,9 +25,9 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from etoc_agent.contracts import LOCKSTEP_BATCH_TICKS, LOCKSTEP_LEAD_TICKS
 from etoc_agent.records.reader import read_bag
 from etoc_agent.records.writer import SYNC_S
+from etoc_agent.runtime.contracts import LOCKSTEP_BATCH_TICKS, LOCKSTEP_LEAD_TICKS
 from etoc_plant_sim.scenario import load_scenario
 
 from .deploy import FAST, ROOT, alive, pids, start, still_running

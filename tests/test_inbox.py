@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from etoc_agent.faults import parse_fault
-from etoc_agent.inbox import Inbox
-from etoc_agent.watch import AgentWatch, diagnose_stall
+from etoc_agent.runtime.faults import parse_fault
+from etoc_agent.runtime.inbox import Inbox
+from etoc_agent.runtime.watch import AgentWatch, diagnose_stall
 from etoc_plant_sim.errors import EtocError
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from etoc_agent.local_bus import LocalAck, LocalBus
+from etoc_agent.runtime.local_bus import LocalAck, LocalBus
 
 
 def test_messages_wait_for_a_receiver_without_a_protocol_and_keep_their_order():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from etoc_agent.contracts import RUN_DEFAULTS, SUPERVISOR_DEFAULTS
+from etoc_agent.runtime.contracts import RUN_DEFAULTS, SUPERVISOR_DEFAULTS
 from etoc_plant_sim.errors import EtocError
 
 from .rosenv import fresh_domain_id

@@ -10,10 +10,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from etoc_agent.contracts import BATCH_SIM_S, LOCKSTEP_BATCH_TICKS
-from etoc_agent.faults import parse_fault
-from etoc_agent.protocol import FINAL, READY, WAITING, AgentProtocol
-from etoc_agent.watch import AgentWatch, clock_fault
+from etoc_agent.runtime.contracts import BATCH_SIM_S, LOCKSTEP_BATCH_TICKS
+from etoc_agent.runtime.faults import parse_fault
+from etoc_agent.runtime.protocol import FINAL, READY, WAITING, AgentProtocol
+from etoc_agent.runtime.watch import AgentWatch, clock_fault
 from etoc_plant_sim.plan import RunPlan, make_step, plan_from_scenario
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin

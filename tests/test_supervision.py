@@ -7,9 +7,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from etoc_agent.contracts import LOCKSTEP_LEAD_TICKS
-from etoc_agent.protocol import FINAL, READY, WAITING
-from etoc_agent.supervision import RunClock
+from etoc_agent.runtime.contracts import LOCKSTEP_LEAD_TICKS
+from etoc_agent.runtime.protocol import FINAL, READY, WAITING
+from etoc_agent.runtime.supervision import RunClock
 
 IDS = (1, 2, 3)
 

@@ -13,7 +13,7 @@ import math
 import random
 from dataclasses import dataclass, field
 
-from etoc_agent.faults import Fault
+from etoc_agent.runtime.faults import Fault
 
 __all__ = ["Inbox", "LinkCounters"]
 

@@ -1,7 +1,7 @@
 """The runtime's contracts in one place: node names, exit codes, parameter defaults, timing.
 
 ``scripts/launch.sh`` passes a parameter only when the user gives the option, so the
-defaults below are the only ones; ``python -m etoc_agent.contracts`` prints them for the
+defaults below are the only ones; ``python -m etoc_agent.runtime.contracts`` prints them for the
 launcher's help text. Nothing here imports ROS.
 """
 
@@ -48,7 +48,7 @@ RUN_DEFAULTS: dict[str, object] = {
     "agent_timeout": 5.0,
     # Simulated seconds per wall second in realtime mode.
     "real_time_factor": 1.0,
-    # Fault injection for experiments (etoc_agent/faults.py); "" = none.
+    # Fault injection for experiments (etoc_agent/runtime/faults.py); "" = none.
     "fault": "",
 }
 SUPERVISOR_DEFAULTS: dict[str, object] = {

@@ -1,7 +1,7 @@
 """The supervisor's side of the clock protocol, as a state machine with no ROS in it.
 
 Inputs are what the agents report (decoded fields) and times; each method returns what
-to publish or how the run ends, as :class:`~etoc_agent.protocol.Publish` records:
+to publish or how the run ends, as :class:`~etoc_agent.runtime.protocol.Publish` records:
 ``("clock", t)``, ``("tick", stop)``, ``("running", detail)``, ``("end", (code, detail))``.
 The supervisor node only wires these to rclpy and the bag (tests/test_supervision.py
 drives it without DDS).
@@ -24,9 +24,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from etoc_agent.contracts import EXIT_FAULT, EXIT_OK, LOCKSTEP_LEAD_TICKS
-from etoc_agent.protocol import FINAL, READY, WAITING, Publish
-from etoc_agent.watch import AgentWatch, clock_fault, diagnose_stall
+from etoc_agent.runtime.contracts import EXIT_FAULT, EXIT_OK, LOCKSTEP_LEAD_TICKS
+from etoc_agent.runtime.protocol import FINAL, READY, WAITING, Publish
+from etoc_agent.runtime.watch import AgentWatch, clock_fault, diagnose_stall
 
 __all__ = ["START_MARGIN_S", "RunClock"]
 

@@ -32,9 +32,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from etoc_agent.contracts import BATCH_SIM_S, FINAL_WAIT_S, HEARTBEAT_S, LOCKSTEP_BATCH_TICKS
-from etoc_agent.faults import Fault
-from etoc_agent.inbox import Inbox, LinkCounters
+from etoc_agent.runtime.contracts import (
+    BATCH_SIM_S,
+    FINAL_WAIT_S,
+    HEARTBEAT_S,
+    LOCKSTEP_BATCH_TICKS,
+)
+from etoc_agent.runtime.faults import Fault
+from etoc_agent.runtime.inbox import Inbox, LinkCounters
 from etoc_plant_sim.step import AgentStep, StepOutput
 
 __all__ = ["FINAL", "READY", "WAITING", "AgentProtocol", "Batch", "Publish", "Report", "Row"]
