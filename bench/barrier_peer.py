@@ -30,9 +30,9 @@ import rclpy
 from etoc_msgs.msg import Ack
 
 sys.path.insert(0, __file__.rsplit("/", 2)[0])
-from etoc_agent.convert import ack_bytes
-from etoc_agent.qos import ACK_QOS
-from etoc_agent.run_config import cpu_seconds, make_executor
+from etoc_agent.ros.convert import ack_bytes
+from etoc_agent.ros.executor import cpu_seconds, make_executor
+from etoc_agent.ros.qos import ACK_QOS
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import AgentStep
 

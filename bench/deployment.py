@@ -51,8 +51,8 @@ def round_trip(samples: int) -> dict:
     import rclpy
     from etoc_msgs.msg import StateBroadcast
 
-    from etoc_agent.qos import EVENT_QOS
-    from etoc_agent.run_config import cpu_seconds, make_executor
+    from etoc_agent.ros.executor import cpu_seconds, make_executor
+    from etoc_agent.ros.qos import EVENT_QOS
 
     echo = subprocess.Popen([sys.executable, str(ROOT / "bench" / "rtt_echo.py")])
     rclpy.init()

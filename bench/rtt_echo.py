@@ -8,8 +8,8 @@ import rclpy
 from etoc_msgs.msg import StateBroadcast
 
 sys.path.insert(0, __file__.rsplit("/", 2)[0])
-from etoc_agent.qos import EVENT_QOS
-from etoc_agent.run_config import make_executor
+from etoc_agent.ros.executor import make_executor
+from etoc_agent.ros.qos import EVENT_QOS
 
 
 def main() -> None:

@@ -329,7 +329,7 @@ def test_the_hand_packed_ack_is_what_rclpy_serializes():
     from etoc_msgs.msg import Ack
     from rclpy.serialization import serialize_message
 
-    from etoc_agent.convert import ack_bytes
+    from etoc_agent.ros.convert import ack_bytes
 
     for agent_id, tick, seq in [(1, 0, 1), (2**32 - 1, 2**40, 2**63), (7, -1, 0)]:
         assert ack_bytes(agent_id, tick, seq) == serialize_message(

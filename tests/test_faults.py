@@ -65,7 +65,7 @@ def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
     rclpy = pytest.importorskip("rclpy")
     from etoc_msgs.msg import StateBroadcast
 
-    from etoc_agent.qos import EVENT_QOS
+    from etoc_agent.ros.qos import EVENT_QOS
 
     out = tmp_path / "forged"
     domain = fresh_domain_id()

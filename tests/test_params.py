@@ -12,7 +12,7 @@ from .rosenv import fresh_domain_id
 rclpy = pytest.importorskip("rclpy")
 from rclpy.parameter import Parameter  # noqa: E402
 
-from etoc_agent.params import declare  # noqa: E402
+from etoc_agent.ros.params import declare  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

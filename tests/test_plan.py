@@ -108,7 +108,7 @@ def test_a_bad_plan_names_the_field():
 @pytest.mark.ros
 def test_an_agent_process_imports_no_scenario_machinery():
     code = (
-        "import sys, etoc_agent.agent_node, etoc_agent.runtime.protocol;"
+        "import sys, etoc_agent.ros.agent_node, etoc_agent.runtime.protocol;"
         "print(sorted({m.split('.')[0] for m in sys.modules}"
         " & {'sympy', 'control', 'scipy', 'networkx', 'pandas', 'mcap'}))"
     )

@@ -28,7 +28,7 @@ from etoc_agent.records.writer import BagWriter
 
 CLOCK = "rosgraph_msgs/msg/Clock"
 try:  # the QoS the supervisor records /clock with (rclpy's profile, as a dict)
-    from etoc_agent.qos import CLOCK_QOS, qos_dict
+    from etoc_agent.ros.qos import CLOCK_QOS, qos_dict
 
     QOS = [qos_dict(CLOCK_QOS)]
 except ImportError:  # pragma: no cover - without the ROS wheels

@@ -32,10 +32,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from etoc_agent.convert import ack_bytes, control_msg, report_msg, state_msg, trajectory_msg
-from etoc_agent.params import declare
-from etoc_agent.qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
-from etoc_agent.run_config import cpu_seconds, make_executor, peak_rss_mib
+from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_msg, trajectory_msg
+from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
+from etoc_agent.ros.params import declare
+from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
 from etoc_agent.runtime.contracts import (
     AGENT_DEFAULTS,
     EXIT_BAD_INPUT,

@@ -40,12 +40,12 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
-from etoc_agent.convert import time_msg
-from etoc_agent.params import declare
-from etoc_agent.qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
 from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, link_report
 from etoc_agent.records.writer import BagWriter
-from etoc_agent.run_config import cpu_seconds, make_executor, peak_rss_mib, rss_mib
+from etoc_agent.ros.convert import time_msg
+from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib, rss_mib
+from etoc_agent.ros.params import declare
+from etoc_agent.ros.qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
 from etoc_agent.runtime.contracts import (
     EXIT_BAD_INPUT,
     EXIT_INTERRUPTED,
