@@ -136,7 +136,7 @@ supervisor=$!
 pids+=("$supervisor")
 # The supervisor resolves the scenario (the slow part of start-up) while the agents start:
 # grouping them needs only their ids.
-mapfile -t groups < <(python -m etoc_agent.launch_plan "$scenario" "$per_process") || exit 2
+mapfile -t groups < <(python -m etoc_agent.cli.launch_plan "$scenario" "$per_process") || exit 2
 [ ${#groups[@]} -gt 0 ] || exit 2
 for group in "${groups[@]}"; do
   $(in_netns "$group") etoc-agent --agent-ids "$group" ${params[@]+--ros-args "${params[@]}"} \

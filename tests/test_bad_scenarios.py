@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from etoc_agent.cli import main
+from etoc_agent.cli.main import main
 from etoc_plant_sim import scenario_yaml
 from etoc_plant_sim.errors import ScenarioError
 from etoc_plant_sim.scenario import MAX_FILE_BYTES, load_scenario, scenario_from_dict
@@ -165,7 +165,7 @@ def test_subprocess(name, root, tmp_path):
     path = CORPUS_DIR / name
     out = tmp_path / "out"
     proc = subprocess.run(
-        [sys.executable, "-m", "etoc_agent.cli", "simulate", str(path), "--out", str(out)],
+        [sys.executable, "-m", "etoc_agent.cli.main", "simulate", str(path), "--out", str(out)],
         capture_output=True,
         text=True,
         env=dict(os.environ, PYTHONPATH=str(root)),
@@ -188,7 +188,7 @@ def test_degree_overflow_rejected(two_agent):
 
 
 def test_overrides_are_checked_like_the_file(capsys):
-    from etoc_agent.cli import main
+    from etoc_agent.cli.main import main
 
     good = "scenarios/paper_example.yaml"
     assert main(["simulate", good, "--h", "1e-300"]) == 2

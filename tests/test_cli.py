@@ -8,7 +8,7 @@ import sys
 import pytest
 import yaml
 
-from etoc_agent.cli import main
+from etoc_agent.cli.main import main
 
 
 def _write(tmp_path, data, name="s.yaml"):
@@ -129,7 +129,7 @@ def test_subprocess_printed_agent3(root):
         [
             sys.executable,
             "-m",
-            "etoc_agent.cli",
+            "etoc_agent.cli.main",
             "simulate",
             str(root / "tests" / "data" / "paper_printed_agent3.yaml"),
         ],
@@ -146,7 +146,8 @@ def test_subprocess_printed_agent3(root):
 
 def test_etoc_agent_does_not_import_rclpy():
     code = (
-        "import sys, etoc_agent, etoc_agent.cli, etoc_plant_sim.twin; print('rclpy' in sys.modules)"
+        "import sys, etoc_agent.cli.main, etoc_agent.runtime.supervision, etoc_plant_sim.twin;"
+        " print('rclpy' in sys.modules)"
     )
     out = subprocess.run(
         [sys.executable, "-c", code],

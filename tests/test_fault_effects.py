@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from etoc_agent.cli.report import fault_numbers, report
 from etoc_agent.records.frames import RunData, read
-from etoc_agent.report import fault_numbers, report
 from etoc_plant_sim.metrics import time_to_tolerance
 
 from .deploy import FAST, launch

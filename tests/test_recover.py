@@ -212,7 +212,7 @@ def test_metadata_says_what_is_on_disk_while_recording(tmp_path):
 
 def test_inspect_into_a_closed_pipe_ends_quietly(finished):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "etoc_agent.cli", "inspect", str(finished), "--json"],
+        [sys.executable, "-m", "etoc_agent.cli.main", "inspect", str(finished), "--json"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )

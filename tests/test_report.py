@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from etoc_agent.cli import main
+from etoc_agent.cli.main import main
+from etoc_agent.cli.report import DPI, FIGSIZE, FIGURES, _fault_lines, fault_numbers, report
 from etoc_agent.records.frames import read as read_frames
 from etoc_agent.records.reader import read_bag
-from etoc_agent.report import DPI, FIGSIZE, FIGURES, _fault_lines, fault_numbers, report
 from etoc_plant_sim.metrics import baseline_count, time_to_tolerance, twin_time_to_tolerance
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
@@ -282,7 +282,7 @@ def test_bad_source_from_a_real_process_has_no_traceback(tmp_path):
         [
             sys.executable,
             "-m",
-            "etoc_agent.cli",
+            "etoc_agent.cli.main",
             "report",
             str(tmp_path),
             "--out",

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from etoc_agent.cli import main
+from etoc_agent.cli.main import main
 from etoc_plant_sim.scenario import load_scenario, read_scenario_data
 from etoc_plant_sim.tune import CONTROL_WEIGHT, TUNABLE, search_space, tune
 
@@ -140,7 +140,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, args, match
 
 
 def test_progress_bar_only_on_a_terminal(tmp_path):
-    cmd = [sys.executable, "-m", "etoc_agent.cli", "tune", str(FAST), *SMALL, "--budget", "6"]
+    cmd = [sys.executable, "-m", "etoc_agent.cli.main", "tune", str(FAST), *SMALL, "--budget", "6"]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     plain = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert plain.returncode == 0 and plain.stderr == ""
@@ -162,7 +162,7 @@ def test_progress_bar_only_on_a_terminal(tmp_path):
 
 
 def test_initial_conditions_are_the_own_then_fixed_draws():
-    from etoc_agent.tune_cmd import initial_conditions
+    from etoc_agent.cli.tune_cmd import initial_conditions
 
     data = read_scenario_data(FAST)
     a = initial_conditions(data, str(FAST), 3, 6.0)

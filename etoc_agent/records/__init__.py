@@ -11,6 +11,6 @@ One place each, with dependencies one way (each module imports only those above 
 - ``frames``: either kind of run as pandas tables;
 - ``summary``: what ``etoc inspect`` prints of a bag.
 
-``etoc_agent.report`` (figures, report.md) and ``etoc_agent.cli`` build on these.
+``etoc_agent.cli.report`` (figures, report.md) and ``etoc_agent.cli.main`` build on these.
 Nothing here imports rclpy; importing the package imports nothing heavy.
 """

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from etoc_agent.outdir import atomic_dir
+from etoc_agent.atomic import atomic_dir
 from etoc_agent.records.reader import Recording, expand_trajectory, read_bag
 from etoc_agent.records.twin_folder import TWIN_FILES, is_twin_folder, read_twin_folder
 from etoc_msgs_schema import agent_topic_id

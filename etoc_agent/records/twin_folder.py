@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from etoc_agent.outdir import atomic_dir
+from etoc_agent.atomic import atomic_dir
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.scenario import Scenario
 from etoc_plant_sim.twin import TwinResult

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import yaml
 
-from etoc_agent import tune_cmd
+from etoc_agent.cli import tune_cmd
 from etoc_agent.records.twin_folder import write_twin_folder
 from etoc_plant_sim.audit import audit
 from etoc_plant_sim.errors import EtocError
@@ -288,7 +288,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
 @_command("plot")
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from etoc_agent.report import plot
+    from etoc_agent.cli.report import plot
 
     written = plot(args.source, args.out)
     print(f"wrote {', '.join(p.name for p in written)} into {args.out}")
@@ -297,7 +297,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 @_command("report")
 def _cmd_report(args: argparse.Namespace) -> int:
-    from etoc_agent.report import report
+    from etoc_agent.cli.report import report
 
     path = report(args.source, args.out)
     print(f"wrote {path}, report.json, the figures and csv/ into {args.out}")

@@ -19,7 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from etoc_agent.outdir import atomic_dir
+from etoc_agent.atomic import atomic_dir
 from etoc_agent.records.frames import RunData, read, write_csv_files
 from etoc_agent.records.model import link_totals
 from etoc_plant_sim.audit import audit

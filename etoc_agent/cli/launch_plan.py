@@ -1,6 +1,6 @@
 """For ``scripts/launch.sh``: group a scenario's agents into processes, cheaply.
 
-``python -m etoc_agent.launch_plan SCENARIO K`` prints one line per agent process, the
+``python -m etoc_agent.cli.launch_plan SCENARIO K`` prints one line per agent process, the
 comma-separated ids of the agents it hosts (at most K each), or one error line and
 exit status 2. Only the agent ids are read here (strict YAML, PyYAML only); the
 scenario is validated and resolved once, by the supervisor, which then hands the
