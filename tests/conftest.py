@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from .scenario_data import SMALL_PARAMS
+from tests.support.scenario_data import SMALL_PARAMS
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper_example.yaml"
@@ -62,3 +62,10 @@ def _two_agent_dict(**params) -> dict:
         "graph": {"edges": ["1 -> 2", "2 -> 1"]},
         "params": p,
     }
+
+
+def pytest_collection_modifyitems(items) -> None:
+    """Everything under tests/ros/ starts real rclpy processes: mark it so."""
+    for item in items:
+        if "ros" in item.path.parts[-2:-1]:
+            item.add_marker(pytest.mark.ros)

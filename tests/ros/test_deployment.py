@@ -23,9 +23,8 @@ from etoc_agent.runtime.contracts import LOCKSTEP_BATCH_TICKS
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import threshold
 from etoc_plant_sim.twin import run_twin
-
-from .deploy import FAST, PAPER, alive, launch, pids, start, wait_mid_run
-from .rosenv import wait_until
+from tests.support.deploy import FAST, PAPER, alive, launch, pids, start, wait_mid_run
+from tests.support.rosenv import wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -297,7 +296,7 @@ def _schema_fields(text: str) -> dict[str, dict[str, str]]:
 
 def test_the_foxglove_layout_names_only_topics_and_fields_of_the_bag(lockstep_run):
     bag, twin = lockstep_run
-    layout = json.loads((Path(__file__).parents[1] / "docs/foxglove/etoc.json").read_text())
+    layout = json.loads((Path(__file__).parents[2] / "docs/foxglove/etoc.json").read_text())
     with open(next(bag.glob("*.mcap")), "rb") as f:
         summary = make_reader(f).get_summary()
     schema_of = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}

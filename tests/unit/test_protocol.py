@@ -17,8 +17,7 @@ from etoc_agent.runtime.watch import AgentWatch, clock_fault
 from etoc_plant_sim.plan import RunPlan, make_step, plan_from_scenario
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
-
-from .deploy import FAST, PAPER
+from tests.support.deploy import FAST, PAPER
 
 DURATION = 2.0
 

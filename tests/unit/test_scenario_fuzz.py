@@ -20,8 +20,7 @@ from hypothesis import strategies as st
 
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.scenario import Scenario, load_scenario, scenario_from_dict
-
-from .scenario_data import SMALL_PARAMS
+from tests.support.scenario_data import SMALL_PARAMS
 
 _EXPLORE = int(os.environ.get("ETOC_FUZZ_EXAMPLES", "0"))
 

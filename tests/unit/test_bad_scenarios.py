@@ -20,7 +20,7 @@ from etoc_plant_sim import scenario_yaml
 from etoc_plant_sim.errors import ScenarioError
 from etoc_plant_sim.scenario import MAX_FILE_BYTES, load_scenario, scenario_from_dict
 
-CORPUS_DIR = Path(__file__).resolve().parent / "bad_scenarios"
+CORPUS_DIR = Path(__file__).resolve().parents[1] / "bad_scenarios"
 CORPUS = sorted(CORPUS_DIR.glob("*.yaml"))
 _EXPECT = {"empty.yaml": r"<top level>: expected a mapping, got an empty document"}
 

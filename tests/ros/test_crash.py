@@ -29,9 +29,8 @@ from etoc_agent.records.reader import read_bag
 from etoc_agent.records.writer import SYNC_S
 from etoc_agent.runtime.contracts import LOCKSTEP_BATCH_TICKS, LOCKSTEP_LEAD_TICKS
 from etoc_plant_sim.scenario import load_scenario
-
-from .deploy import FAST, ROOT, alive, pids, start, still_running
-from .rosenv import wait_until
+from tests.support.deploy import FAST, ROOT, alive, pids, start, still_running
+from tests.support.rosenv import wait_until
 
 pytestmark = pytest.mark.ros
 

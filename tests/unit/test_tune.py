@@ -16,8 +16,7 @@ import yaml
 from etoc_agent.cli.main import main
 from etoc_plant_sim.scenario import load_scenario, read_scenario_data
 from etoc_plant_sim.tune import CONTROL_WEIGHT, TUNABLE, search_space, tune
-
-from .conftest import ROOT
+from tests.support.deploy import ROOT
 
 FAST = ROOT / "tests" / "data" / "fast_consensus.yaml"
 # fast_consensus settles to 0.1 at 4.0 s with its own parameters (measured); 6 s leaves room

@@ -1,6 +1,6 @@
 """The deployment across hosts: agents in network namespaces of their own, DDS over a bridge.
 
-Each test builds a small LAN (tests/netns.py: a bridge and hosts h0..h3 on 10.213.7.0/24,
+Each test builds a small LAN (tests/support/netns.py: a bridge and hosts h0..h3 on 10.213.7.0/24,
 all inside namespaces it creates and deletes) and starts ``scripts/launch.sh`` with the
 supervisor on h0 and the agents of the paper example on h1 (agents 1 and 2, one process
 each), h2 (agent 3) and h3 (agent 4). launch.sh sets FASTDDS_BUILTIN_TRANSPORTS=UDPv4, so no
@@ -21,9 +21,8 @@ from etoc_agent.records.reader import read_bag
 from etoc_agent.records.summary import inspect_summary, traffic
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
-
-from . import netns
-from .deploy import PAPER, start, wait_mid_run
+from tests.support import netns
+from tests.support.deploy import PAPER, start, wait_mid_run
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 

@@ -12,8 +12,7 @@ from etoc_agent.records.reader import read_bag
 from etoc_agent.records.summary import inspect_summary
 from etoc_agent.runtime.contracts import LOCKSTEP_BATCH_TICKS
 from etoc_plant_sim.generate import random_scenario_dict
-
-from .deploy import launch
+from tests.support.deploy import launch
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -16,8 +14,7 @@ from etoc_plant_sim.generate import random_scenario_dict
 from etoc_plant_sim.plan import RunPlan, make_step, plan_from_scenario
 from etoc_plant_sim.scenario import load_scenario, scenario_from_dict
 from etoc_plant_sim.step import AgentStep
-
-from .deploy import FAST, PAPER, ROOT
+from tests.support.deploy import FAST, PAPER, ROOT
 
 THEOREM = ROOT / "scenarios" / "paper_example_theorem.yaml"
 
@@ -103,15 +100,3 @@ def test_a_bad_plan_names_the_field():
         RunPlan.from_json(json.dumps(bad))
     with pytest.raises(ScenarioError, match="no agent with id 99"):
         RunPlan.from_json(json.dumps(good)).agent(99)
-
-
-@pytest.mark.ros
-def test_an_agent_process_imports_no_scenario_machinery():
-    code = (
-        "import sys, etoc_agent.ros.agent_node, etoc_agent.runtime.protocol;"
-        "print(sorted({m.split('.')[0] for m in sys.modules}"
-        " & {'sympy', 'control', 'scipy', 'networkx', 'pandas', 'mcap'}))"
-    )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "[]"

@@ -8,17 +8,18 @@ import sys
 from pathlib import Path
 
 import pytest
+import rclpy
+import rclpy.executors
+from builtin_interfaces.msg import Time
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
+from rclpy.serialization import serialize_message
 
 from etoc_msgs_schema import definition, message_types
+from tests.support.ros_echo import QOS, message_class
+from tests.support.rosenv import fresh_domain_id, wait_until
 
-from .ros_echo import QOS, message_class
-from .rosenv import fresh_domain_id, wait_until
-
-rclpy = pytest.importorskip("rclpy")
-from builtin_interfaces.msg import Time  # noqa: E402
-from rclpy.serialization import serialize_message  # noqa: E402
+pytestmark = pytest.mark.ros
 
 
 def sample(type_name: str):
@@ -53,9 +54,9 @@ def test_every_message_type_makes_a_dds_round_trip_between_processes():
     env = dict(os.environ, ROS_DOMAIN_ID=str(fresh_domain_id()))
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     echo = subprocess.Popen(
-        [sys.executable, "-m", "tests.ros_echo", "--count", str(len(types))],
+        [sys.executable, "-m", "tests.support.ros_echo", "--count", str(len(types))],
         env=env,
-        cwd=Path(__file__).resolve().parents[1],
+        cwd=Path(__file__).resolve().parents[2],
     )
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))

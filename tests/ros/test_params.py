@@ -6,8 +6,7 @@ import pytest
 
 from etoc_agent.runtime.contracts import RUN_DEFAULTS, SUPERVISOR_DEFAULTS
 from etoc_plant_sim.errors import EtocError
-
-from .rosenv import fresh_domain_id
+from tests.support.rosenv import fresh_domain_id
 
 rclpy = pytest.importorskip("rclpy")
 from rclpy.parameter import Parameter  # noqa: E402

@@ -7,9 +7,9 @@ import signal
 import subprocess
 from pathlib import Path
 
-from .rosenv import fresh_domain_id, wait_until
+from tests.support.rosenv import fresh_domain_id, wait_until
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LAUNCH = ROOT / "scripts" / "launch.sh"
 PAPER = ROOT / "scenarios" / "paper_example.yaml"
 FAST = ROOT / "tests" / "data" / "fast_consensus.yaml"

@@ -7,33 +7,21 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
-from matplotlib.image import imread
 
 from etoc_agent.cli.main import main
-from etoc_agent.cli.report import DPI, FIGSIZE, FIGURES, _fault_lines, fault_numbers, report
+from etoc_agent.cli.report import FIGURES, _fault_lines, fault_numbers, report
 from etoc_agent.records.frames import read as read_frames
-from etoc_agent.records.reader import read_bag
 from etoc_plant_sim.metrics import baseline_count, time_to_tolerance, twin_time_to_tolerance
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
-
-from .deploy import FAST, PAPER, launch
-
-DURATION = 2.0
-PIXELS = (round(FIGSIZE[1] * DPI), round(FIGSIZE[0] * DPI))
-
-
-def _json_of(argv: list[str], capsys) -> dict:
-    assert main(argv) == 0
-    return json.loads(capsys.readouterr().out)
+from tests.support.deploy import FAST, PAPER
+from tests.support.reports import DURATION, check_png, check_report, json_of
 
 
 @pytest.fixture(scope="module")
@@ -42,95 +30,6 @@ def twin_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("twin") / "run"
     assert main(["simulate", str(PAPER), "--duration", str(DURATION), "--out", str(out)]) == 0
     return out
-
-
-@pytest.fixture(scope="module")
-def bag_dir(tmp_path_factory) -> Path:
-    """One short lockstep run of the paper example through launch.sh."""
-    out = tmp_path_factory.mktemp("bag") / "run"
-    status, output = launch(PAPER, out, "--duration", str(DURATION))
-    assert status == 0, output
-    return out / "bag"
-
-
-# -- report.md parsing ----------------------------------------------------------------------
-
-
-def _tables(md: str) -> dict[str, list[list[str]]]:
-    """``{section title: rows of cells}`` of every per-agent table (first cell an integer)."""
-    found: dict[str, list[list[str]]] = {}
-    section = ""
-    for line in md.splitlines():
-        if line.startswith("## "):
-            section = line[3:].strip()
-        elif line.startswith("| "):
-            cells = [c.strip() for c in line.strip().strip("|").split("|")]
-            if cells[0].isdigit():
-                found.setdefault(section, []).append(cells)
-    return found
-
-
-def _num(cell: str) -> float | None:
-    return None if cell in ("-", "not reached") else float(cell)
-
-
-def _close(a: float | None, b: float | None, rel: float = 1e-5) -> bool:
-    if a is None or b is None:
-        return a is b
-    return math.isclose(a, b, rel_tol=rel, abs_tol=1e-12)
-
-
-def _check_report(out: Path, expected: dict) -> dict:
-    """report.md and report.json agree with each other and with ``expected`` (a summary)."""
-    numbers = json.loads((out / "report.json").read_text())
-    md = (out / "report.md").read_text()
-    tables = _tables(md)
-    conv = {int(r[0]): r for r in tables["Convergence per agent"]}
-    events = {int(r[0]): r for r in tables["Events per agent"]}
-    base = {int(r[0]): r for r in tables["Against the time-scheduled baseline"]}
-    by_id = {a["id"]: a for a in expected["agents"]}
-    assert [a["id"] for a in numbers["agents"]] == list(by_id)
-    assert (
-        numbers["scenario"] == expected["scenario"] and f"# Run report: {numbers['scenario']}" in md
-    )
-    assert f"y* = {expected['y_star']:.12g}" in md
-    assert _close(numbers["max_abs_error"], expected["max_abs_error"], 1e-12)
-    for a in numbers["agents"]:
-        i, want = a["id"], by_id[a["id"]]
-        # report.json against etoc simulate/inspect --json
-        assert a["broadcasts"] == want["comm_events"], f"agent {i} broadcasts"
-        assert a["control_updates"] == want["control_events"], f"agent {i} control updates"
-        assert a["y"] == want["y"]
-        assert _close(a["final_error"], abs(want["y"] - expected["y_star"]), 1e-12)
-        assert _close(a["min_comm_interval"], want["min_comm_interval"], 1e-12)
-        assert _close(a["min_control_interval"], want["min_control_interval"], 1e-12)
-        # report.md against report.json
-        assert int(events[i][1]) == a["broadcasts"] and int(events[i][2]) == a["control_updates"]
-        assert _close(_num(events[i][3]), a["min_comm_interval"])
-        assert _close(_num(events[i][4]), a["median_comm_interval"])
-        assert _close(_num(conv[i][2]), a["final_error"])
-        assert _close(_num(conv[i][3]), a["time_to_0.01"])
-        assert _close(_num(conv[i][4]), a["time_to_0.001"])
-        b = a["baseline"]
-        assert b == numbers["n_ticks"] + 1
-        assert (
-            int(base[i][2]) == b - a["broadcasts"] and int(base[i][5]) == b - a["control_updates"]
-        )
-        assert _close(float(base[i][3]), round(100 * a["broadcasts"] / b, 2), 1e-9)
-    assert "## Audit" in md and ("FAILS" in md or "holds" in md)
-    return numbers
-
-
-def _check_png(path: Path, red: bool = False) -> None:
-    img = imread(path)
-    assert img.shape[:2] == PIXELS, f"{path.name}: {img.shape}"
-    rgb = img[..., :3]
-    background = rgb[0, 0]
-    differs = np.any(np.abs(rgb - background) > 0.05, axis=-1).mean()
-    assert differs > 0.02, f"{path.name}: only {differs:.1%} of pixels drawn"
-    if red:
-        reds = (rgb[..., 0] > 0.8) & (rgb[..., 1] < 0.3) & (rgb[..., 2] < 0.3)
-        assert reds.sum() > 50, f"{path.name}: no red (communication) marks"
 
 
 # -- twin folders ---------------------------------------------------------------------------
@@ -145,16 +44,16 @@ def test_simulate_out_writes_a_self_describing_run_json(twin_dir):
 
 
 def test_twin_report_matches_simulate_json(twin_dir, tmp_path, capsys):
-    summary = _json_of(["simulate", str(PAPER), "--duration", str(DURATION), "--json"], capsys)
+    summary = json_of(["simulate", str(PAPER), "--duration", str(DURATION), "--json"], capsys)
     out = tmp_path / "report"
     assert main(["report", str(twin_dir), "--out", str(out)]) == 0
     capsys.readouterr()
-    numbers = _check_report(out, summary)
+    numbers = check_report(out, summary)
     assert numbers["source"] == "twin" and numbers["audit"]["available"]
     assert sorted(os.listdir(out)) == sorted([*FIGURES, "csv", "report.json", "report.md"])
     assert sorted(os.listdir(out / "csv")) == ["events.csv", "trajectory.csv"]
     for name in FIGURES:
-        _check_png(out / name, red=name == "events.png")
+        check_png(out / name, red=name == "events.png")
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".")]
 
 
@@ -223,7 +122,7 @@ def test_plot_writes_the_five_figures(twin_dir, tmp_path, capsys):
     # a second plot replaces the folder whole
     assert main(["plot", str(twin_dir), "--out", str(out)]) == 0
     assert sorted(os.listdir(out)) == sorted(FIGURES)
-    _check_png(out / "events.png", red=True)
+    check_png(out / "events.png", red=True)
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".")]
 
 
@@ -301,7 +200,7 @@ def test_bad_source_from_a_real_process_has_no_traceback(tmp_path):
 
 
 def test_compare_periodic_rows_have_one_event_per_tick_and_event_rows_fewer(capsys):
-    table = _json_of(["compare", str(FAST), "--duration", "2", "--json"], capsys)
+    table = json_of(["compare", str(FAST), "--duration", "2", "--json"], capsys)
     n = round(2 / 0.01) + 1
     assert table["baseline_per_agent"] == n and table["agent_ids"] == [1, 2, 3]
     rows = {(m["communication"], m["control"]): m for m in table["modes"]}
@@ -325,50 +224,3 @@ def test_compare_periodic_rows_have_one_event_per_tick_and_event_rows_fewer(caps
     text = capsys.readouterr().out.splitlines()
     assert text[1].split()[:2] == ["communication", "control"] and len(text) == 6
     assert text[5].split()[:2] == ["periodic", "periodic"] and f"{n} / {n} / {n}" in text[5]
-
-
-# -- bags -----------------------------------------------------------------------------------
-
-
-@pytest.mark.ros
-def test_bag_report_matches_inspect_json_and_the_twin_folder(bag_dir, twin_dir, tmp_path, capsys):
-    summary = _json_of(["inspect", str(bag_dir), "--json"], capsys)
-    out = tmp_path / "report"
-    assert main(["report", str(bag_dir), "--out", str(out)]) == 0
-    capsys.readouterr()
-    numbers = _check_report(out, summary)
-    assert numbers["source"] == "bag" and numbers["audit"]["available"]
-    for name in FIGURES:
-        _check_png(out / name, red=name == "events.png")
-    csvs = sorted(os.listdir(out / "csv"))
-    assert "etoc_agent_1_state.csv" in csvs and "clock.csv" in csvs
-    # lockstep: the bag's tables equal the twin folder's, column for column
-    bag, twin = read_frames(bag_dir), read_frames(twin_dir)
-    for name in ("events", "states", "controls", "trajectory"):
-        a, b = getattr(bag, name), getattr(twin, name)
-        assert list(a.columns) == list(b.columns), name
-        assert len(a) == len(b), name
-        for col in a.columns:
-            if a[col].dtype.kind == "f":
-                np.testing.assert_allclose(a[col], b[col], atol=1e-9, err_msg=f"{name}.{col}")
-            else:
-                assert (a[col].to_numpy() == b[col].to_numpy()).all(), f"{name}.{col}"
-
-
-@pytest.mark.ros
-def test_inspect_csv_writes_one_file_per_topic(bag_dir, tmp_path, capsys):
-    out = tmp_path / "csv"
-    assert main(["inspect", str(bag_dir), "--json", "--csv", str(out)]) == 0
-    summary = json.loads(capsys.readouterr().out)
-    files = sorted(os.listdir(out))
-    assert files == sorted(t.strip("/").replace("/", "_") + ".csv" for t in summary["topics"])
-    rows = {  # a trajectory batch is one row per tick it carries
-        topic: sum(len(m.tick) for m in msgs)
-        for topic, msgs in read_bag(bag_dir).messages.items()
-        if topic.endswith("/trajectory")
-    }
-    for topic, count in summary["topics"].items():
-        lines = (out / (topic.strip("/").replace("/", "_") + ".csv")).read_text().splitlines()
-        assert len(lines) == rows.get(topic, count) + 1, topic
-    header = (out / "etoc_agent_1_state.csv").read_text().splitlines()[0].split(",")
-    assert header[:6] == ["agent_id", "seq", "tick", "stamp", "z", "v"]

@@ -12,9 +12,8 @@ from etoc_agent.records.reader import read_bag
 from etoc_agent.records.summary import inspect_summary
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
-
-from .deploy import FAST, PAPER, launch, start, wait_mid_run
-from .rosenv import fresh_domain_id, wait_until
+from tests.support.deploy import FAST, PAPER, launch, start, wait_mid_run
+from tests.support.rosenv import fresh_domain_id, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -39,7 +38,7 @@ def test_dropped_broadcasts_are_accounted_and_move_sum_v(tmp_path):
     assert link["injected_drops"] > 0 and link["accounted"]
     assert all(x["accounted"] for x in summary["links"]) and summary["gaps"] == 0
     # Without the fault sum_i v_i is conserved; losing broadcasts breaks it (but does not
-    # move the optimum: tests/test_fault_effects.py).
+    # move the optimum: tests/ros/test_fault_effects.py).
     twin = run_twin(load_scenario(FAST), duration=4.0)
     conserved = sum(twin.final[i]["v"] for i in twin.agent_ids)
     initial = summary["sum_v"]["initial"]

@@ -21,8 +21,7 @@ import yaml
 from etoc_agent.cli.report import fault_numbers, report
 from etoc_agent.records.frames import RunData, read
 from etoc_plant_sim.metrics import time_to_tolerance
-
-from .deploy import FAST, launch
+from tests.support.deploy import FAST, launch
 
 pytestmark = pytest.mark.ros
 

@@ -1,0 +1,1 @@
+"""Helpers the tests share: launching runs, ROS environments, network namespaces."""

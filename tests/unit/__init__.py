@@ -1,0 +1,1 @@
+"""Tests of the ROS-free code: the core, the runtime, the records and the commands."""
