@@ -51,14 +51,14 @@ def control_msg(agent_id: int, seq: int, out: StepOutput) -> ControlUpdate:
 
 
 # Plain little-endian CDR of Ack: uint32 agent_id, 4 bytes of padding, int64 tick, uint64 seq.
-_ACK = struct.Struct("<I4xqQ")
+_ACK = struct.Struct("<I4xqQIII")  # ..., incarnation, then mac_to and mac (empty)
 _CDR_LE = b"\x00\x01\x00\x00"
 
 
 def ack_bytes(agent_id: int, tick: int, seq: int) -> bytes:
     """The serialized Ack, packed here: one is published per agent and tick, and building
     an rclpy message for it was a fifth of the publish (bench: 47 vs 38 us per publish)."""
-    return _CDR_LE + _ACK.pack(agent_id, tick, seq)
+    return _CDR_LE + _ACK.pack(agent_id, tick, seq, 0, 0, 0)
 
 
 def report_msg(agent_id: int, report: Report) -> Telemetry:

@@ -7,3 +7,13 @@ uint32 agent_id
 int64 tick
 # This agent's latest broadcast sequence number, after this tick's trigger.
 uint64 seq
+# The sender's incarnation: 0 at its first start, one more each time it is restarted
+# (launch.sh --respawn). A receiver orders (incarnation, seq), so a restarted agent's
+# sequence numbers are accepted without a false gap or a false "invalid".
+uint32 incarnation
+# Authentication (docs/security.md): one 16-byte tag per receiver, mac_to[n] being the
+# receiver of bytes mac[16 n : 16 n + 16] (0 = the supervisor). Each tag is an HMAC-SHA256,
+# truncated, under the key of the link sender -> receiver for this run, over the topic and
+# every byte of the message before mac_to. Empty in a run without keys.
+uint32[] mac_to
+uint8[] mac

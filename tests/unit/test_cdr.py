@@ -219,6 +219,8 @@ def test_result_objects() -> None:
         stop=False,
         start_unix=0.0,
         real_time_factor=0.0,
+        mac_to=[],
+        mac=[],
     )
 
 

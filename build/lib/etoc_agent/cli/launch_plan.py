@@ -1,0 +1,45 @@
+"""For ``scripts/launch.sh``: group a scenario's agents into processes, cheaply.
+
+``python -m etoc_agent.cli.launch_plan SCENARIO K`` prints one line per agent process, the
+comma-separated ids of the agents it hosts (at most K each), or one error line and
+exit status 2. Only the agent ids are read here (strict YAML, PyYAML only); the
+scenario is validated and resolved once, by the supervisor, which then hands the
+numeric plan to the agents over ``/etoc/plan``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from etoc_agent.runtime.contracts import EXIT_BAD_INPUT
+from etoc_plant_sim.errors import EtocError
+from etoc_plant_sim.scenario_yaml import agent_ids
+
+
+def groups(ids: list[int], per_process: int) -> list[list[int]]:
+    return [ids[n : n + per_process] for n in range(0, len(ids), per_process)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    try:
+        path, per_process = args[0], int(args[1])
+        if per_process < 1:
+            raise ValueError
+    except (IndexError, ValueError):
+        print(
+            "launch.sh: error: --agents-per-process: expected a positive integer", file=sys.stderr
+        )
+        return EXIT_BAD_INPUT
+    try:
+        ids = agent_ids(path)
+    except (EtocError, OSError) as exc:
+        print(f"launch.sh: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for group in groups(ids, per_process):
+        print(",".join(map(str, group)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,234 @@
+"""The run records, typed: what a bag says about its run beside the messages.
+
+An etoc bag carries two MCAP metadata records, ``etoc.run`` (what was started:
+:class:`RunRecord`) and ``etoc.result`` (how it ended: :class:`ResultRecord`, with one
+:class:`Link` per edge of the graph), and a ``metadata.yaml`` (:func:`bag_info`) that
+rosbag2 tools read instead of the MCAP. The supervisor, ``etoc recover``, the readers
+and the reports all build or read them here, so each field has one spelling.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypedDict
+
+import yaml
+
+__all__ = [
+    "BAG_VERSION",
+    "RESULT_METADATA",
+    "RUN_METADATA",
+    "Link",
+    "LinkTotals",
+    "QosDict",
+    "ResultRecord",
+    "RunRecord",
+    "TopicCount",
+    "bag_info",
+    "custom_data",
+    "cut_short_result",
+    "link_report",
+    "link_totals",
+    "write_bag_info",
+]
+
+RUN_METADATA = "etoc.run"
+RESULT_METADATA = "etoc.result"
+BAG_VERSION = 9  # rosbag2's metadata.yaml version for Jazzy
+METADATA_YAML = "metadata.yaml"
+
+QosDict = dict[str, Any]
+
+
+class RunRecord(TypedDict, total=False):
+    """``etoc.run``: written when the bag opens, before any tick."""
+
+    scenario: str
+    scenario_file: str
+    clock_mode: str
+    h: float
+    duration: float
+    n_ticks: int
+    agent_ids: list[int]
+    y_star: float
+    agent_timeout: float
+    real_time_factor: float
+    fault: str | None
+    modes: dict[str, str]
+
+
+class Link(TypedDict):
+    """Broadcasts on the link ``from -> to``: sent by the sender, accounted by the receiver."""
+
+    sent: int
+    received: int | None
+    gaps: int | None
+    invalid: int | None
+    injected_drops: int
+    accounted: bool
+
+
+class ResultRecord(TypedDict, total=False):
+    """``etoc.result``: written when the run ends (or by ``etoc recover`` when it did not)."""
+
+    ended: str  # "normal" | "fault" | "interrupted" | "cut short"
+    exit_code: int | None
+    detail: str
+    ticks_completed: int
+    t_final: float
+    links: list[dict[str, Any]]
+    invalid_messages: dict[str, int]
+    unexpected_publishers: dict[str, list[str]]
+    recovered: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class LinkTotals:
+    """What the link table adds up to; ``accounted`` is None without links."""
+
+    accounted: bool | None
+    injected_drops: int
+    gaps: int
+    invalid_messages: int
+
+
+def link_report(
+    in_neighbours: Mapping[int, tuple[int, ...]],
+    sent: Mapping[int, int],
+    finals: Mapping[int, Mapping[int, Mapping[str, int]] | None],
+) -> list[dict[str, Any]]:
+    """Per link ``j -> i``: broadcasts sent by j and what i accounted for in its FINAL
+    report (``finals[i][j]``: received, gaps, invalid, injected)."""
+    links = []
+    for i, senders in sorted(in_neighbours.items()):
+        final = finals.get(i) or {}
+        for j in senders:
+            got = final.get(j, {})
+            received = got.get("received")
+            injected = got.get("injected", 0)
+            links.append(
+                {
+                    "from": j,
+                    "to": i,
+                    "sent": sent.get(j, 0),
+                    "received": received,
+                    "gaps": got.get("gaps"),
+                    "invalid": got.get("invalid"),
+                    "injected_drops": injected,
+                    "accounted": received is not None
+                    and received + injected == sent.get(j, 0)
+                    and got.get("gaps") == 0,
+                }
+            )
+    return links
+
+
+def link_totals(result: Mapping[str, Any] | None) -> LinkTotals:
+    """The totals of a result record's links, with the messages the recorder dropped."""
+    result = result or {}
+    links = result.get("links") or []
+    return LinkTotals(
+        accounted=all(link.get("accounted") for link in links) if links else None,
+        injected_drops=sum(link.get("injected_drops") or 0 for link in links),
+        gaps=sum(link.get("gaps") or 0 for link in links),
+        invalid_messages=sum((result.get("invalid_messages") or {}).values())
+        + sum(link.get("invalid") or 0 for link in links),
+    )
+
+
+def cut_short_result(tick: int, t: float, recovered: dict[str, Any]) -> ResultRecord:
+    """The result record ``etoc recover`` writes for a run that left none."""
+    return {
+        "ended": "cut short",
+        "exit_code": None,
+        "detail": f"cut short at tick {tick}, t = {t:g} s (no result record; recovered)",
+        "ticks_completed": tick,
+        "t_final": t,
+        "links": [],
+        "invalid_messages": {},
+        "unexpected_publishers": {},
+        "recovered": recovered,
+    }
+
+
+def custom_data(run: Mapping[str, Any] | None, result: Mapping[str, Any] | None) -> dict[str, str]:
+    """``metadata.yaml``'s ``custom_data``: the run's scenario, clock and ending."""
+    data = {}
+    if run:
+        data["etoc.scenario"] = str(run.get("scenario_file", ""))
+        data["etoc.clock_mode"] = str(run.get("clock_mode", ""))
+    if result:
+        data["etoc.ended"] = str(result.get("ended", ""))
+    return data
+
+
+@dataclass(frozen=True)
+class TopicCount:
+    """One topic of ``metadata.yaml`` with the messages the MCAP holds on it."""
+
+    topic: str
+    type_name: str
+    qos: list[QosDict]
+    type_hash: str
+    count: int
+
+
+def bag_info(
+    mcap_name: str,
+    topics: Iterable[TopicCount],
+    start_ns: int,
+    end_ns: int,
+    custom: Mapping[str, str],
+) -> dict[str, Any]:
+    """``metadata.yaml`` of a one-file bag, as rosbag2 (Jazzy) writes it."""
+    topics = list(topics)
+    duration = max(0, end_ns - start_ns) if start_ns else 0
+    total = sum(t.count for t in topics)
+    info = {
+        "version": BAG_VERSION,
+        "storage_identifier": "mcap",
+        "relative_file_paths": [mcap_name],
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start_ns},
+        "message_count": total,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": t.topic,
+                    "type": t.type_name,
+                    "serialization_format": "cdr",
+                    "offered_qos_profiles": t.qos,
+                    "type_description_hash": t.type_hash,
+                },
+                "message_count": t.count,
+            }
+            for t in topics
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "files": [
+            {
+                "path": mcap_name,
+                "starting_time": {"nanoseconds_since_epoch": start_ns},
+                "duration": {"nanoseconds": duration},
+                "message_count": total,
+            }
+        ],
+        "custom_data": dict(custom),
+        "ros_distro": "jazzy",
+    }
+    return {"rosbag2_bagfile_information": info}
+
+
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml: 4x faster (27 ms, 25 topics)
+
+
+def write_bag_info(directory: Path, info: dict[str, Any]) -> None:
+    """Replace ``metadata.yaml`` atomically (temp file, rename). Not fsynced: a killed
+    process cannot tear a rename, and after a power loss ``etoc recover`` writes it anew."""
+    tmp = directory / f".{METADATA_YAML}.tmp"
+    tmp.write_text(yaml.dump(info, Dumper=_DUMPER, sort_keys=False))
+    os.replace(tmp, directory / METADATA_YAML)

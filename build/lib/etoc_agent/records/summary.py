@@ -1,0 +1,86 @@
+"""What ``etoc inspect`` says of a bag: the simulate summary, how the run ended, traffic."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from etoc_agent.records.model import link_totals
+from etoc_agent.records.reader import Recording
+from etoc_msgs_schema import agent_topic_id
+from etoc_plant_sim.summary import agent_summary, min_interval, run_summary
+
+__all__ = ["inspect_summary", "traffic"]
+
+
+def inspect_summary(rec: Recording) -> dict[str, Any]:
+    """The ``etoc simulate --json`` shape for a recorded run, plus what only a bag knows."""
+    h = float(rec.run["h"])
+    states, controls, telemetry = (rec.per_agent(k) for k in ("state", "control", "telemetry"))
+    agents = []
+    last_tick = 0
+    for i in rec.run["agent_ids"]:
+        reports = [m for m in telemetry.get(i, []) if m.tick >= 0]
+        final = max(reports, key=lambda m: m.tick) if reports else None
+        if final is not None:
+            last_tick = max(last_tick, final.tick + 1)
+        comm = [m.tick for m in states.get(i, [])]
+        ctrl = [m.tick for m in controls.get(i, [])]
+        agents.append(
+            agent_summary(
+                i,
+                len(comm),
+                len(ctrl),
+                final.y if final else None,
+                final.z if final else None,
+                min_interval(comm, h),
+                min_interval(ctrl, h),
+            )
+        )
+    result = rec.result or {}
+    totals = link_totals(result)
+    sums = [
+        sum(m.v for reports in telemetry.values() for m in reports if m.tick == tick)
+        for tick in (-1, last_tick - 1)
+    ]
+    summary = run_summary(rec.run["scenario"], float(rec.run["y_star"]), last_tick * h, agents)
+    return {
+        **summary,
+        "topics": {topic: len(msgs) for topic, msgs in sorted(rec.messages.items())},
+        "clock_mode": rec.run["clock_mode"],
+        "ended_normally": rec.ended_normally,
+        "ended": result.get("ended", "cut short"),
+        "detail": result.get("detail", "the recording stops without a result record"),
+        "file_complete": rec.complete,
+        "recovered": result.get("recovered"),
+        "fault": rec.run.get("fault"),
+        "links": result.get("links", []),
+        "gaps": totals.gaps,
+        "invalid_messages": totals.invalid_messages,
+        "unexpected_publishers": result.get("unexpected_publishers", {}),
+        "sum_v": {"initial": sums[0], "final": sums[1]},
+    }
+
+
+def traffic(rec: Recording) -> dict[str, Any]:
+    """Messages per simulated second in the bag: events (state, control) and the rest
+    (acknowledgements, batches, reports, /clock, ticks, status, plan), against the
+    budget of issue 11 for realtime runs: 3 per agent + 10."""
+    t = float((rec.result or {}).get("t_final") or 0.0) or float(rec.run["n_ticks"]) * float(
+        rec.run["h"]
+    )
+    by_kind: dict[str, int] = {}
+    for topic, msgs in rec.messages.items():
+        parsed = agent_topic_id(topic)
+        kind = parsed[1] if parsed else topic
+        by_kind[kind] = by_kind.get(kind, 0) + len(msgs)
+    events = by_kind.get("state", 0) + by_kind.get("control", 0)
+    other = sum(by_kind.values()) - events
+    n = len(rec.run["agent_ids"])
+    return {
+        "simulated_s": t,
+        "agents": n,
+        "events_per_s": events / t if t else None,
+        "non_events_per_s": other / t if t else None,
+        "budget_per_s": 3 * n + 10,
+        "by_kind": by_kind,
+    }

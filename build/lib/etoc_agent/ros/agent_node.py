@@ -1,0 +1,266 @@
+"""One rclpy node per agent: the protocol state machine (``protocol.py``) wired to rclpy.
+
+The node needs only its id. It takes the resolved run from the supervisor's latched
+``/etoc/plan`` topic, so no scenario file (and no sympy, python-control, scipy or
+networkx) is needed on the agent's host. It then listens to its in-neighbours' state
+topics and the tick topic, and publishes what the protocol returns: ``(z, v)`` on its
+state topic only on a communication event, ``u`` on its control topic only on a control
+event, a small acknowledgement per lockstep tick on its ack topic (which its
+out-neighbours wait for: the lockstep barrier is decentralised), batches of per-tick
+reports on its trajectory topic, and READY / WAITING / FINAL on its telemetry topic.
+
+Run one agent per process, or several in one process (still one node each)::
+
+    etoc-agent --agent-ids 1,2,3 [--ros-args -p clock_mode:=realtime ...]
+
+Nodes of one process take each other's broadcasts and acknowledgements straight from the
+sender (``local_bus.py``), not through DDS; they still publish everything on DDS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+
+import rclpy
+from etoc_msgs.msg import Ack, ControlUpdate, Plan, StateBroadcast, Telemetry, Tick, Trajectory
+from rclpy.clock import Clock as RclClock
+from rclpy.clock import ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_msg, trajectory_msg
+from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
+from etoc_agent.ros.params import declare
+from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
+from etoc_agent.runtime.contracts import (
+    AGENT_DEFAULTS,
+    EXIT_BAD_INPUT,
+    EXIT_FAULT,
+    EXIT_INTERRUPTED,
+    HEARTBEAT_S,
+    RUN_DEFAULTS,
+    agent_node_name,
+)
+from etoc_agent.runtime.faults import parse_fault
+from etoc_agent.runtime.local_bus import LocalAck, LocalBus
+from etoc_agent.runtime.protocol import AgentProtocol, Publish
+from etoc_msgs_schema import (
+    PLAN_TOPIC,
+    TICK_TOPIC,
+    ack_topic,
+    cdr,
+    control_topic,
+    state_topic,
+    telemetry_topic,
+    trajectory_topic,
+)
+from etoc_plant_sim.errors import EtocError
+from etoc_plant_sim.plan import RunPlan, make_step
+
+__all__ = ["AgentNode", "main"]
+
+
+class AgentNode(Node):
+    """An agent of the run; ``done`` once the supervisor ends the run (or it fails)."""
+
+    def __init__(self, agent_id: int, bus: LocalBus) -> None:
+        super().__init__(
+            agent_node_name(agent_id), parameter_overrides=[Parameter("agent_id", value=agent_id)]
+        )
+        values = declare(self, {**AGENT_DEFAULTS, **RUN_DEFAULTS})
+        self.agent_id = agent_id
+        self.bus = bus  # the other agents of this process
+        self._local_out: list[int] = []  # co-located out-neighbours
+        self.run = values
+        self.protocol: AgentProtocol | None = None
+        self.cpu_at_start: float | None = None  # CPU seconds when the run's first tick came
+        self.error: str | None = None  # bad input (a plan that does not name this agent)
+        self._decode_state = cdr.decoder("etoc_msgs/msg/StateBroadcast")
+        self._pubs = {
+            "state": self.create_publisher(StateBroadcast, state_topic(agent_id), EVENT_QOS),
+            "control": self.create_publisher(ControlUpdate, control_topic(agent_id), EVENT_QOS),
+            "report": self.create_publisher(Telemetry, telemetry_topic(agent_id), EVENT_QOS),
+            "batch": self.create_publisher(Trajectory, trajectory_topic(agent_id), EVENT_QOS),
+            "ack": self.create_publisher(Ack, ack_topic(agent_id), ACK_QOS),
+        }
+        decode_plan = cdr.decoder("etoc_msgs/msg/Plan")
+        self._plan_sub = self.create_subscription(
+            Plan, PLAN_TOPIC, lambda data: self._on_plan(decode_plan(data)), PLAN_QOS, raw=True
+        )
+
+    @property
+    def done(self) -> bool:
+        return self.error is not None or (self.protocol is not None and self.protocol.done)
+
+    @property
+    def failed(self) -> str | None:
+        return self.protocol.failed if self.protocol is not None else None
+
+    def _on_plan(self, msg) -> None:
+        if self.protocol is not None:
+            return
+        try:
+            plan = RunPlan.from_json(msg.plan, PLAN_TOPIC)
+            step = make_step(plan, self.agent_id)
+            fault = parse_fault(str(self.run["fault"]), set(plan.ids))
+        except EtocError as exc:
+            self.error = f"{self.get_name()}: {exc}"
+            return
+        self.protocol = AgentProtocol(
+            step,
+            plan.params.n_ticks,
+            str(self.run["clock_mode"]),
+            float(self.run["agent_timeout"]),
+            fault,
+            now=time.monotonic(),
+        )
+        p = self.protocol
+        if p.mine is not None:
+            self.get_logger().warning(f"FAULT INJECTION: {p.mine.describe()}")
+        i = self.agent_id
+        remote = [j for j in p.neighbours if not self.bus.wants(i, j)]
+        self._local_out = [
+            k for k in plan.ids if k != i and self.bus.wants(k, i) and i in plan.agent(k).in_weights
+        ]
+        self.bus.listen(i, self._on_local)
+        for j in remote:
+            self.create_subscription(
+                StateBroadcast,
+                state_topic(j),
+                lambda data, j=j: self._send(
+                    p.on_state(j, self._decode_state(data), time.monotonic())
+                ),
+                EVENT_QOS,
+                raw=True,
+            )
+        decode_ack = cdr.decoder("etoc_msgs/msg/Ack")
+        for j in remote:
+            self.create_subscription(
+                Ack,
+                ack_topic(j),
+                lambda data, j=j: self._send(p.on_ack(j, decode_ack(data), time.monotonic())),
+                ACK_QOS,
+                raw=True,
+            )
+        decode_tick = cdr.decoder("etoc_msgs/msg/Tick")
+
+        def on_tick(data: bytes) -> None:
+            if self.cpu_at_start is None:
+                self.cpu_at_start = cpu_seconds()
+            self._send(p.on_tick(decode_tick(data), time.monotonic(), time.time()))
+
+        self.create_subscription(Tick, TICK_TOPIC, on_tick, TICK_QOS, raw=True)
+        # Wall time: these must fire whatever the supervisor does.
+        steady = RclClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(
+            HEARTBEAT_S,
+            lambda: self._send(p.on_heartbeat(time.monotonic(), time.time())),
+            clock=steady,
+        )
+        if p.clock_mode == "realtime":
+            period = p.h / float(self.run["real_time_factor"])
+            self.create_timer(
+                period,
+                lambda: self._send(p.on_clock(time.monotonic(), time.time())),
+                clock=steady,
+            )
+        self._send(p.start(time.monotonic()))
+
+    def _on_local(self, kind: str, sender: int, msg) -> None:
+        """A co-located in-neighbour's broadcast or acknowledgement (``LocalBus``)."""
+        p, now = self.protocol, time.monotonic()
+        self._send(p.on_state(sender, msg, now) if kind == "state" else p.on_ack(sender, msg, now))
+
+    def _send(self, publishes: list[Publish]) -> None:
+        i = self.agent_id
+        for out in publishes:
+            kind, data = out.kind, out.data
+            if kind == "state":
+                msg = state_msg(i, data)
+                self._pubs["state"].publish(msg)
+                if self._local_out:
+                    self.bus.post("state", i, msg, self._local_out)
+            elif kind == "control":
+                self._pubs["control"].publish(control_msg(i, data[0], data[1]))
+            elif kind == "ack":
+                self._pubs["ack"].publish(ack_bytes(i, *data))
+                if self._local_out:
+                    self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
+            elif kind == "batch":
+                self._pubs["batch"].publish(trajectory_msg(i, data))
+            elif kind == "report":
+                self._pubs["report"].publish(report_msg(i, data))
+            else:
+                self.get_logger().warning(str(data))
+
+
+def _agent_ids(text: str) -> list[int]:
+    try:
+        ids = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of ids: {text!r}") from None
+    if not ids:
+        raise argparse.ArgumentTypeError("no agent ids given")
+    return ids
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv if args is None else ["etoc-agent", *args])
+    rclpy.init(args=argv)
+    parser = argparse.ArgumentParser(prog="etoc-agent", description=__doc__.split("\n")[0])
+    parser.add_argument("--agent-ids", type=_agent_ids, required=True)
+    options = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    nodes: list[AgentNode] = []
+    executor = make_executor()
+    bus = LocalBus()
+    for agent_id in options.agent_ids:
+        bus.host(agent_id)
+    status = 0
+    try:
+        for agent_id in options.agent_ids:
+            node = AgentNode(agent_id, bus)
+            nodes.append(node)
+            executor.add_node(node)
+        while rclpy.ok() and not all(n.done for n in nodes):
+            executor.spin_once(timeout_sec=0.5)
+            # Only callbacks post to the bus: empty it before waiting on DDS again. A
+            # ring of co-located agents runs here until it needs a message from outside
+            # (at most the supervisor's horizon); py-spy showed a spin_once per round
+            # cost more than the deliveries themselves.
+            while bus.drain():
+                pass
+        for node in nodes:
+            if node.error:
+                raise EtocError(node.error)
+            if node.failed:
+                node.get_logger().error(node.failed)
+                status = EXIT_FAULT
+        protocols = [n.protocol for n in nodes if n.protocol is not None]
+        started = min((n.cpu_at_start for n in nodes if n.cpu_at_start is not None), default=None)
+        ticking = cpu_seconds() - started if started is not None else 0.0
+        nodes[0].get_logger().info(
+            f"agents {[n.agent_id for n in nodes]} done: "
+            f"{sum(p.comm_events for p in protocols)} broadcasts, "
+            f"{sum(p.control_events for p in protocols)} control updates; "
+            f"peak RSS {peak_rss_mib():.1f} MiB; CPU {cpu_seconds():.2f} s, "
+            f"{ticking:.3f} s of it while ticking"
+        )
+    except EtocError as exc:
+        print(f"etoc-agent: error: {exc}", file=sys.stderr)
+        status = EXIT_BAD_INPUT
+    except (KeyboardInterrupt, ExternalShutdownException):
+        status = EXIT_INTERRUPTED
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

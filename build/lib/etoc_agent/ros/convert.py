@@ -1,0 +1,122 @@
+"""Between the core's and the protocol's records and etoc messages; only field mapping."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from builtin_interfaces.msg import Time
+from etoc_msgs.msg import ControlUpdate, StateBroadcast, Telemetry, Trajectory
+
+from etoc_agent.runtime.protocol import Batch, Report
+from etoc_plant_sim.step import StepOutput
+
+__all__ = [
+    "ack_bytes",
+    "control_msg",
+    "report_msg",
+    "seconds",
+    "state_msg",
+    "time_msg",
+    "trajectory_msg",
+]
+
+
+def time_msg(t: float) -> Time:
+    """``builtin_interfaces/Time`` of a simulated time ``t >= 0`` in seconds."""
+    ns = round(t * 1e9)
+    return Time(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def seconds(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def state_msg(agent_id: int, out: StepOutput) -> StateBroadcast:
+    return StateBroadcast(
+        agent_id=agent_id, seq=out.seq, tick=out.tick, stamp=time_msg(out.t), z=out.z, v=out.v
+    )
+
+
+def control_msg(agent_id: int, seq: int, out: StepOutput) -> ControlUpdate:
+    return ControlUpdate(
+        agent_id=agent_id,
+        seq=seq,
+        tick=out.tick,
+        stamp=time_msg(out.t),
+        u=out.u,
+        x=[float(v) for v in out.x],
+        z=out.z,
+    )
+
+
+# Plain little-endian CDR of Ack: uint32 agent_id, 4 bytes of padding, int64 tick, uint64 seq.
+_ACK = struct.Struct("<I4xqQIII")  # ..., incarnation, then mac_to and mac (empty)
+_CDR_LE = b"\x00\x01\x00\x00"
+
+
+def ack_bytes(agent_id: int, tick: int, seq: int) -> bytes:
+    """The serialized Ack, packed here: one is published per agent and tick, and building
+    an rclpy message for it was a fifth of the publish (bench: 47 vs 38 us per publish)."""
+    return _CDR_LE + _ACK.pack(agent_id, tick, seq, 0, 0, 0)
+
+
+def report_msg(agent_id: int, report: Report) -> Telemetry:
+    """READY (the state at t = 0), WAITING or FINAL, with the per-link counters."""
+    out = report.out
+    links = report.links
+    senders = list(links)
+    return Telemetry(
+        agent_id=agent_id,
+        tick=report.code,
+        stamp=time_msg(out.t),
+        clock_seen=time_msg(out.t),
+        latest_seq=out.seq,
+        x=[float(v) for v in out.x],
+        y=out.y,
+        z=out.z,
+        v=out.v,
+        u=out.u,
+        comm_fired=out.broadcast,
+        control_fired=out.control,
+        comm_error=out.comm_error,
+        comm_threshold=out.comm_threshold,
+        control_error=out.control_error,
+        control_threshold=out.control_threshold,
+        comm_events=report.counts[0],
+        control_events=report.counts[1],
+        link_from=senders,
+        link_received=[links[j].received for j in senders],
+        link_gaps=[links[j].gaps for j in senders],
+        link_invalid=[links[j].invalid for j in senders],
+        link_injected=[links[j].injected for j in senders],
+        waiting_for=list(report.waiting_for),
+    )
+
+
+def trajectory_msg(agent_id: int, batch: Batch) -> Trajectory:
+    """Many tick reports in one message, column by column."""
+    rows = batch.rows
+    outs = [r.out for r in rows]
+    return Trajectory(
+        agent_id=agent_id,
+        n_x=len(outs[0].x) if outs else 0,
+        clock_now=batch.clock_now if math.isfinite(batch.clock_now) else 0.0,
+        tick=[r.tick for r in rows],
+        clock_seen=[r.clock_seen for r in rows],
+        latest_seq=[o.seq for o in outs],
+        x=[float(v) for o in outs for v in o.x],
+        y=[o.y for o in outs],
+        z=[o.z for o in outs],
+        v=[o.v for o in outs],
+        u=[o.u for o in outs],
+        comm_fired=[o.broadcast for o in outs],
+        control_fired=[o.control for o in outs],
+        comm_error=[o.comm_error for o in outs],
+        comm_threshold=[o.comm_threshold for o in outs],
+        control_error=[o.control_error for o in outs],
+        control_threshold=[o.control_threshold for o in outs],
+        comm_events=[r.comm_events for r in rows],
+        control_events=[r.control_events for r in rows],
+        compute_seconds=[r.compute_seconds for r in rows],
+    )

@@ -1,0 +1,75 @@
+"""QoS of every etoc topic, in one place, and its rosbag2 ``offered_qos_profiles`` form.
+
+State, control and telemetry are RELIABLE and TRANSIENT_LOCAL with KEEP_LAST 100: a
+subscriber that matches late (the recorder, a neighbour that starts after the t = 0
+broadcast) still gets the broadcasts it missed, and reliability with a history far
+deeper than what can be in flight means none is dropped. In lockstep at most one
+message per topic and tick is outstanding (the supervisor waits for every
+acknowledgement before the next tick), so 100 is a wide margin; in realtime mode a
+receiver that falls 100 ticks behind is reported as lagging by the supervisor.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import (
+    QoSDurabilityPolicy,
+    QoSHistoryPolicy,
+    QoSProfile,
+    QoSReliabilityPolicy,
+)
+
+__all__ = ["ACK_QOS", "CLOCK_QOS", "EVENT_QOS", "PLAN_QOS", "TICK_QOS", "qos_dict"]
+
+HISTORY_DEPTH = 100
+
+EVENT_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=HISTORY_DEPTH,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""State broadcasts, control updates, telemetry and run status."""
+
+TICK_QOS = EVENT_QOS
+"""The lockstep tick: reliable and latched, so an agent that matches late still gets it."""
+
+CLOCK_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+"""``/clock``: the latest value is all that matters (rclpy's time source uses depth 1)."""
+
+
+def qos_dict(qos: QoSProfile) -> dict:
+    """The rosbag2 (metadata version 9) description of ``qos``."""
+
+    def duration(d) -> dict:
+        ns = d.nanoseconds
+        return {"sec": ns // 10**9, "nsec": ns % 10**9}
+
+    return {
+        "history": qos.history.name.lower(),
+        "depth": qos.depth,
+        "reliability": qos.reliability.name.lower(),
+        "durability": qos.durability.name.lower(),
+        "deadline": duration(qos.deadline),
+        "lifespan": duration(qos.lifespan),
+        "liveliness": qos.liveliness.name.lower(),
+        "liveliness_lease_duration": duration(qos.liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": qos.avoid_ros_namespace_conventions,
+    }
+
+
+PLAN_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""``/etoc/plan``: published once, latched for agents that start (or restart) later."""
+
+ACK_QOS = EVENT_QOS
+"""Lockstep acknowledgements: reliable and latched like the state, so a neighbour whose
+subscription matches late still gets every acknowledgement it must wait for."""

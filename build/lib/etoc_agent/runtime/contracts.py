@@ -1,0 +1,100 @@
+"""The runtime's contracts in one place: node names, exit codes, parameter defaults, timing.
+
+``scripts/launch.sh`` passes a parameter only when the user gives the option, so the
+defaults below are the only ones; ``python -m etoc_agent.runtime.contracts`` prints them for the
+launcher's help text. Nothing here imports ROS.
+"""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = [
+    "AGENT_DEFAULTS",
+    "BATCH_SIM_S",
+    "CLOCK_MODES",
+    "EXIT_BAD_INPUT",
+    "EXIT_FAULT",
+    "EXIT_INTERRUPTED",
+    "EXIT_OK",
+    "FINAL_WAIT_S",
+    "HEARTBEAT_S",
+    "LOCKSTEP_BATCH_TICKS",
+    "LOCKSTEP_LEAD_TICKS",
+    "RUN_DEFAULTS",
+    "SUPERVISOR_DEFAULTS",
+    "SUPERVISOR_NODE",
+    "agent_node_name",
+]
+
+SUPERVISOR_NODE = "etoc_supervisor"
+
+
+def agent_node_name(agent_id: int) -> str:
+    return f"etoc_agent_{agent_id}"
+
+
+EXIT_OK = 0
+EXIT_FAULT = 1  # the run ended on a detected fault (named in the bag and on stderr)
+EXIT_BAD_INPUT = 2  # one line naming the file/parameter, no traceback
+EXIT_INTERRUPTED = 130
+
+CLOCK_MODES = ("lockstep", "realtime")
+
+# Shared by the supervisor and every agent node (read-only ROS parameters).
+RUN_DEFAULTS: dict[str, object] = {
+    "clock_mode": "lockstep",
+    # Seconds an agent may stay silent before the supervisor ends the run.
+    "agent_timeout": 5.0,
+    # Simulated seconds per wall second in realtime mode.
+    "real_time_factor": 1.0,
+    # Fault injection for experiments (etoc_agent/runtime/faults.py); "" = none.
+    "fault": "",
+}
+SUPERVISOR_DEFAULTS: dict[str, object] = {
+    "scenario_file": "",
+    "bag_dir": "",
+    # Also record the lockstep acknowledgements (agent to agent, one per agent and tick;
+    # every trajectory row holds the same tick and seq). Off: it costs the supervisor a
+    # DDS delivery per agent and tick (bench/README.md).
+    "record_acks": False,
+    # 0 keeps the scenario's own duration / event-check period.
+    "duration": 0.0,
+    "h": 0.0,
+    "startup_timeout": 120.0,
+    # Realtime: an agent whose clock differs from the supervisor's, or whose ticks lag
+    # behind it, by more than this many wall seconds is named and ends the run.
+    "clock_tolerance": 1.0,
+    # A file the supervisor rewrites with one progress line (launch.sh, on a terminal).
+    "progress_file": "",
+}
+AGENT_DEFAULTS: dict[str, object] = {"agent_id": 0}
+
+# A lockstep tick waiting this long for a neighbour sends a WAITING report.
+HEARTBEAT_S = 0.25
+# After the stop tick, how long to wait for neighbours' last broadcasts before FINAL.
+FINAL_WAIT_S = 2.0
+# Lockstep: how many ticks the fastest agent may run ahead of the slowest one's completed
+# tick. The supervisor grants it in steps of half (Tick.msg); it keeps every topic's
+# backlog far inside the QoS history depth of 100, so the recorder loses nothing.
+LOCKSTEP_LEAD_TICKS = 64
+# Realtime: an agent publishes its trajectory batch every this many simulated seconds
+# (and at least every agent_timeout / 4 wall seconds, so that a batch doubles as
+# liveness).
+BATCH_SIM_S = 1.0
+# Lockstep: a batch every this many ticks. The batches are how the supervisor learns
+# each agent's completed tick, so that it stays off the per-tick path (py-spy: receiving
+# and recording every acknowledgement was a third of its time, and each agent's
+# acknowledgement went to one more reader); 16 leaves the horizon's half-lead of 32
+# ticks to spare.
+LOCKSTEP_BATCH_TICKS = 16
+
+
+def main() -> int:
+    for name, value in {**RUN_DEFAULTS, **SUPERVISOR_DEFAULTS}.items():
+        print(f"{name}={value}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

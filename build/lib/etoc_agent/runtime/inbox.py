@@ -1,0 +1,113 @@
+"""What an agent has received from each in-neighbour, validated and accounted per link.
+
+A state message reaches the generator only through here. It is dropped, counted and
+named when its agent id does not match its topic, its sequence number repeats or goes
+backwards, or it carries NaN or infinity. Gaps in the sequence numbers are counted per
+link. Broadcasts are kept by sequence number, so a lockstep tick uses exactly the one it
+announces, never a later one that arrived early.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+
+from etoc_agent.runtime.faults import Fault
+
+__all__ = ["Inbox", "LinkCounters"]
+
+
+@dataclass
+class LinkCounters:
+    """Per link ``sender -> this agent``."""
+
+    received: int = 0  # valid broadcasts taken in
+    gaps: int = 0  # sequence numbers skipped (lost on the way)
+    invalid: int = 0  # dropped: wrong id, repeat/backwards, non-finite
+    injected: int = 0  # dropped on purpose by a fault
+    last_seq: int = 0
+    reasons: dict[str, int] = field(default_factory=dict)
+
+
+class Inbox:
+    """Broadcasts of the in-neighbours of one agent."""
+
+    def __init__(
+        self, neighbours: tuple[int, ...], fault: Fault | None = None, keep_values: bool = True
+    ) -> None:
+        self.keep_values = keep_values
+        self.links = {j: LinkCounters() for j in neighbours}
+        self._values: dict[int, dict[int, tuple[int, float, float]]] = {j: {} for j in neighbours}
+        self._lost: dict[int, set[int]] = {j: set() for j in neighbours}
+        self._drop = None
+        self._delay = {}
+        if fault is not None and fault.kind == "drop":
+            self._drop = (fault.sender, fault.probability, random.Random(fault.seed))
+        if fault is not None and fault.kind == "delay":
+            self._delay = {fault.sender: fault.delay_ticks}
+
+    def offer(self, topic_sender: int, agent_id: int, seq: int, tick: int, z: float, v: float):
+        """Take in one message from ``topic_sender``'s topic; returns why it was dropped."""
+        link = self.links[topic_sender]
+        reason = None
+        if agent_id != topic_sender:
+            reason = f"agent id {agent_id} on agent {topic_sender}'s topic"
+        elif seq <= link.last_seq:
+            reason = f"sequence number {seq} after {link.last_seq}"
+        elif not (math.isfinite(z) and math.isfinite(v)):
+            reason = f"non-finite value (z = {z}, v = {v})"
+        if reason is not None:
+            link.invalid += 1
+            kind = reason.split(" ", 1)[0]
+            link.reasons[kind] = link.reasons.get(kind, 0) + 1
+            return reason
+        link.gaps += seq - link.last_seq - 1
+        link.last_seq = seq
+        dropping = self._drop is not None and self._drop[0] == topic_sender and seq > 1
+        if dropping and self._drop[2].random() < self._drop[1]:
+            link.injected += 1
+            self._lost[topic_sender].add(seq)
+            return None
+        link.received += 1
+        if self.keep_values:
+            self._values[topic_sender][seq] = (tick, z, v)
+        return None
+
+    def value(self, j: int, upto_seq: int, k: int) -> tuple[float, float] | None:
+        """``(z, v)`` of ``j`` in effect on tick ``k`` given its announced latest ``upto_seq``.
+
+        ``None`` while a broadcast up to ``upto_seq`` is still on its way. With a fault,
+        a dropped broadcast leaves the previous one in effect, and a delayed link only
+        counts broadcasts made at least ``D`` ticks before ``t_k``.
+        """
+        if self.links[j].last_seq < upto_seq:
+            return None
+        delay = self._delay.get(j, 0)
+        values = self._values[j]
+        for seq in range(upto_seq, 0, -1):
+            got = values.get(seq)
+            if got is not None and got[0] <= k - delay:
+                return got[1], got[2]
+        first = values[min(values)]
+        return first[1], first[2]
+
+    def latest(self, j: int, k: int) -> tuple[float, float]:
+        """Realtime mode: whatever has arrived from ``j`` (and is due, under a delay)."""
+        return self.value(j, self.links[j].last_seq, k) or (math.nan, math.nan)
+
+    def has_first(self) -> bool:
+        return all(1 in self._values[j] for j in self._values)
+
+    def prune(self, j: int, k: int) -> None:
+        """Forget what no tick after ``k`` can use: all but the newest broadcast due by then."""
+        due = k + 1 - self._delay.get(j, 0)
+        values = self._values[j]
+        keep = max((seq for seq, got in values.items() if got[0] <= due), default=None)
+        if keep is not None:
+            for seq in [s for s in values if s < keep]:
+                del values[seq]
+
+    def missing(self, announced: dict[int, int]) -> list[int]:
+        """In-neighbours whose announced broadcast has not arrived yet."""
+        return [j for j in self.links if self.links[j].last_seq < announced[j]]

@@ -1,0 +1,350 @@
+"""One agent's side of the clock protocol, as a state machine with no ROS in it.
+
+Inputs are decoded messages (anything with the fields of the ``.msg`` files) and times;
+each method returns the messages to publish, as :class:`Publish` records. The agent node
+only wires these to rclpy, so lockstep and realtime behaviour is tested without DDS
+(tests/test_protocol.py).
+
+Lockstep: the agent broadcasts at t = 0 and reports READY once it holds every
+in-neighbour's first broadcast. The supervisor's tick 0 starts the run; from then on the
+agents pace each other (a decentralised barrier): after tick k an agent publishes its
+events and an acknowledgement ``(id, k, seq)``, and it advances over tick k + 1 once it
+holds, from every in-neighbour j, j's acknowledgement of tick k and exactly the
+broadcast with the sequence number it names (sequence 1 for tick 0). The supervisor's
+tick messages grant a horizon, the last tick an agent may take, which it moves on as the
+slowest agent completes ticks (``LOCKSTEP_LEAD_TICKS``).
+
+Realtime: a tick-0 message announces the wall time of t = 0 and the real-time factor;
+the agent then steps on its own clock at period h with whatever broadcasts have arrived.
+
+Either way the per-tick reports are collected into batches (:class:`Batch`), published
+every ``LOCKSTEP_BATCH_TICKS`` ticks in lockstep (and whenever the agent reaches the
+horizon or the last tick: they are how the supervisor learns each agent's completed
+tick), about once per simulated second in realtime, and at least every
+``agent_timeout / 4`` wall seconds so that a batch doubles as liveness. The stop message
+ends the run: the agent flushes its batch, waits up to ``FINAL_WAIT_S`` for the announced
+last broadcasts, and reports FINAL with its link counters.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from etoc_agent.runtime.contracts import (
+    BATCH_SIM_S,
+    FINAL_WAIT_S,
+    HEARTBEAT_S,
+    LOCKSTEP_BATCH_TICKS,
+)
+from etoc_agent.runtime.faults import Fault
+from etoc_agent.runtime.inbox import Inbox, LinkCounters
+from etoc_plant_sim.step import AgentStep, StepOutput
+
+__all__ = ["FINAL", "READY", "WAITING", "AgentProtocol", "Batch", "Publish", "Report", "Row"]
+
+# Report codes, as in Telemetry.msg.
+READY, FINAL, WAITING = -1, -2, -3
+
+
+@dataclass(frozen=True)
+class Row:
+    """One tick's report: the state after tick ``tick`` (at t_{tick+1})."""
+
+    tick: int
+    out: StepOutput
+    clock_seen: float
+    compute_seconds: float
+    comm_events: int
+    control_events: int
+
+
+@dataclass(frozen=True)
+class Batch:
+    rows: tuple[Row, ...]
+    clock_now: float
+
+
+@dataclass(frozen=True)
+class Report:
+    """READY, WAITING or FINAL (rare; on the telemetry topic)."""
+
+    code: int
+    out: StepOutput
+    counts: tuple[int, int]
+    links: dict[int, LinkCounters]
+    waiting_for: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class Publish:
+    kind: str  # "state" | "control" | "ack" | "report" | "batch"
+    data: Any
+
+
+@dataclass
+class _Realtime:
+    start_unix: float
+    rtf: float
+
+
+@dataclass
+class AgentProtocol:
+    """Agent ``step.id``'s protocol state; ``done`` once the run has ended for it."""
+
+    step: AgentStep
+    n_ticks: int
+    clock_mode: str
+    agent_timeout: float
+    fault: Fault | None = None
+    now: float = 0.0  # monotonic seconds of the last input
+    done: bool = False
+    failed: str | None = None
+    comm_events: int = 0
+    control_events: int = 0
+    _rows: list[Row] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.id = self.step.id
+        self.h = self.step.params.h
+        self.neighbours = self.step.in_neighbours
+        mine = self.fault if self.fault is not None and self.fault.agent == self.id else None
+        self.mine = mine
+        self.inbox = Inbox(
+            self.neighbours, mine if mine and mine.kind in ("drop", "delay") else None
+        )
+        self.freeze_at = mine.at_time if mine and mine.kind == "freeze" else math.inf
+        self.clock_offset = mine.offset if mine and mine.kind == "skew" else 0.0
+        # Lockstep batches are what tells the supervisor how far each agent has got (it
+        # does not listen to the per-tick acknowledgements), so they come often enough
+        # for it to move the horizon on before anyone reaches it.
+        self.batch_ticks = (
+            LOCKSTEP_BATCH_TICKS
+            if self.clock_mode == "lockstep"
+            else max(1, round(BATCH_SIM_S / self.h))
+        )
+        self.batch_wall = self.agent_timeout / 4
+        self.silence_timeout = self.agent_timeout * 6
+        self._horizon = -1  # lockstep: the last tick the supervisor has granted
+        self._acks: dict[int, dict[int, int]] = {j: {} for j in self.neighbours}
+        self._waiting_since: float | None = None
+        self._stop: Any = None
+        self._stop_deadline = 0.0
+        self._ready_sent = False
+        self._last_heard = self.now
+        self._last_flush = self.now
+        self._realtime: _Realtime | None = None
+        self._last_out: StepOutput | None = None
+
+    @property
+    def frozen(self) -> bool:
+        return self.step.tick * self.h >= self.freeze_at
+
+    def clock(self, wall: float) -> float:
+        """This agent's own simulated clock at Unix time ``wall`` (realtime; else nan)."""
+        rt = self._realtime
+        return math.nan if rt is None else (wall - rt.start_unix) * rt.rtf + self.clock_offset
+
+    # -- inputs ---------------------------------------------------------------------------
+    def start(self, now: float) -> list[Publish]:
+        """t = 0: broadcast, first control, and READY if the neighbours' firsts are in."""
+        self.now = self._last_heard = self._last_flush = now
+        return self._events(self.step.start()) + self._maybe_ready()
+
+    def on_state(self, sender: int, msg: Any, now: float) -> list[Publish]:
+        self.now = now
+        why = self.inbox.offer(sender, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v)
+        out = [Publish("dropped", f"dropped a state message on agent {sender}'s topic: {why}")]
+        out = out if why is not None else []
+        if not self._ready_sent:
+            return out + self._maybe_ready()
+        if self._stop is not None:
+            return out + self._try_final()
+        return out + self._advance_lockstep()
+
+    def on_ack(self, sender: int, msg: Any, now: float) -> list[Publish]:
+        """Lockstep: in-neighbour ``sender`` has completed tick ``msg.tick``."""
+        self.now = now
+        if msg.agent_id != sender:
+            why = f"agent id {msg.agent_id} on agent {sender}'s acknowledgement topic"
+            return [Publish("dropped", f"dropped an acknowledgement: {why}")]
+        self._acks[sender][msg.tick] = msg.seq
+        return self._advance_lockstep()
+
+    def on_tick(self, msg: Any, now: float, wall: float) -> list[Publish]:
+        self.now = self._last_heard = now
+        if self.frozen or self.done:
+            return []
+        if msg.stop:
+            self._stop = msg
+            self._stop_deadline = now + FINAL_WAIT_S
+            return self._flush(wall) + self._try_final()
+        if self.clock_mode == "realtime":
+            if self._realtime is None and msg.start_unix > 0:
+                self._realtime = _Realtime(msg.start_unix, msg.real_time_factor)
+            return self.on_clock(now, wall)
+        self._horizon = max(self._horizon, msg.tick)
+        return self._advance_lockstep()
+
+    def on_clock(self, now: float, wall: float) -> list[Publish]:
+        """Realtime: take every tick that is due on this agent's own clock."""
+        self.now = now
+        if self._realtime is None or self.done or self._stop is not None:
+            return []
+        out: list[Publish] = []
+        while self.step.tick < self.n_ticks and not self.frozen:
+            clock = self.clock(wall)
+            if (self.step.tick + 1) * self.h > clock + 1e-9:
+                break
+            k = self.step.tick
+            values = {j: self.inbox.latest(j, k) for j in self.neighbours}
+            out += self._advance(k, values, clock, wall)
+            for j in self.neighbours:
+                self.inbox.prune(j, k)
+        if self._rows and self.step.tick >= self.n_ticks:
+            out += self._flush(wall)  # the last tick: no need to wait for the batch period
+        return out
+
+    def on_heartbeat(self, now: float, wall: float) -> list[Publish]:
+        """Every HEARTBEAT_S wall seconds: WAITING reports, the FINAL deadline, liveness."""
+        self.now = now
+        if self.frozen or self.done:
+            return []
+        if now - self._last_heard > self.silence_timeout:
+            self.failed = (
+                f"agent {self.id}: no tick from the supervisor for {self.silence_timeout:.0f} s"
+            )
+            self.done = True
+            return []
+        if self._stop is not None:
+            return self._try_final()
+        out = []
+        if self._rows and now - self._last_flush >= self.batch_wall:
+            out += self._flush(wall)
+        since = self._waiting_since
+        if since is not None and now - since > HEARTBEAT_S:
+            out.append(Publish("report", self._report(WAITING, self._missing())))
+        return out
+
+    def _wanted(self, k: int) -> dict[int, int] | None:
+        """Sequence numbers in effect on tick ``k``, once every in-neighbour has said."""
+        if k == 0:
+            return {j: 1 for j in self.neighbours}
+        wanted = {}
+        for j in self.neighbours:
+            seq = self._acks[j].get(k - 1)
+            if seq is None:
+                return None
+            wanted[j] = seq
+        return wanted
+
+    def _missing(self) -> tuple[int, ...]:
+        k = self.step.tick
+        acked = [j for j in self.neighbours if k == 0 or (k - 1) in self._acks[j]]
+        wanted = self._wanted(k) or {}
+        return tuple(
+            j
+            for j in self.neighbours
+            if j not in acked or self.inbox.links[j].last_seq < wanted.get(j, 0)
+        )
+
+    # -- stepping -------------------------------------------------------------------------
+    def _maybe_ready(self) -> list[Publish]:
+        if self._ready_sent or self._last_out is None or not self.inbox.has_first():
+            return []
+        self._ready_sent = True
+        return [Publish("report", self._report(READY))]
+
+    @staticmethod
+    def _announced(tick: Any) -> dict[int, int]:
+        return dict(zip(tick.agent_ids, tick.latest_seq, strict=True))
+
+    def _advance_lockstep(self) -> list[Publish]:
+        """Take every tick whose in-neighbours' acknowledgements and broadcasts are in."""
+        out: list[Publish] = []
+        while (
+            self.step.tick <= self._horizon
+            and self.clock_mode == "lockstep"
+            and self.step.tick < self.n_ticks
+            and not self.frozen
+            and not self.done
+        ):
+            k = self.step.tick
+            wanted = self._wanted(k)
+            values = {}
+            for j in self.neighbours:
+                value = None if wanted is None else self.inbox.value(j, wanted[j], k)
+                if value is None:  # wait for that exact broadcast; a later one must not be used
+                    if self._waiting_since is None:
+                        self._waiting_since = self.now
+                    return out
+                values[j] = value
+            self._waiting_since = None
+            out += self._advance(k, values, math.nan, math.nan)
+            out.append(Publish("ack", (k, self.step.seq)))
+            for j in self.neighbours:
+                self.inbox.prune(j, k)
+                self._acks[j].pop(k - 1, None)
+        at_horizon = self.step.tick > min(self._horizon, self.n_ticks - 1)
+        if self.clock_mode == "lockstep" and self._rows and at_horizon:
+            out += self._flush(math.nan)  # the supervisor must know, to move the horizon on
+        return out
+
+    def _advance(
+        self, k: int, values: dict[int, tuple[float, float]], clock: float, wall: float
+    ) -> list[Publish]:
+        from time import perf_counter
+
+        began = perf_counter()
+        out = self.step.advance(k, values)
+        events = self._events(out)
+        row = Row(
+            k,
+            out,
+            out.t if math.isnan(clock) else clock,
+            perf_counter() - began,
+            self.comm_events,
+            self.control_events,
+        )
+        self._rows.append(row)
+        if len(self._rows) >= self.batch_ticks:
+            events += self._flush(wall)
+        return events
+
+    def _events(self, out: StepOutput) -> list[Publish]:
+        self._last_out = out
+        found = []
+        if out.broadcast:
+            self.comm_events += 1
+            found.append(Publish("state", out))
+        if out.control:
+            self.control_events += 1
+            found.append(Publish("control", (self.control_events, out)))
+        return found
+
+    def _flush(self, wall: float) -> list[Publish]:
+        self._last_flush = self.now
+        if not self._rows:
+            return []
+        rows, self._rows = tuple(self._rows), []
+        clock = self.clock(wall)
+        return [Publish("batch", Batch(rows, rows[-1].out.t if math.isnan(clock) else clock))]
+
+    def _report(self, code: int, waiting_for: tuple[int, ...] = ()) -> Report:
+        return Report(
+            code,
+            self._last_out,
+            (self.comm_events, self.control_events),
+            self.inbox.links,
+            waiting_for,
+        )
+
+    def _try_final(self) -> list[Publish]:
+        """After the stop tick: once every announced last broadcast is in, report FINAL."""
+        wanted = self._announced(self._stop)
+        missing = self.inbox.missing({j: wanted.get(j, 0) for j in self.neighbours})
+        if missing and self.now < self._stop_deadline:
+            return []
+        self.done = True
+        return [Publish("report", self._report(FINAL, tuple(missing)))]

@@ -1,0 +1,231 @@
+"""The supervisor's side of the clock protocol, as a state machine with no ROS in it.
+
+Inputs are what the agents report (decoded fields) and times; each method returns what
+to publish or how the run ends, as :class:`~etoc_agent.runtime.protocol.Publish` records:
+``("clock", t)``, ``("tick", stop)``, ``("running", detail)``, ``("end", (code, detail))``.
+The supervisor node only wires these to rclpy and the bag (tests/test_supervision.py
+drives it without DDS).
+
+Start: once every agent is READY and its t = 0 broadcast is seen (and the node says every
+agent's subscriptions are matched), lockstep grants the first horizon, realtime announces
+the wall time of t = 0. Each agent's trajectory batches must cover its ticks in order,
+without gaps. Lockstep: the batches give each agent's completed tick (the supervisor
+does not take the per-tick acknowledgements, which only the agents' out-neighbours
+need); ``/clock`` follows the slowest agent's completed tick, and the horizon moves on
+with it. Realtime: the supervisor's own clock runs from the announced start; each
+batch gives the agent's skew and lags, checked against ``tolerance``. Either way a silent
+or blocked agent is named after ``agent_timeout``, and the stop tick is followed by each
+agent's FINAL report.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from etoc_agent.runtime.contracts import EXIT_FAULT, EXIT_OK, LOCKSTEP_LEAD_TICKS
+from etoc_agent.runtime.protocol import FINAL, READY, WAITING, Publish
+from etoc_agent.runtime.watch import AgentWatch, clock_fault, diagnose_stall
+
+__all__ = ["START_MARGIN_S", "RunClock"]
+
+# Realtime: wall seconds between t = 0 being announced and t = 0 itself.
+START_MARGIN_S = 0.2
+
+
+@dataclass
+class RunClock:
+    """The run's clock protocol for agents ``ids``; ``ended`` once it has decided."""
+
+    ids: Sequence[int]
+    h: float
+    n_ticks: int
+    clock_mode: str
+    agent_timeout: float
+    startup_timeout: float
+    tolerance: float  # realtime: simulated seconds of skew or lag allowed
+    rtf: float = 1.0
+    started: float = 0.0  # monotonic time the supervisor started
+    agents: dict[int, AgentWatch] = field(default_factory=dict)
+    tick: int = -1  # the tick in progress; -1 while starting
+    horizon: int = -1  # lockstep: the last tick granted to the agents
+    start_unix: float | None = None  # realtime: wall time of t = 0
+    sim_now: float = 0.0
+    running_since: float | None = None
+    stopping_since: float | None = None
+    ended: bool = False
+
+    def __post_init__(self) -> None:
+        self.agents = {i: AgentWatch(last_heard=self.started) for i in self.ids}
+        self._tick_started = self.started
+
+    @property
+    def lockstep(self) -> bool:
+        return self.clock_mode == "lockstep"
+
+    def realtime_now(self, wall: float) -> float:
+        """The supervisor's own simulated clock (realtime)."""
+        return (wall - self.start_unix) * self.rtf if self.start_unix else 0.0
+
+    # -- what the agents report ----------------------------------------------------------
+    def on_state(self, agent_id: int, seq: int, now: float, wall: float, matched: bool):
+        watch = self.agents[agent_id]
+        watch.state_seen = max(watch.state_seen, seq)
+        return self.try_start(now, wall, matched) if self.tick < 0 else []
+
+    def on_report(self, agent_id: int, msg: Any, now: float, wall: float, matched: bool):
+        """READY, WAITING or FINAL (Telemetry fields)."""
+        watch = self.agents[agent_id]
+        watch.last_heard = now
+        if msg.tick == WAITING:
+            watch.waiting_for = list(msg.waiting_for)
+        elif msg.tick == FINAL:
+            watch.final = {
+                j: {"received": r, "gaps": g, "invalid": b, "injected": x}
+                for j, r, g, b, x in zip(
+                    msg.link_from,
+                    msg.link_received,
+                    msg.link_gaps,
+                    msg.link_invalid,
+                    msg.link_injected,
+                    strict=True,
+                )
+            }
+            if self.stopping_since is not None and all(
+                a.final is not None for a in self.agents.values()
+            ):
+                return self._end(EXIT_OK, "run completed")
+        elif msg.tick == READY:
+            watch.waiting_for = []
+            watch.ready = True
+            watch.latest_seq = msg.latest_seq
+            return self.try_start(now, wall, matched)
+        return []
+
+    def on_batch(self, agent_id: int, msg: Any, now: float, wall: float) -> list[Publish]:
+        """A trajectory batch: liveness and the agent's completed tick; in realtime also
+        its clock readings."""
+        watch = self.agents[agent_id]
+        watch.last_heard = now
+        if not len(msg.tick) or self.ended or self.tick < 0:
+            return []
+        first, last = int(msg.tick[0]), int(msg.tick[-1])
+        if first != watch.acked_tick + 1 or last - first + 1 != len(msg.tick):
+            return self._fault(
+                f"agent {agent_id} reported ticks {first}..{last} after tick {watch.acked_tick}"
+            )
+        watch.acked_tick = last
+        watch.latest_seq = int(msg.latest_seq[-1])
+        watch.waiting_for = []
+        if self.lockstep:
+            return self._follow_slowest(now)
+        skew = self.realtime_now(wall) - msg.clock_now
+        watch.skews.append(skew)
+        for k, seen in zip(msg.tick, msg.clock_seen, strict=True):
+            watch.lags.append(seen + skew - (k + 1) * self.h)
+        problem = clock_fault(agent_id, watch, self.tolerance)
+        if problem is not None:
+            return self._fault(f"{problem} (t = {self.sim_now:.3f} s)")
+        return self._maybe_stop_realtime(now)
+
+    # -- the clock -----------------------------------------------------------------------
+    def try_start(self, now: float, wall: float, matched: bool) -> list[Publish]:
+        """Start once every agent is ready and (the node says) every link is matched."""
+        if self.tick >= 0 or self.ended or not matched:
+            return []
+        if not all(a.ready and a.state_seen >= 1 for a in self.agents.values()):
+            return []
+        self.running_since = now
+        for watch in self.agents.values():
+            watch.last_heard = now
+        self.tick = 0
+        out = [Publish("running", f"{len(self.ids)} agents ready")]
+        if self.lockstep:
+            return out + self._grant(now)
+        self.start_unix = wall + START_MARGIN_S
+        return [*out, Publish("tick", False)]
+
+    def _grant(self, now: float) -> list[Publish]:
+        """Lockstep: the agents may take ticks up to ``LOCKSTEP_LEAD_TICKS`` past the slowest."""
+        self._tick_started = now
+        self.horizon = self.tick + LOCKSTEP_LEAD_TICKS - 1
+        return [Publish("tick", False)]
+
+    def _follow_slowest(self, now: float) -> list[Publish]:
+        """Lockstep: /clock to the slowest agent's completed tick; the horizon and the
+        stop follow it."""
+        done = min(a.acked_tick for a in self.agents.values())
+        if done < self.tick or self.stopping_since is not None:
+            return []
+        self.tick = done + 1
+        self._tick_started = now
+        self.sim_now = self.tick * self.h
+        out = [Publish("clock", self.sim_now)]
+        if self.tick >= self.n_ticks:
+            return out + self._begin_stop(now)
+        if self.tick > self.horizon - LOCKSTEP_LEAD_TICKS // 2 and self.horizon < self.n_ticks:
+            out += self._grant(now)
+        return out
+
+    def on_clock_timer(self, now: float, wall: float) -> list[Publish]:
+        """Realtime, once per simulated second: /clock for tools, and the end of the run."""
+        if self.ended or self.tick >= self.n_ticks or self.start_unix is None:
+            return []
+        self.tick = min(self.n_ticks, max(0, int(self.realtime_now(wall) / self.h + 1e-9)))
+        self.sim_now = self.tick * self.h
+        return [Publish("clock", self.sim_now), *self._maybe_stop_realtime(now)]
+
+    def _maybe_stop_realtime(self, now: float) -> list[Publish]:
+        last = self.n_ticks - 1
+        if self.tick >= self.n_ticks and all(a.acked_tick == last for a in self.agents.values()):
+            return self._begin_stop(now)
+        return []
+
+    def _begin_stop(self, now: float) -> list[Publish]:
+        """The last tick is done: stop the agents and wait for their final link reports."""
+        if self.stopping_since is not None or self.ended:
+            return []
+        self.stopping_since = now
+        return [Publish("tick", True)]
+
+    # -- watching and ending -------------------------------------------------------------
+    def on_watchdog(self, now: float, wall: float, matched: bool) -> list[Publish]:
+        """Every 0.1 s: start-up, silence, stalls, the stop phase."""
+        if self.ended:
+            return []
+        if self.tick < 0:
+            out = self.try_start(now, wall, matched)
+            if self.tick < 0 and now - self.started > self.startup_timeout:
+                missing = [i for i, a in self.agents.items() if not (a.ready and a.state_seen)]
+                return self._fault(
+                    f"agents {missing} not ready within the start-up timeout of "
+                    f"{self.startup_timeout:.0f} s"
+                    if missing
+                    else "agents do not all subscribe to the tick topic"
+                )
+            return out
+        if self.stopping_since is not None:
+            if now - self.stopping_since > self.agent_timeout:
+                late = [i for i, a in self.agents.items() if a.final is None]
+                return self._fault(f"agents {late} sent no final report after the stop tick")
+            return []
+        stall = diagnose_stall(
+            self.agents, self.tick, now, self.agent_timeout, self.lockstep, self._tick_started
+        )
+        if stall is not None:
+            return self._fault(f"{stall} (tick {self.tick}, t = {self.tick * self.h:.3f} s)")
+        if not self.lockstep and self.tick >= self.n_ticks:
+            stale = [i for i, a in self.agents.items() if a.acked_tick != self.n_ticks - 1]
+            if stale and now - max(a.last_heard for a in self.agents.values()) > 1.0:
+                return self._fault(f"agents {stale} did not report the last tick")
+        return []
+
+    def _fault(self, detail: str) -> list[Publish]:
+        return self._end(EXIT_FAULT, detail)
+
+    def _end(self, code: int, detail: str) -> list[Publish]:
+        if self.ended:
+            return []
+        self.ended = True
+        return [Publish("end", (code, detail))]

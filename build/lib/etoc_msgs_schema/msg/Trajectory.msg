@@ -1,0 +1,37 @@
+# Agent -> recorder, on /etoc/agent_<i>/trajectory: the per-tick reports of many ticks,
+# in tick order. Entry n of every array below is the report of tick tick[n], i.e. the
+# agent's state at t_{tick[n]+1}, exactly what one Telemetry tick report used to hold.
+uint32 agent_id
+# Length of x per tick: x holds the ticks' x vectors one after another.
+uint32 n_x
+# The agent's own clock (simulated seconds) when it published this batch: in realtime
+# the supervisor compares it with its own clock (the skew).
+float64 clock_now
+int64[] tick
+# The agent's own clock when it completed each tick (realtime: its lag).
+float64[] clock_seen
+uint64[] latest_seq
+float64[] x
+float64[] y
+float64[] z
+float64[] v
+float64[] u
+bool[] comm_fired
+bool[] control_fired
+float64[] comm_error
+float64[] comm_threshold
+float64[] control_error
+float64[] control_threshold
+uint64[] comm_events
+uint64[] control_events
+float64[] compute_seconds
+# The sender's incarnation: 0 at its first start, one more each time it is restarted
+# (launch.sh --respawn). A receiver orders (incarnation, seq), so a restarted agent's
+# sequence numbers are accepted without a false gap or a false "invalid".
+uint32 incarnation
+# Authentication (docs/security.md): one 16-byte tag per receiver, mac_to[n] being the
+# receiver of bytes mac[16 n : 16 n + 16] (0 = the supervisor). Each tag is an HMAC-SHA256,
+# truncated, under the key of the link sender -> receiver for this run, over the topic and
+# every byte of the message before mac_to. Empty in a run without keys.
+uint32[] mac_to
+uint8[] mac
