@@ -7,7 +7,12 @@
 #                     [--h H] [--domain-id N] [--agents-per-process K]
 #                     [--real-time-factor F] [--agent-timeout S] [--startup-timeout S]
 #                     [--clock-tolerance S] [--fault SPEC] [--record-acks]
-#                     [--netns WHO=NAMESPACE]...
+#                     [--keys DIR] [--run-id ID] [--no-auth] [--netns WHO=NAMESPACE]...
+#
+# Every message is authenticated (docs/security.md). --keys names a keystore made by
+# `etoc keys`; without it, a fresh one is made in the run folder for this run only and
+# removed when the run ends. --run-id (default: a fresh random id) must be the same on
+# every host of one run. --no-auth (benchmarks only) runs without tags or checks.
 #
 # --netns starts the supervisor (WHO = supervisor) or agents (WHO = 1,2,...) inside an
 # existing network namespace (as root), as stand-ins for separate hosts; DDS then runs over
@@ -16,18 +21,19 @@
 # recorded in the bag, and never read from a scenario file.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() { sed -n '6,10p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
+usage() { sed -n '6,11p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
 die() { echo "launch.sh: error: $*" >&2; exit 2; }
 
 [ $# -ge 1 ] || usage
 scenario="$1"; shift
 [ -f "$scenario" ] || die "$scenario: no such scenario file"
 # Defaults are the nodes' own (etoc_agent/runtime/contracts.py): an option not given is not passed.
-out="" clock=lockstep domain="" per_process=1 fault=""
+out="" clock=lockstep domain="" per_process=1 fault="" keys="" run_id="" auth=1
 run_params=() supervisor_params=()
 declare -A netns_of=()
 while [ $# -gt 0 ]; do
   if [ "$1" = --record-acks ]; then supervisor_params+=(-p "record_acks:=true"); shift; continue; fi
+  if [ "$1" = --no-auth ]; then auth=0; shift; continue; fi
   [ $# -ge 2 ] || die "$1: needs a value"
   case "$1" in
     --out) out="$2" ;;
@@ -39,6 +45,8 @@ while [ $# -gt 0 ]; do
     --real-time-factor) run_params+=(-p "real_time_factor:=$2") ;;
     --agent-timeout) run_params+=(-p "agent_timeout:=$2") ;;
     --fault) fault="$2" ;;
+    --keys) keys="$2" ;;
+    --run-id) run_id="$2" ;;
     --startup-timeout) supervisor_params+=(-p "startup_timeout:=$2") ;;
     --clock-tolerance) supervisor_params+=(-p "clock_tolerance:=$2") ;;
     --netns)
@@ -91,6 +99,21 @@ fi
 export ROS_DOMAIN_ID="$domain"
 
 params=("${run_params[@]}")
+ephemeral_keys=""
+if [ "$auth" = 1 ]; then
+  if [ -z "$keys" ]; then
+    keys="$out/keys"
+    etoc keys "$scenario" --out "$keys" >/dev/null || exit 2
+    ephemeral_keys="$keys"
+  fi
+  [ -f "$keys/roster.json" ] || die "--keys: $keys/roster.json: no such file (make one with etoc keys)"
+  # Every process of this launch runs on this host: check all their keys before starting any.
+  etoc keys "$scenario" --check "$keys" >/dev/null || exit 2
+  keys="$(cd "$keys" && pwd)"
+  [ -n "$run_id" ] || run_id=$(python -c 'import secrets; print(secrets.token_hex(16))')
+  [[ "$run_id" =~ ^[A-Za-z0-9_-]+$ ]] || die "--run-id: letters, digits, _ and - only, got $run_id"
+  params+=(-p "keystore:=$keys" -p "run_id:=$run_id")
+fi
 if [ -n "$fault" ]; then
   [[ "$fault" != *"'"* ]] || die "--fault: no quotes allowed, got $fault"
   params+=(-p "fault:='$fault'")
@@ -122,7 +145,11 @@ on_signal() {
   stop_children
   exit 130
 }
-trap stop_children EXIT
+finish() {  # on every exit: the children by pid, then this run's own keys
+  stop_children
+  if [ -n "$ephemeral_keys" ]; then rm -rf "$ephemeral_keys"; fi
+}
+trap finish EXIT
 trap 'on_signal SIGINT' INT
 trap 'on_signal SIGTERM' TERM
 
@@ -144,6 +171,11 @@ for group in "${groups[@]}"; do
   pids+=("$!")
 done
 echo "launch.sh: ${#groups[@]} agent processes and the supervisor on ROS_DOMAIN_ID=$domain ($clock); logs in $out/logs" >&2
+if [ "$auth" = 1 ]; then
+  echo "launch.sh: authenticated: keystore $keys${ephemeral_keys:+ (for this run only)}, run id $run_id" >&2
+else
+  echo "launch.sh: WARNING: --no-auth: messages are neither tagged nor checked" >&2
+fi
 echo "$supervisor ${pids[*]:1}" >"$out/pids"
 
 status=0
@@ -156,7 +188,10 @@ if [ -n "$progress" ]; then
   [ -f "$progress" ] && printf '\r\033[K%s\n' "$(cat "$progress" 2>/dev/null)" >&2
 fi
 wait "$supervisor" || status=$?
-grep -h "etoc-supervisor: error" "$out/logs/supervisor.log" >&2 || true
+grep -h "etoc-supervisor: \(error\|warning\)" "$out/logs/supervisor.log" >&2 || true
+if [ "$status" = 3 ]; then
+  echo "launch.sh: WARNING: the run completed but is not clean (rejected or invalid messages, an unaccounted link or an unexpected publisher): etoc inspect $out/bag" >&2
+fi
 if [ "$status" -gt 128 ] && [ "$status" -ne 130 ]; then
   # Killed (SIGKILL, OOM, a crash): its bag has no summary. 130 is its own Ctrl-C exit.
   signal_name=$(kill -l "$(( status - 128 ))" 2>/dev/null || echo "signal $(( status - 128 ))")

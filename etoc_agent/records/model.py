@@ -32,6 +32,7 @@ __all__ = [
     "cut_short_result",
     "link_report",
     "link_totals",
+    "suspicions",
     "write_bag_info",
 ]
 
@@ -124,6 +125,31 @@ def link_report(
                 }
             )
     return links
+
+
+def suspicions(result: Mapping[str, Any]) -> list[str]:
+    """Why a completed run is not clean, one phrase each; empty for a clean run.
+
+    Rejected (unauthenticated) or invalid messages, an unexpected publisher, or a link
+    whose broadcasts are not all accounted for (received, or dropped by an injected fault).
+    """
+    found = []
+    for topic, seen in sorted((result.get("rejected_messages") or {}).items()):
+        reasons = ", ".join(f"{why} x{n}" for why, n in seen.get("reasons", {}).items())
+        who = seen.get("publishers") or []
+        found.append(f"{seen.get('count', 0)} rejected on {topic} ({reasons}; publishers {who})")
+    for topic, n in sorted((result.get("invalid_messages") or {}).items()):
+        found.append(f"{n} invalid on {topic}")
+    for link in result.get("links") or []:
+        if link.get("invalid"):
+            found.append(
+                f"link {link['from']} -> {link['to']}: {link['invalid']} dropped as invalid"
+            )
+        elif link.get("accounted") is False:
+            found.append(f"link {link['from']} -> {link['to']}: not accounted")
+    for topic, names in sorted((result.get("unexpected_publishers") or {}).items()):
+        found.append(f"unexpected publisher(s) {names} on {topic}")
+    return found
 
 
 def link_totals(result: Mapping[str, Any] | None) -> LinkTotals:

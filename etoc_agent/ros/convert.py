@@ -16,6 +16,7 @@ __all__ = [
     "control_msg",
     "report_msg",
     "seconds",
+    "state_bytes",
     "state_msg",
     "time_msg",
     "trajectory_msg",
@@ -53,6 +54,20 @@ def control_msg(agent_id: int, seq: int, out: StepOutput) -> ControlUpdate:
 # Plain little-endian CDR of Ack: uint32 agent_id, 4 bytes of padding, int64 tick, uint64 seq.
 _ACK = struct.Struct("<I4xqQIII")  # ..., incarnation, then mac_to and mac (empty)
 _CDR_LE = b"\x00\x01\x00\x00"
+
+
+# StateBroadcast: agent_id, padding, seq, tick, stamp (sec, nanosec), z, v, incarnation,
+# then mac_to and mac (empty: Auth.seal replaces them).
+_STATE = struct.Struct("<I4xQQiIddIII")
+
+
+def state_bytes(agent_id: int, out: StepOutput, incarnation: int = 0) -> bytes:
+    """The serialized StateBroadcast, packed here: serialize_message costs 18 us a message
+    (measured on this machine), this a few hundred nanoseconds."""
+    ns = round(out.t * 1e9)
+    return _CDR_LE + _STATE.pack(
+        agent_id, out.seq, out.tick, ns // 10**9, ns % 10**9, out.z, out.v, incarnation, 0, 0
+    )
 
 
 def ack_bytes(agent_id: int, tick: int, seq: int) -> bytes:

@@ -18,7 +18,15 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 
-__all__ = ["ACK_QOS", "CLOCK_QOS", "EVENT_QOS", "PLAN_QOS", "TICK_QOS", "qos_dict"]
+__all__ = [
+    "ACK_QOS",
+    "CLOCK_QOS",
+    "EVENT_QOS",
+    "PLAN_QOS",
+    "PLAN_READER_QOS",
+    "TICK_QOS",
+    "qos_dict",
+]
 
 HISTORY_DEPTH = 100
 
@@ -69,6 +77,15 @@ PLAN_QOS = QoSProfile(
     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
 )
 """``/etoc/plan``: published once, latched for agents that start (or restart) later."""
+
+PLAN_READER_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=16,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""An agent's reader of ``/etoc/plan``: each writer's latched plan arrives, and 16 deep, a
+forged one (latched first, or many) does not push the supervisor's out before it is read."""
 
 ACK_QOS = EVENT_QOS
 """Lockstep acknowledgements: reliable and latched like the state, so a neighbour whose

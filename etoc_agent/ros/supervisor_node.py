@@ -29,6 +29,7 @@ from etoc_msgs.msg import (
     Ack,
     ControlUpdate,
     Plan,
+    Rejected,
     RunStatus,
     StateBroadcast,
     Telemetry,
@@ -40,15 +41,25 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
-from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, link_report
+from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, link_report, suspicions
 from etoc_agent.records.writer import BagWriter
+from etoc_agent.ros.auth import load_auth
 from etoc_agent.ros.convert import time_msg
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib, rss_mib
 from etoc_agent.ros.params import declare
-from etoc_agent.ros.qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS, qos_dict
+from etoc_agent.ros.qos import (
+    ACK_QOS,
+    CLOCK_QOS,
+    EVENT_QOS,
+    PLAN_QOS,
+    PLAN_READER_QOS,
+    TICK_QOS,
+    qos_dict,
+)
 from etoc_agent.runtime.contracts import (
     EXIT_BAD_INPUT,
     EXIT_INTERRUPTED,
+    EXIT_SUSPECT,
     RUN_DEFAULTS,
     SUPERVISOR_DEFAULTS,
     SUPERVISOR_NODE,
@@ -56,15 +67,18 @@ from etoc_agent.runtime.contracts import (
 )
 from etoc_agent.runtime.faults import parse_fault
 from etoc_agent.runtime.inbox import Inbox
+from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.protocol import Publish
 from etoc_agent.runtime.supervision import RunClock
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
     PLAN_TOPIC,
+    REJECTED_TOPIC,
     STATUS_TOPIC,
     TICK_TOPIC,
     TOPIC_PREFIX,
     ack_topic,
+    agent_topic_id,
     cdr,
     control_topic,
     state_topic,
@@ -113,6 +127,8 @@ class SupervisorNode(Node):
         # then matches them with the agents' in its own threads while this thread
         # resolves the plan, the slow part of start-up.
         self.ids = agent_ids(scenario_file)
+        self.auth = load_auth(run, [SUPERVISOR_ID], [SUPERVISOR_ID, *self.ids])
+        self.rejected: dict[str, dict] = {}  # topic -> count, reasons, publishers seen
         self._channels: list[tuple[str, str, object]] = []  # for the bag, once it exists
         self._clock_pub = self._publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         self._tick_pub = self._publisher(Tick, TICK_TOPIC, TICK_QOS)
@@ -124,11 +140,18 @@ class SupervisorNode(Node):
         for i in self.ids:
             if run["record_acks"]:
                 self._record_raw(Ack, ack_topic(i), None, ACK_QOS)
-            self._record_raw(StateBroadcast, state_topic(i), self._on_state(i))
+            self._record_raw(
+                StateBroadcast, state_topic(i), self._on_state(i), validate=self._state_check(i)
+            )
             self._record_raw(ControlUpdate, control_topic(i), None)
             self._record_raw(Telemetry, telemetry_topic(i), self._on_telemetry(i))
             batches = self._record_raw(Trajectory, trajectory_topic(i), self._on_trajectory(i))
             self._batch_subs.append(batches)
+        if self.auth.on:  # forged plans and ticks are recorded too (ours are checked, skipped)
+            own = ((Plan, PLAN_TOPIC, PLAN_READER_QOS), (Tick, TICK_TOPIC, TICK_QOS))
+            for cls, topic, qos in own:
+                self.create_subscription(cls, topic, self._on_own_topic(cls, topic), qos, raw=True)
+            self._channels.append((REJECTED_TOPIC, _type_name(Rejected), EVENT_QOS))
         self.plan = resolve_plan(scenario_file, float(run["duration"]), float(run["h"]))
         if self.plan.ids != self.ids:  # the same file read twice: only if it changed
             raise EtocError(f"{scenario_file}: agents: changed while the supervisor read it")
@@ -184,7 +207,8 @@ class SupervisorNode(Node):
         if self.fault is not None:
             self.get_logger().warning(f"FAULT INJECTION for this run: {self.fault.describe()}")
             self._status(RunStatus.STARTING, f"fault injection: {self.fault.describe()}")
-        self._publish(self._plan_pub, PLAN_TOPIC, Plan(format=FORMAT, plan=self.plan.to_json()))
+        plan = Plan(format=FORMAT, plan=self.plan.to_json(), run_id=str(run["run_id"]))
+        self._publish(self._plan_pub, PLAN_TOPIC, plan)
         self._status(RunStatus.STARTING, "waiting for every agent's t = 0 broadcast")
         self._publish_clock(0.0)
         self.create_timer(0.1, self._watchdog)
@@ -196,7 +220,10 @@ class SupervisorNode(Node):
         return self.create_publisher(cls, topic, qos)
 
     def _publish(self, pub, topic: str, msg: object) -> None:
-        data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        if topic == CLOCK_TOPIC:  # ROS's own clock topic, for tools: not an etoc message
+            data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        else:
+            data = self.auth.seal(SUPERVISOR_ID, topic, msg, self.ids)
         pub.publish(data)
         self.bag.write(topic, data)
 
@@ -209,18 +236,65 @@ class SupervisorNode(Node):
             self._clock_pub, CLOCK_TOPIC, _CDR_HEADER + _CLOCK.pack(ns // 10**9, ns % 10**9)
         )
 
-    def _record_raw(self, cls: type, topic: str, handler, qos=EVENT_QOS):
+    def _record_raw(self, cls: type, topic: str, handler, qos=EVENT_QOS, validate=None):
         self._channels.append((topic, _type_name(cls), qos))
         # The raw bytes go to the bag as they are; the handler gets them decoded by the
         # schema-generated CDR decoder, several times cheaper than rclpy's (bench/).
         decode = cdr.decoder(_type_name(cls))
 
+        sender = agent_topic_id(topic)[0]
+
         def receive(data: bytes) -> None:
+            msg = decode(data)
+            why = self.auth.check(topic, data, sender, msg.mac_to)
+            if why is None and validate is not None:
+                why = validate(msg)
+            if why is not None:
+                self._reject(topic, _type_name(cls), why, data)
+                return
             self.bag.write(topic, data)
             if handler is not None and self.exit_code is None:
-                handler(decode(data))
+                handler(msg)
 
         return self.create_subscription(cls, topic, receive, qos, raw=True)
+
+    def _on_own_topic(self, cls: type, topic: str):
+        """Plan and tick: ours come back and are skipped; any other is recorded apart."""
+        decode = cdr.decoder(_type_name(cls))
+
+        def receive(data: bytes) -> None:
+            msg = decode(data)
+            why = self.auth.check(topic, data, SUPERVISOR_ID, msg.mac_to, receiver=self.ids[0])
+            if why is None and cls is Plan and msg.run_id != self.run["run_id"]:
+                why = f"run id {msg.run_id!r}: not this run's"
+            if why is not None:
+                self._reject(topic, _type_name(cls), why, data)
+
+        return receive
+
+    def _reject(self, topic: str, type_name: str, why: str, data: bytes) -> None:
+        """Record a message that failed its check on its own channel, and who publishes."""
+        seen = self.rejected.setdefault(topic, {"count": 0, "reasons": {}, "publishers": []})
+        seen["count"] += 1
+        seen["reasons"][why] = seen["reasons"].get(why, 0) + 1
+        publishers = [
+            f"{p.node_namespace.rstrip('/')}/{p.node_name} gid={bytes(p.endpoint_gid).hex()}"
+            for p in self.get_publishers_info_by_topic(topic)
+        ]
+        seen["publishers"] = sorted(set(seen["publishers"]) | set(publishers))
+        if seen["count"] & (seen["count"] - 1) == 0:  # 1st, 2nd, 4th, ...: named, not a flood
+            self.get_logger().warning(
+                f"rejected message {seen['count']} on {topic}: {why}; publishers: {publishers}"
+            )
+        rejected = Rejected(
+            stamp=time_msg(time.time()),
+            topic=topic,
+            type_name=type_name,
+            reason=why,
+            publishers="; ".join(publishers),
+            data=data,
+        )
+        self.bag.write(REJECTED_TOPIC, serialize_message(rejected))
 
     def _status(self, phase: int, detail: str) -> None:
         msg = RunStatus(
@@ -240,12 +314,17 @@ class SupervisorNode(Node):
             return False
         return all(sub.get_publisher_count() >= 1 for sub in self._batch_subs)
 
+    def _state_check(self, agent_id: int):
+        """The agents' own checks of a broadcast (id, order, finite): a replayed genuine
+        broadcast passes its tag but not these, and is recorded apart too."""
+
+        def check(msg: StateBroadcast) -> str | None:
+            return self.checks.offer(agent_id, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v)
+
+        return check
+
     def _on_state(self, agent_id: int):
         def handle(msg: StateBroadcast) -> None:
-            why = self.checks.offer(agent_id, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v)
-            if why is not None:
-                self._invalid(state_topic(agent_id), why)
-                return
             now, wall = time.monotonic(), time.time()
             self._do(self.clock.on_state(agent_id, msg.seq, now, wall, self._matched()))
 
@@ -416,6 +495,14 @@ class SupervisorNode(Node):
         }
         result["unexpected_publishers"] = self.intruders
         result["fault"] = self.fault.describe() if self.fault else None
+        result["authenticated"] = self.auth.on
+        result["rejected_messages"] = self.rejected
+        doubts = suspicions(result)
+        if code == 0 and doubts:
+            code = self.exit_code = EXIT_SUSPECT
+            self.detail = f"{detail}, but not clean: " + "; ".join(doubts)
+            result.update(ended="suspect", exit_code=code, detail=self.detail)
+            self.get_logger().warning(self.detail)
         if self.clock_mode == "realtime":
             result["lag_seconds"] = {
                 str(i): _spread(a.lags) for i, a in self.agents.items() if a.lags
@@ -479,7 +566,8 @@ def main(args: Sequence[str] | None = None) -> int:
         )
         print(f"etoc-supervisor: bag: {node.bag.directory}", flush=True)
         if node.exit_code:
-            print(f"etoc-supervisor: error: {node.detail}", file=sys.stderr, flush=True)
+            what = "warning" if node.exit_code == EXIT_SUSPECT else "error"
+            print(f"etoc-supervisor: {what}: {node.detail}", file=sys.stderr, flush=True)
         return node.exit_code
     except EtocError as exc:
         print(f"etoc-supervisor: error: {exc}", file=sys.stderr)

@@ -17,6 +17,7 @@ __all__ = [
     "EXIT_FAULT",
     "EXIT_INTERRUPTED",
     "EXIT_OK",
+    "EXIT_SUSPECT",
     "FINAL_WAIT_S",
     "HEARTBEAT_S",
     "LOCKSTEP_BATCH_TICKS",
@@ -37,6 +38,9 @@ def agent_node_name(agent_id: int) -> str:
 EXIT_OK = 0
 EXIT_FAULT = 1  # the run ended on a detected fault (named in the bag and on stderr)
 EXIT_BAD_INPUT = 2  # one line naming the file/parameter, no traceback
+# The run completed, but it was not clean: messages were rejected (failed authentication)
+# or dropped as invalid, a link is unaccounted, or an unexpected publisher was seen.
+EXIT_SUSPECT = 3
 EXIT_INTERRUPTED = 130
 
 CLOCK_MODES = ("lockstep", "realtime")
@@ -50,6 +54,11 @@ RUN_DEFAULTS: dict[str, object] = {
     "real_time_factor": 1.0,
     # Fault injection for experiments (etoc_agent/runtime/faults.py); "" = none.
     "fault": "",
+    # Authenticated traffic (etoc_agent/runtime/keys.py): the keystore directory (a path,
+    # never a key: parameters are published on /parameter_events) and the run's id, from
+    # which every link key of the run is derived. "" = unauthenticated (benchmarks only).
+    "keystore": "",
+    "run_id": "",
 }
 SUPERVISOR_DEFAULTS: dict[str, object] = {
     "scenario_file": "",

@@ -10,6 +10,7 @@ import pytest
 
 from etoc_agent.records.reader import read_bag
 from etoc_agent.records.summary import inspect_summary
+from etoc_agent.runtime.contracts import EXIT_SUSPECT
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
 from tests.support.deploy import FAST, PAPER, launch, start, wait_mid_run
@@ -101,19 +102,19 @@ def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
         if proc.poll() is None:
             proc.kill()
         rclpy.shutdown(context=context)
-    assert proc.returncode == 0, stdout + stderr
+    assert proc.returncode == EXIT_SUSPECT, stdout + stderr
     summary = inspect_summary(read_bag(out / "bag"))
     _, expected = twin_counts(PAPER, 30.0)
-    bag_counts = counts(summary)
-    # The recorder keeps every message it saw, forged ones included: subtract those 3.
-    bag_counts[1] = (bag_counts[1][0] - 3, bag_counts[1][1])
-    assert bag_counts == expected
+    # Untagged, all three are rejected before any check of their content, and recorded
+    # apart: the state channel holds only agent 1's own broadcasts.
+    assert counts(summary) == expected
     link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
     assert link["invalid"] == 3 and link["accounted"]
     rec = read_bag(out / "bag")
-    assert rec.result["invalid_messages"]["/etoc/agent_1/state"] == 3
+    assert rec.result["rejected_messages"]["/etoc/agent_1/state"]["count"] == 3
     assert "etoc_intruder" in rec.result["unexpected_publishers"]["/etoc/agent_1/state"]
     assert "etoc_intruder" in rec.result["unexpected_publishers"]["/etoc/agent_99/state"]
+    assert any("etoc_agent_99/state" in s for s in summary["suspicions"])
 
 
 def test_two_runs_at_once_do_not_see_each_other(tmp_path):

@@ -15,7 +15,7 @@ PAPER = ROOT / "scenarios" / "paper_example.yaml"
 FAST = ROOT / "tests" / "data" / "fast_consensus.yaml"
 
 
-def start(scenario: Path, out: Path, *options: str) -> subprocess.Popen:
+def start(scenario: Path, out: Path, *options: str, domain: int | None = None) -> subprocess.Popen:
     """``launch.sh SCENARIO --out OUT --domain-id <fresh> OPTIONS`` in the background."""
     return subprocess.Popen(
         [
@@ -25,7 +25,7 @@ def start(scenario: Path, out: Path, *options: str) -> subprocess.Popen:
             "--out",
             str(out),
             "--domain-id",
-            str(fresh_domain_id()),
+            str(fresh_domain_id() if domain is None else domain),
             *options,
         ],
         stdout=subprocess.PIPE,

@@ -19,6 +19,7 @@ __all__ = [
     "MSG_DIR",
     "PACKAGE",
     "PLAN_TOPIC",
+    "REJECTED_TOPIC",
     "STATUS_TOPIC",
     "TICK_TOPIC",
     "TOPIC_PREFIX",
@@ -40,6 +41,8 @@ TOPIC_PREFIX = "/etoc"
 TICK_TOPIC = f"{TOPIC_PREFIX}/tick"
 STATUS_TOPIC = f"{TOPIC_PREFIX}/status"
 PLAN_TOPIC = f"{TOPIC_PREFIX}/plan"
+# A channel of the bag only (never on DDS): what failed its check (Rejected.msg).
+REJECTED_TOPIC = f"{TOPIC_PREFIX}/rejected"
 CLOCK_TOPIC = "/clock"
 
 _AGENT_TOPIC = re.compile(rf"^{TOPIC_PREFIX}/agent_(\d+)/(state|control|telemetry|trajectory|ack)$")

@@ -6,7 +6,7 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 
 # msg/ links to etoc_msgs_schema/msg: the .msg files have one home.
-file(GLOB etoc_msg_files RELATIVE "${CMAKE_CURRENT_SOURCE_DIR}" "${CMAKE_CURRENT_SOURCE_DIR}/msg/*.msg")
+file(GLOB etoc_msg_files CONFIGURE_DEPENDS RELATIVE "${CMAKE_CURRENT_SOURCE_DIR}" "${CMAKE_CURRENT_SOURCE_DIR}/msg/*.msg")
 list(SORT etoc_msg_files)
 
 rosidl_generate_interfaces(${PROJECT_NAME}

@@ -115,6 +115,11 @@ def build_parser() -> argparse.ArgumentParser:
     aud.add_argument("scenario", help="scenario YAML file")
     aud.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     tune_cmd.add_parser(sub)
+    keys = sub.add_parser(
+        "keys", help="make a keystore for a scenario: a private key per agent and the supervisor"
+    )
+    keys.add_argument("scenario", help="scenario YAML file (its agent ids)")
+    keys.add_argument("--out", required=True, help="keystore directory to create (must not exist)")
     return parser
 
 
@@ -265,8 +270,33 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
             f"{recovered['torn_chunk_messages']} from a torn last chunk), "
             f"{recovered['lost_bytes']} bytes lost"
         )
+    auth = summary["authenticated"]
+    print(
+        "messages: "
+        + {
+            True: "authenticated",
+            False: "NOT authenticated",
+            None: "recorded before authentication",
+        }[auth]
+    )
+    for doubt in summary["suspicions"]:
+        print(f"NOT CLEAN: {doubt}")
     if args.csv is not None:
         print(f"wrote one CSV per topic into {args.csv}")
+    return 0
+
+
+@_command("keys")
+def _cmd_keys(args: argparse.Namespace) -> int:
+    from etoc_agent.runtime.keys import make_keystore
+    from etoc_plant_sim.scenario_yaml import agent_ids
+
+    ids = agent_ids(args.scenario)
+    out = make_keystore(Path(args.scenario).stem, ids, args.out)
+    print(
+        f"keystore {out}: roster.json (public) and {len(ids) + 1} private keys (mode 0600); "
+        "copy roster.json and a host's own agent_<i>.key files to each host"
+    )
     return 0
 
 

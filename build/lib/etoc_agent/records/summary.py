@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from etoc_agent.records.model import link_totals
+from etoc_agent.records.model import link_totals, suspicions
 from etoc_agent.records.reader import Recording
 from etoc_msgs_schema import agent_topic_id
 from etoc_plant_sim.summary import agent_summary, min_interval, run_summary
@@ -57,6 +57,10 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         "gaps": totals.gaps,
         "invalid_messages": totals.invalid_messages,
         "unexpected_publishers": result.get("unexpected_publishers", {}),
+        # None: recorded before messages were authenticated.
+        "authenticated": result.get("authenticated"),
+        "rejected_messages": result.get("rejected_messages", {}),
+        "suspicions": suspicions(result) if result else [],
         "sum_v": {"initial": sums[0], "final": sums[1]},
     }
 

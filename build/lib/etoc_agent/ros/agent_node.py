@@ -32,10 +32,11 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_msg, trajectory_msg
+from etoc_agent.ros.auth import load_auth
+from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_bytes, trajectory_msg
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
 from etoc_agent.ros.params import declare
-from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
+from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_READER_QOS, TICK_QOS
 from etoc_agent.runtime.contracts import (
     AGENT_DEFAULTS,
     EXIT_BAD_INPUT,
@@ -46,6 +47,7 @@ from etoc_agent.runtime.contracts import (
     agent_node_name,
 )
 from etoc_agent.runtime.faults import parse_fault
+from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.local_bus import LocalAck, LocalBus
 from etoc_agent.runtime.protocol import AgentProtocol, Publish
 from etoc_msgs_schema import (
@@ -79,6 +81,9 @@ class AgentNode(Node):
         self.protocol: AgentProtocol | None = None
         self.cpu_at_start: float | None = None  # CPU seconds when the run's first tick came
         self.error: str | None = None  # bad input (a plan that does not name this agent)
+        self.auth = load_auth(values, [agent_id], [SUPERVISOR_ID, agent_id])
+        self.rejected: dict[str, int] = {}  # topic -> messages that failed their check
+        self._out: list[int] = [SUPERVISOR_ID]  # who a broadcast or ack is tagged for
         self._decode_state = cdr.decoder("etoc_msgs/msg/StateBroadcast")
         self._pubs = {
             "state": self.create_publisher(StateBroadcast, state_topic(agent_id), EVENT_QOS),
@@ -88,8 +93,14 @@ class AgentNode(Node):
             "ack": self.create_publisher(Ack, ack_topic(agent_id), ACK_QOS),
         }
         decode_plan = cdr.decoder("etoc_msgs/msg/Plan")
+        # A deeper reader queue than the writer's: a forged plan latched first cannot push
+        # the supervisor's out of it (each writer's latched sample arrives on its own).
         self._plan_sub = self.create_subscription(
-            Plan, PLAN_TOPIC, lambda data: self._on_plan(decode_plan(data)), PLAN_QOS, raw=True
+            Plan,
+            PLAN_TOPIC,
+            lambda data: self._on_plan(data, decode_plan(data)),
+            PLAN_READER_QOS,
+            raw=True,
         )
 
     @property
@@ -100,8 +111,27 @@ class AgentNode(Node):
     def failed(self) -> str | None:
         return self.protocol.failed if self.protocol is not None else None
 
-    def _on_plan(self, msg) -> None:
+    def _authentic(self, topic: str, data: bytes, sender: int, msg) -> bool:
+        """Check ``data`` before anything of it is used; a failure is counted and logged."""
+        why = self.auth.check(topic, data, sender, msg.mac_to)
+        if why is not None:
+            self._reject(topic, sender, why)
+        return why is None
+
+    def _reject(self, topic: str, sender: int, why: str) -> None:
+        count = self.rejected[topic] = self.rejected.get(topic, 0) + 1
+        if count & (count - 1) == 0:  # the 1st, 2nd, 4th, ... of a topic: named, not a flood
+            self.get_logger().warning(f"rejected message {count} on {topic}: {why}")
+        if self.protocol is not None and sender in self.protocol.inbox.links:
+            self.protocol.inbox.reject(sender, "unauthenticated")
+
+    def _on_plan(self, data: bytes, msg) -> None:
         if self.protocol is not None:
+            return
+        if self.auth.on and msg.run_id != self.run["run_id"]:
+            self._reject(PLAN_TOPIC, SUPERVISOR_ID, f"run id {msg.run_id!r}: not this run's")
+            return
+        if not self._authentic(PLAN_TOPIC, data, SUPERVISOR_ID, msg):
             return
         try:
             plan = RunPlan.from_json(msg.plan, PLAN_TOPIC)
@@ -123,17 +153,17 @@ class AgentNode(Node):
             self.get_logger().warning(f"FAULT INJECTION: {p.mine.describe()}")
         i = self.agent_id
         remote = [j for j in p.neighbours if not self.bus.wants(i, j)]
-        self._local_out = [
-            k for k in plan.ids if k != i and self.bus.wants(k, i) and i in plan.agent(k).in_weights
-        ]
+        out = [k for k in plan.ids if k != i and i in plan.agent(k).in_weights]
+        self._local_out = [k for k in out if self.bus.wants(k, i)]
+        self._out = [k for k in out if k not in self._local_out] + [SUPERVISOR_ID]
+        if self.auth.on:  # the neighbours' public keys are checked now that we know them
+            self.auth = load_auth(self.run, [i], [SUPERVISOR_ID, *plan.ids])
         self.bus.listen(i, self._on_local)
         for j in remote:
             self.create_subscription(
                 StateBroadcast,
                 state_topic(j),
-                lambda data, j=j: self._send(
-                    p.on_state(j, self._decode_state(data), time.monotonic())
-                ),
+                lambda data, j=j: self._on_state(j, data),
                 EVENT_QOS,
                 raw=True,
             )
@@ -142,16 +172,19 @@ class AgentNode(Node):
             self.create_subscription(
                 Ack,
                 ack_topic(j),
-                lambda data, j=j: self._send(p.on_ack(j, decode_ack(data), time.monotonic())),
+                lambda data, j=j: self._on_ack(j, data, decode_ack(data)),
                 ACK_QOS,
                 raw=True,
             )
         decode_tick = cdr.decoder("etoc_msgs/msg/Tick")
 
         def on_tick(data: bytes) -> None:
+            msg = decode_tick(data)
+            if not self._authentic(TICK_TOPIC, data, SUPERVISOR_ID, msg):
+                return
             if self.cpu_at_start is None:
                 self.cpu_at_start = cpu_seconds()
-            self._send(p.on_tick(decode_tick(data), time.monotonic(), time.time()))
+            self._send(p.on_tick(msg, time.monotonic(), time.time()))
 
         self.create_subscription(Tick, TICK_TOPIC, on_tick, TICK_QOS, raw=True)
         # Wall time: these must fire whatever the supervisor does.
@@ -170,6 +203,15 @@ class AgentNode(Node):
             )
         self._send(p.start(time.monotonic()))
 
+    def _on_state(self, j: int, data: bytes) -> None:
+        msg = self._decode_state(data)
+        if self._authentic(state_topic(j), data, j, msg):
+            self._send(self.protocol.on_state(j, msg, time.monotonic()))
+
+    def _on_ack(self, j: int, data: bytes, msg) -> None:
+        if self._authentic(ack_topic(j), data, j, msg):
+            self._send(self.protocol.on_ack(j, msg, time.monotonic()))
+
     def _on_local(self, kind: str, sender: int, msg) -> None:
         """A co-located in-neighbour's broadcast or acknowledgement (``LocalBus``)."""
         p, now = self.protocol, time.monotonic()
@@ -180,22 +222,29 @@ class AgentNode(Node):
         for out in publishes:
             kind, data = out.kind, out.data
             if kind == "state":
-                msg = state_msg(i, data)
-                self._pubs["state"].publish(msg)
+                raw = state_bytes(i, data)
+                self._pubs["state"].publish(self.auth.seal(i, state_topic(i), raw, self._out))
                 if self._local_out:
-                    self.bus.post("state", i, msg, self._local_out)
+                    self.bus.post("state", i, self._decode_state(raw), self._local_out)
             elif kind == "control":
-                self._pubs["control"].publish(control_msg(i, data[0], data[1]))
+                msg = control_msg(i, data[0], data[1])
+                self._pubs["control"].publish(self._to_supervisor(control_topic(i), msg))
             elif kind == "ack":
-                self._pubs["ack"].publish(ack_bytes(i, *data))
+                raw = ack_bytes(i, *data)
+                self._pubs["ack"].publish(self.auth.seal(i, ack_topic(i), raw, self._out))
                 if self._local_out:
                     self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
             elif kind == "batch":
-                self._pubs["batch"].publish(trajectory_msg(i, data))
+                msg = trajectory_msg(i, data)
+                self._pubs["batch"].publish(self._to_supervisor(trajectory_topic(i), msg))
             elif kind == "report":
-                self._pubs["report"].publish(report_msg(i, data))
+                msg = report_msg(i, data)
+                self._pubs["report"].publish(self._to_supervisor(telemetry_topic(i), msg))
             else:
                 self.get_logger().warning(str(data))
+
+    def _to_supervisor(self, topic: str, msg) -> bytes:
+        return self.auth.seal(self.agent_id, topic, msg, (SUPERVISOR_ID,))
 
 
 def _agent_ids(text: str) -> list[int]:

@@ -24,7 +24,7 @@ class LinkCounters:
 
     received: int = 0  # valid broadcasts taken in
     gaps: int = 0  # sequence numbers skipped (lost on the way)
-    invalid: int = 0  # dropped: wrong id, repeat/backwards, non-finite
+    invalid: int = 0  # dropped: unauthenticated, wrong id, repeat/backwards, non-finite
     injected: int = 0  # dropped on purpose by a fault
     last_seq: int = 0
     reasons: dict[str, int] = field(default_factory=dict)
@@ -73,6 +73,13 @@ class Inbox:
         if self.keep_values:
             self._values[topic_sender][seq] = (tick, z, v)
         return None
+
+    def reject(self, topic_sender: int, kind: str) -> None:
+        """Count a message from ``topic_sender``'s topic that failed its authentication
+        check: it never reached :meth:`offer`, so it moved no sequence number."""
+        link = self.links[topic_sender]
+        link.invalid += 1
+        link.reasons[kind] = link.reasons.get(kind, 0) + 1
 
     def value(self, j: int, upto_seq: int, k: int) -> tuple[float, float] | None:
         """``(z, v)`` of ``j`` in effect on tick ``k`` given its announced latest ``upto_seq``.

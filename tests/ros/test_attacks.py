@@ -1,0 +1,236 @@
+"""Hostile processes on a run's domain: forged, replayed and impostor messages change
+nothing (lockstep still equals the twin event for event), are recorded apart with the
+publishers seen, and the run ends "suspect" (exit 3), never a clean "normal"."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import pytest
+from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
+from etoc_msgs.msg import Ack, Plan, StateBroadcast, Tick
+from mcap.reader import make_reader
+
+from etoc_agent.records.reader import mcap_file, read_bag
+from etoc_agent.records.summary import inspect_summary
+from etoc_agent.ros.convert import state_bytes
+from etoc_agent.runtime.contracts import EXIT_SUSPECT
+from etoc_agent.runtime.keys import Keystore, LinkKeys, load_keystore
+from etoc_plant_sim.scenario import load_scenario
+from etoc_plant_sim.step import StepOutput
+from etoc_plant_sim.twin import run_twin
+from tests.support.deploy import PAPER, ROOT, start, wait_mid_run
+from tests.support.intruder import Intruder
+from tests.support.rosenv import fresh_domain_id, wait_until
+
+pytestmark = pytest.mark.ros
+
+DURATION = 30.0
+STATE_1 = "/etoc/agent_1/state"
+
+
+def _twin(path=PAPER, duration=DURATION) -> dict[int, tuple[int, int]]:
+    twin = run_twin(load_scenario(path), duration=duration)
+    return {i: (twin.comm_counts[i], twin.control_counts[i]) for i in twin.agent_ids}
+
+
+def _counts(summary) -> dict[int, tuple[int, int]]:
+    return {a["id"]: (a["comm_events"], a["control_events"]) for a in summary["agents"]}
+
+
+def _finish(proc: subprocess.Popen, intruders: list[Intruder]) -> str:
+    try:
+        stdout, stderr = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for intruder in intruders:
+            intruder.close()
+    return stdout + stderr
+
+
+def _suspect_and_equal_to_the_twin(proc, output, out) -> dict:
+    assert proc.returncode == EXIT_SUSPECT, output
+    assert "the run completed but is not clean" in output
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["ended"] == "suspect" and summary["authenticated"] is True
+    assert summary["suspicions"], summary
+    # The genuine channels hold only what passed: the run is the twin's, event for event.
+    assert _counts(summary) == _twin()
+    return summary
+
+
+def _rejected(out) -> list[tuple[str, str]]:
+    """(topic, reason) of every message on the bag's /etoc/rejected channel."""
+    rec = read_bag(out / "bag")
+    return [(m.topic, m.reason) for m in rec.messages.get("/etoc/rejected", [])]
+
+
+def test_forged_replayed_and_stop_messages_mid_run_change_nothing(tmp_path):
+    out, domain = tmp_path / "run", fresh_domain_id()
+    proc = start(PAPER, out, "--duration", str(DURATION), domain=domain)
+    impostor = Intruder(domain, "etoc_agent_1")  # an agent's name: names prove nothing
+    try:
+        impostor.capture(StateBroadcast, STATE_1)
+        wait_mid_run(out, ticks=5, proc=proc)
+        # Agent 1's out-neighbour (agent 2) and the recorder read each of these.
+        impostor.send(
+            StateBroadcast, STATE_1, StateBroadcast(agent_id=1, seq=10**9, tick=1, z=3.0), 2
+        )
+        impostor.send(Ack, "/etoc/agent_1/ack", Ack(agent_id=1, tick=10**6, seq=10**9), 1)
+        impostor.send(Tick, "/etoc/tick", Tick(tick=5, stop=True), 4)
+        wait_until(lambda: impostor.captured[STATE_1], 30, impostor.spin)
+        impostor.send(StateBroadcast, STATE_1, impostor.captured[STATE_1][0], 2)  # a replay
+    finally:
+        output = _finish(proc, [impostor])
+    summary = _suspect_and_equal_to_the_twin(proc, output, out)
+    link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
+    # The forged high sequence number moved nothing: no gap, every broadcast received.
+    assert link["accounted"] and link["gaps"] == 0
+    assert link["invalid"] == 3  # the forged broadcast, the forged ack, the replay
+    rejected = summary["rejected_messages"]
+    assert rejected[STATE_1]["count"] == 2 and rejected["/etoc/tick"]["count"] == 1
+    reasons = dict.fromkeys(rejected[STATE_1]["reasons"])
+    assert any("no tag" in r for r in reasons) and any("sequence number" in r for r in reasons)
+    # Two publishers named etoc_agent_1, told apart by their GIDs.
+    named = [p for p in rejected[STATE_1]["publishers"] if p.startswith("/etoc_agent_1 gid=")]
+    assert len(named) == 2, rejected[STATE_1]["publishers"]
+    assert sorted(t for t, _ in _rejected(out)) == ["/etoc/agent_1/state"] * 2 + ["/etoc/tick"]
+
+
+def _plan_of(bag) -> bytes:
+    with open(mcap_file(bag), "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=["/etoc/plan"]):
+            assert channel.topic == "/etoc/plan"
+            return message.data
+    raise AssertionError("no plan in the bag")
+
+
+def test_forged_and_replayed_plans_latched_first_do_not_stall_or_steer(tmp_path):
+    first = tmp_path / "first"
+    earlier = start(PAPER, first, "--duration", "1")
+    assert earlier.wait(timeout=240) == 0, earlier.communicate()
+    replay = _plan_of(first / "bag")  # a genuine plan, of another run
+    plan_json = json.loads(read_bag(first / "bag").messages["/etoc/plan"][0].plan)
+    plan_json["agents"][0]["grad"] = "s - 3"  # agent 1's cost moved
+    domain = fresh_domain_id()
+    forger, replayer = Intruder(domain, "etoc_supervisor"), Intruder(domain, "etoc_replayer")
+    forger.publisher(Plan, "/etoc/plan", _latched()).publish(
+        Plan(format="etoc-plan/1", plan=json.dumps(plan_json), run_id="forged")
+    )
+    replayer.publisher(Plan, "/etoc/plan", _latched()).publish(replay)
+    out = tmp_path / "run"
+    proc = start(PAPER, out, "--duration", str(DURATION), domain=domain)
+    output = _finish(proc, [forger, replayer])
+    summary = _suspect_and_equal_to_the_twin(proc, output, out)
+    plans = summary["rejected_messages"]["/etoc/plan"]
+    assert plans["count"] == 2, plans
+    assert len(read_bag(out / "bag").messages["/etoc/plan"]) == 1  # the supervisor's own
+    logs = "".join(p.read_text() for p in (out / "logs").glob("agent_*.log"))
+    assert logs.count("rejected message 1 on /etoc/plan") == 4, logs  # each agent, once each
+    assert logs.count("rejected message 2 on /etoc/plan") == 4, logs
+
+
+def _latched():
+    from etoc_agent.ros.qos import PLAN_QOS
+
+    return PLAN_QOS
+
+
+def _forge_as_agent_1(private: X25519PrivateKey, roster: Keystore, run_id: str) -> bytes:
+    """A broadcast 'from agent 1' tagged for agent 2 and the supervisor with ``private``."""
+    keys = LinkKeys(Keystore(roster.path, roster.public, {1: private}), [1], run_id)
+    out = StepOutput(7, 0.07, [0.0], 3.0, 3.0, 0.0, 0.0, True, 10**9, False, 0, 0, 0, 0)
+    return keys.seal(1, STATE_1, state_bytes(1, out), [2, 0])
+
+
+def test_an_agent_host_and_an_outsider_cannot_speak_for_agent_1(tmp_path):
+    store = tmp_path / "keys"
+    made = subprocess.run(
+        ["etoc", "keys", str(PAPER), "--out", str(store)], capture_output=True, text=True
+    )
+    assert made.returncode == 0, made.stderr
+    run_id = "known-to-the-attacker"
+    # Agent 2's host: its own private key and the roster, but not agent 1's key.
+    host2 = tmp_path / "host2"
+    host2.mkdir()
+    shutil.copy(store / "roster.json", host2)
+    shutil.copy(store / "agent_2.key", host2)
+    roster = load_keystore(host2, [2], [0, 1, 2, 3, 4])
+    out, domain = tmp_path / "run", fresh_domain_id()
+    options = ("--duration", str(DURATION), "--keys", str(store), "--run-id", run_id)
+    proc = start(PAPER, out, *options, domain=domain)
+    intruder = Intruder(domain, "etoc_agent_1")
+    try:
+        wait_mid_run(out, ticks=5, proc=proc)
+        as_host2 = _forge_as_agent_1(roster.private[2], roster, run_id)
+        outsider = _forge_as_agent_1(X25519PrivateKey.generate(), roster, run_id)
+        intruder.send(StateBroadcast, STATE_1, as_host2, 2)
+        intruder.send(StateBroadcast, STATE_1, outsider, 2)
+    finally:
+        output = _finish(proc, [intruder])
+    summary = _suspect_and_equal_to_the_twin(proc, output, out)
+    seen = summary["rejected_messages"][STATE_1]
+    assert seen["count"] == 2 and list(seen["reasons"]) == [
+        "bad tag (not the sender's, or not this run's)"
+    ]
+    link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
+    assert link["invalid"] == 2 and link["accounted"] and link["gaps"] == 0
+    assert (store / "agent_1.key").exists()  # a given keystore is the user's: kept
+
+
+def test_a_forged_broadcast_in_realtime_leaves_the_clean_error(tmp_path):
+    tuned = ROOT / "scenarios" / "paper_example_tuned.yaml"
+    duration = 12.0
+    twin = run_twin(load_scenario(tuned), duration=duration)
+    clean_error = max(abs(twin.final[i]["y"] - twin.y_star) for i in twin.agent_ids)
+    out, domain = tmp_path / "run", fresh_domain_id()
+    proc = start(tuned, out, "--clock", "realtime", "--duration", str(duration), domain=domain)
+    intruder = Intruder(domain, "etoc_agent_1")
+    try:
+        wait_mid_run(out, ticks=2, proc=proc)
+        forged = StateBroadcast(agent_id=1, seq=10**9, tick=1, z=3.0, v=0.0)
+        intruder.send(StateBroadcast, STATE_1, forged, 2)
+    finally:
+        output = _finish(proc, [intruder])
+    assert proc.returncode == EXIT_SUSPECT, output
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["rejected_messages"][STATE_1]["count"] == 1
+    # Realtime is not the twin tick for tick, but it ends as close to y* as a clean run.
+    assert summary["max_abs_error"] < max(2 * clean_error, 1e-2), (summary, clean_error)
+    comm = _counts(summary)[1][0]
+    assert comm < 3 * twin.comm_counts[1] + 10  # no chatter after the forgery
+
+
+def test_a_keystore_missing_a_key_refuses_to_start(tmp_path):
+    store = tmp_path / "keys"
+    assert subprocess.run(["etoc", "keys", str(PAPER), "--out", str(store)]).returncode == 0
+    (store / "agent_3.key").unlink()
+    out = tmp_path / "run"
+    proc = start(PAPER, out, "--keys", str(store))
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 2, stdout + stderr
+    errors = [line for line in stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and "agent_3.key" in errors[0] and "Traceback" not in stderr
+    assert not (out / "bag").exists()
+
+
+def test_no_private_key_reaches_the_bag_the_logs_or_the_parameters(tmp_path):
+    out = tmp_path / "run"
+    proc = start(PAPER, out, "--duration", "2")
+    keys = {}
+    wait_until(lambda: (out / "keys" / "roster.json").exists() or proc.poll() is not None, 60)
+    for f in (out / "keys").glob("*.key"):
+        keys[f.name] = f.read_text().strip()
+    stdout, stderr = proc.communicate(timeout=240)
+    assert proc.returncode == 0, stdout + stderr
+    assert len(keys) == 5 and not (out / "keys").exists()  # this run's keys: gone with it
+    everything = (out / "bag").read_bytes() if (out / "bag").is_file() else b""
+    everything += b"".join(p.read_bytes() for p in (out / "bag").rglob("*") if p.is_file())
+    everything += b"".join(p.read_bytes() for p in (out / "logs").glob("*"))
+    everything += (stdout + stderr).encode()
+    for name, private in keys.items():
+        assert private.encode() not in everything, name
+        assert bytes.fromhex(private) not in everything, name

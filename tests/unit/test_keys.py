@@ -1,0 +1,118 @@
+"""The keystore and the link tags: who can make a tag, what a check refuses, bad key files."""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+
+import pytest
+
+from etoc_agent.cli.main import main
+from etoc_agent.runtime.keys import LinkKeys, load_keystore, make_keystore
+from etoc_plant_sim.errors import EtocError
+
+ALL = [0, 1, 2, 3]
+TOPIC = "/etoc/agent_1/state"
+BODY = b"\x00\x01\x00\x00" + struct.pack("<IQQ", 1, 2, 3)  # 4-aligned, as every message is
+UNSEALED = BODY + struct.pack("<II", 0, 0)
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    return make_keystore("demo", [1, 2, 3], tmp_path_factory.mktemp("ks") / "keys")
+
+
+def _keys(store, me, run_id="run-a"):
+    return LinkKeys(load_keystore(store, [me], ALL), [me], run_id)
+
+
+def _mac_to(sealed: bytes, n: int) -> list[int]:
+    end = len(sealed) - 16 * n - 4 - 4 * n
+    return list(struct.unpack_from(f"<{n}I", sealed, end))
+
+
+def test_a_tag_checks_for_each_receiver_and_for_no_one_else(store):
+    sealed = _keys(store, 1).seal(1, TOPIC, UNSEALED, [2, 0])
+    assert _mac_to(sealed, 2) == [2, 0]
+    assert _keys(store, 2).check(TOPIC, sealed, 1, [2, 0]) is None
+    assert _keys(store, 0).check(TOPIC, sealed, 1, [2, 0]) is None
+    assert "no tag for agent 3" in _keys(store, 3).check(TOPIC, sealed, 1, [2, 0])
+
+
+def test_a_changed_byte_topic_run_or_sender_fails(store):
+    sealed = _keys(store, 1).seal(1, TOPIC, UNSEALED, [2])
+    bad = "bad tag"
+    flipped = bytearray(sealed)
+    flipped[12] ^= 1
+    assert bad in _keys(store, 2).check(TOPIC, bytes(flipped), 1, [2])
+    assert bad in _keys(store, 2).check("/etoc/agent_3/state", sealed, 1, [2])
+    assert bad in _keys(store, 2, "run-b").check(TOPIC, sealed, 1, [2])
+    assert bad in _keys(store, 2).check(TOPIC, sealed, 3, [2])  # agent 3 did not send it
+    assert _keys(store, 2).check(TOPIC, UNSEALED, 1, []) == "no tag"
+    assert _keys(store, 2).check(TOPIC, sealed[:-3], 1, [2]) == "malformed tags"
+
+
+def test_a_host_cannot_tag_for_an_agent_it_does_not_host(store, tmp_path):
+    """Agent 3's key used to tag 'agent 1 -> 2' makes a tag agent 2 refuses."""
+    mine = load_keystore(store, [3], ALL)
+    forged = LinkKeys(type(mine)(mine.path, mine.public, {1: mine.private[3]}), [1], "run-a")
+    sealed = forged.seal(1, TOPIC, UNSEALED, [2])
+    assert "bad tag" in _keys(store, 2).check(TOPIC, sealed, 1, [2])
+
+
+def test_private_keys_are_0600_and_the_roster_public(store):
+    assert (os.stat(store / "agent_1.key").st_mode & 0o777) == 0o600
+    assert (os.stat(store / "supervisor.key").st_mode & 0o777) == 0o600
+    roster = json.loads((store / "roster.json").read_text())
+    assert sorted(roster["keys"]) == ["0", "1", "2", "3"]
+    private = (store / "agent_1.key").read_text().strip()
+    assert private not in (store / "roster.json").read_text()
+
+
+def _copy(store, tmp_path):
+    dst = tmp_path / "copy"
+    dst.mkdir()
+    for f in store.iterdir():
+        (dst / f.name).write_bytes(f.read_bytes())
+        os.chmod(dst / f.name, os.stat(f).st_mode & 0o777)
+    return dst
+
+
+@pytest.mark.parametrize(
+    ("spoil", "message"),
+    [
+        (lambda d: (d / "agent_2.key").unlink(), "cannot read the private key of agent 2"),
+        (lambda d: os.chmod(d / "agent_2.key", 0o644), "readable by others"),
+        (lambda d: (d / "agent_2.key").write_text("zz\n"), "not an X25519 private key"),
+        (
+            lambda d: (d / "agent_2.key").write_text((d / "agent_3.key").read_text()),
+            "does not match the roster's key for agent 2",
+        ),
+        (lambda d: (d / "roster.json").unlink(), "cannot read the roster"),
+        (lambda d: (d / "roster.json").write_text("{}"), "not an etoc roster"),
+    ],
+)
+def test_a_bad_keystore_is_one_line_naming_the_file(store, tmp_path, spoil, message):
+    bad = _copy(store, tmp_path)
+    spoil(bad)
+    with pytest.raises(EtocError, match=message):
+        load_keystore(bad, [2], ALL)
+
+
+def test_etoc_keys_makes_and_checks_a_keystore(tmp_path, capsys, root):
+    scenario = root / "scenarios" / "paper_example.yaml"
+    out = tmp_path / "ks"
+    assert main(["keys", str(scenario), "--out", str(out)]) == 0
+    assert main(["keys", str(scenario), "--check", str(out)]) == 0
+    assert main(["keys", str(scenario), "--out", str(out)]) == 2  # never overwritten
+    (out / "agent_4.key").unlink()
+    capsys.readouterr()
+    assert main(["keys", str(scenario), "--check", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "agent_4.key" in err and "agent 4" in err
+
+
+def test_a_run_id_is_required_with_a_keystore(store):
+    with pytest.raises(EtocError, match="run_id: required"):
+        LinkKeys(load_keystore(store, [1], ALL), [1], "")
