@@ -20,6 +20,7 @@ what a sleep and wake-up costs a thread on this machine.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import re
@@ -193,13 +194,17 @@ def barrier_floor(
     }
 
 
+_RUNS = itertools.count()
+
+
 def _launch(
     n: int, ticks: int, per_process: int, workdir: Path, *options: str
 ) -> tuple[Path, float, float]:
     """Run launch.sh on a random scenario; (out dir, start Unix time, total wall seconds)."""
     scenario = workdir / f"bench_n{n}.yaml"
     scenario.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=ticks * H)))
-    out = workdir / f"run_n{n}_k{per_process}{'_'.join(('', *options)).replace('-', '')}"
+    tag = "_".join(("", *options)).replace("-", "")
+    out = workdir / f"run_n{n}_k{per_process}{tag}_{next(_RUNS)}"
     began, began_unix = time.perf_counter(), time.time()
     proc = subprocess.run(
         [
@@ -260,9 +265,15 @@ def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
 
 
 def deployment(
-    n: int, ticks: int, per_process: int, workdir: Path, record_acks: bool = False
+    n: int,
+    ticks: int,
+    per_process: int,
+    workdir: Path,
+    record_acks: bool = False,
+    authenticated: bool = True,
 ) -> dict:
     options = ("--record-acks",) if record_acks else ()
+    options += () if authenticated else ("--no-auth",)
     out, began_unix, total = _launch(n, ticks, per_process, workdir, *options)
     result = read_bag(out / "bag").result
     agent_peaks, supervisor_peak = _peaks(out)
@@ -279,6 +290,8 @@ def deployment(
         "processes": -(-n // per_process),
         # The supervisor also took and recorded every per-tick acknowledgement.
         "record_acks": record_acks,
+        # Every message tagged and checked (launch.sh's default; --no-auth for the cost).
+        "authenticated": authenticated,
         "ticks": ticks,
         "h_s": H,
         "tick_cost_s": tick_cost,
@@ -302,6 +315,40 @@ def deployment(
     }
 
 
+def auth_cost(sizes: list[int], ticks: int, repeats: int, workdir: Path) -> dict:
+    """The lockstep tick with and without authentication, interleaved run by run (the
+    tick moves between runs by more than the cost measured, so one run each says little).
+    """
+    rows: dict[str, list[dict]] = {}
+    for _ in range(repeats):
+        for n in sizes:
+            for authenticated in (True, False):
+                row = deployment(n, ticks, per_process(n), workdir, authenticated=authenticated)
+                rows.setdefault(f"{n}_{'auth' if authenticated else 'plain'}", []).append(row)
+    out = {}
+    for n in sizes:
+        on, off = rows[f"{n}_auth"], rows[f"{n}_plain"]
+        tick_on = statistics.median(r["tick_cost_s"] for r in on)
+        tick_off = statistics.median(r["tick_cost_s"] for r in off)
+        cpu_on = statistics.median(r["cpu_s_per_tick"] for r in on)
+        cpu_off = statistics.median(r["cpu_s_per_tick"] for r in off)
+        out[str(n)] = {
+            "agents": n,
+            "agents_per_process": per_process(n),
+            "repeats": repeats,
+            "tick_cost_s": {"authenticated": tick_on, "unauthenticated": tick_off},
+            "tick_cost_ratio": tick_on / tick_off,
+            "real_time_factor": {"authenticated": H / tick_on, "unauthenticated": H / tick_off},
+            "cpu_s_per_tick": {"authenticated": cpu_on, "unauthenticated": cpu_off},
+            "cpu_per_tick_ratio": cpu_on / cpu_off,
+            "tick_cost_s_each": {
+                "authenticated": [r["tick_cost_s"] for r in on],
+                "unauthenticated": [r["tick_cost_s"] for r in off],
+            },
+        }
+    return out
+
+
 def per_process(n: int) -> int:
     """1 up to N = 4, then 4, 8 (the issue's limit for N = 64) and 16 beyond: on 2 cores
     a lockstep tick through 16 busy processes is mostly waiting for the scheduler."""
@@ -322,6 +369,10 @@ def main(argv: list[str] | None = None) -> int:
         default="4",
         help="N of extra lockstep runs with every agent node in one process (local bus)",
     )
+    parser.add_argument(
+        "--auth-sizes", default="4,64", help="N of the interleaved runs with and without auth"
+    )
+    parser.add_argument("--auth-repeats", type=int, default=3)
     parser.add_argument("--realtime-seconds", type=float, default=10.0)
     parser.add_argument("--ticks", type=int, default=500)
     parser.add_argument("--rtt-samples", type=int, default=1000)
@@ -355,6 +406,8 @@ def main(argv: list[str] | None = None) -> int:
         realtime_sizes = [4] if args.smoke else [int(s) for s in args.realtime.split(",") if s]
         seconds = 1.0 if args.smoke else args.realtime_seconds
         rt_runs = [realtime(n, seconds, per_process(n), Path(tmp)) for n in realtime_sizes]
+        auth_sizes = [4] if args.smoke else [int(s) for s in args.auth_sizes.split(",") if s]
+        auth = auth_cost(auth_sizes, ticks, 1 if args.smoke else args.auth_repeats, Path(tmp))
     for run in runs:
         run["tick_cost_over_round_trip"] = run["tick_cost_s"] / rtt["median_s"]
     single = [r for r in runs if r["agents_per_process"] == 1]
@@ -379,6 +432,7 @@ def main(argv: list[str] | None = None) -> int:
         "lockstep": runs,
         "memory": memory,
         "realtime": rt_runs,
+        "auth_cost": auth,
     }
     write_json(report, args.out, indent=2)
     return 0

@@ -268,6 +268,30 @@ def _deployment(doc: dict, before: dict | None = None) -> list[str]:
                 f"{_fmt(None if lag is None else lag * 1e3, 1)} |"
             )
         out.append("")
+    out += _auth_cost(doc.get("auth_cost"))
+    return out
+
+
+def _auth_cost(auth: dict | None) -> list[str]:
+    if not auth:
+        return []
+    out = [
+        "What authentication costs (`auth_cost`): lockstep runs with and without it "
+        "(`launch.sh --no-auth`), interleaved; medians over the repeats.",
+        "",
+        "| N | agents per process | repeats | tick, authenticated (ms) | tick, without (ms) | "
+        "ratio | CPU per tick, authenticated (ms) | without (ms) | ratio |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in auth.values():
+        tick, cpu = r["tick_cost_s"], r["cpu_s_per_tick"]
+        out.append(
+            f"| {r['agents']} | {r['agents_per_process']} | {r['repeats']} | "
+            f"{tick['authenticated'] * 1e3:.3f} | {tick['unauthenticated'] * 1e3:.3f} | "
+            f"{r['tick_cost_ratio']:.3f} | {cpu['authenticated'] * 1e3:.3f} | "
+            f"{cpu['unauthenticated'] * 1e3:.3f} | {r['cpu_per_tick_ratio']:.3f} |"
+        )
+    out.append("")
     return out
 
 

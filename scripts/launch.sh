@@ -7,12 +7,15 @@
 #                     [--h H] [--domain-id N] [--agents-per-process K]
 #                     [--real-time-factor F] [--agent-timeout S] [--startup-timeout S]
 #                     [--clock-tolerance S] [--fault SPEC] [--record-acks]
-#                     [--keys DIR] [--run-id ID] [--no-auth] [--netns WHO=NAMESPACE]...
+#                     [--keys DIR] [--keys-for WHO=DIR]... [--run-id ID] [--no-auth]
+#                     [--netns WHO=NAMESPACE]...
 #
 # Every message is authenticated (docs/security.md). --keys names a keystore made by
 # `etoc keys`; without it, a fresh one is made in the run folder for this run only and
 # removed when the run ends. --run-id (default: a fresh random id) must be the same on
-# every host of one run. --no-auth (benchmarks only) runs without tags or checks.
+# every host of one run. --keys-for gives WHO (supervisor, or agent ids) the keystore
+# copy of its own host (as --netns does its namespace). --no-auth (benchmarks only) runs
+# without tags or checks.
 #
 # --netns starts the supervisor (WHO = supervisor) or agents (WHO = 1,2,...) inside an
 # existing network namespace (as root), as stand-ins for separate hosts; DDS then runs over
@@ -21,7 +24,7 @@
 # recorded in the bag, and never read from a scenario file.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() { sed -n '6,11p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
+usage() { sed -n '6,12p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
 die() { echo "launch.sh: error: $*" >&2; exit 2; }
 
 [ $# -ge 1 ] || usage
@@ -30,7 +33,8 @@ scenario="$1"; shift
 # Defaults are the nodes' own (etoc_agent/runtime/contracts.py): an option not given is not passed.
 out="" clock=lockstep domain="" per_process=1 fault="" keys="" run_id="" auth=1
 run_params=() supervisor_params=()
-declare -A netns_of=()
+declare -A netns_of=() keys_of=()
+keys_for=()
 while [ $# -gt 0 ]; do
   if [ "$1" = --record-acks ]; then supervisor_params+=(-p "record_acks:=true"); shift; continue; fi
   if [ "$1" = --no-auth ]; then auth=0; shift; continue; fi
@@ -46,6 +50,13 @@ while [ $# -gt 0 ]; do
     --agent-timeout) run_params+=(-p "agent_timeout:=$2") ;;
     --fault) fault="$2" ;;
     --keys) keys="$2" ;;
+    --keys-for)
+      [[ "$2" == *=* ]] || die "--keys-for: expected WHO=DIR, got $2"
+      [ -d "${2#*=}" ] || die "--keys-for: ${2#*=}: no such directory"
+      keys_for+=(--for "${2%%=*}=$(cd "${2#*=}" && pwd)")
+      IFS=, read -r -a whos <<<"${2%%=*}"
+      for who in "${whos[@]}"; do keys_of[$who]="$(cd "${2#*=}" && pwd)"; done
+      ;;
     --run-id) run_id="$2" ;;
     --startup-timeout) supervisor_params+=(-p "startup_timeout:=$2") ;;
     --clock-tolerance) supervisor_params+=(-p "clock_tolerance:=$2") ;;
@@ -101,6 +112,9 @@ export ROS_DOMAIN_ID="$domain"
 params=("${run_params[@]}")
 ephemeral_keys=""
 if [ "$auth" = 1 ]; then
+  if [ -z "$keys" ] && [ ${#keys_of[@]} -gt 0 ]; then
+    keys="${keys_of[supervisor]:-${keys_of[$(printf '%s\n' "${!keys_of[@]}" | head -1)]}}"
+  fi
   if [ -z "$keys" ]; then
     keys="$out/keys"
     etoc keys "$scenario" --out "$keys" >/dev/null || exit 2
@@ -108,12 +122,15 @@ if [ "$auth" = 1 ]; then
   fi
   [ -f "$keys/roster.json" ] || die "--keys: $keys/roster.json: no such file (make one with etoc keys)"
   # Every process of this launch runs on this host: check all their keys before starting any.
-  etoc keys "$scenario" --check "$keys" >/dev/null || exit 2
+  etoc keys "$scenario" --check "$keys" ${keys_for[@]+"${keys_for[@]}"} >/dev/null || exit 2
   keys="$(cd "$keys" && pwd)"
   [ -n "$run_id" ] || run_id=$(python -c 'import secrets; print(secrets.token_hex(16))')
   [[ "$run_id" =~ ^[A-Za-z0-9_-]+$ ]] || die "--run-id: letters, digits, _ and - only, got $run_id"
-  params+=(-p "keystore:=$keys" -p "run_id:=$run_id")
+  params+=(-p "run_id:=$run_id")
 fi
+keystore_of() {  # the keystore parameter of WHO's process (none with --no-auth)
+  if [ "$auth" = 1 ]; then echo "-p"; echo "keystore:=${keys_of[$1]:-$keys}"; fi
+}
 if [ -n "$fault" ]; then
   [[ "$fault" != *"'"* ]] || die "--fault: no quotes allowed, got $fault"
   params+=(-p "fault:='$fault'")
@@ -156,7 +173,9 @@ trap 'on_signal SIGTERM' TERM
 # On a terminal, one updating progress line (the supervisor rewrites $out/progress).
 progress=""
 if [ -t 2 ]; then progress="$out/progress"; supervisor_params+=(-p "progress_file:=$progress"); fi
-$(in_netns supervisor) etoc-supervisor --ros-args "${params[@]}" "${supervisor_params[@]}" \
+mapfile -t own_keys < <(keystore_of supervisor)
+$(in_netns supervisor) etoc-supervisor --ros-args "${params[@]}" ${own_keys[@]+"${own_keys[@]}"} \
+  "${supervisor_params[@]}" \
   -p "scenario_file:=$scenario" -p "bag_dir:=$out/bag" \
   >"$out/logs/supervisor.log" 2>&1 &
 supervisor=$!
@@ -166,7 +185,9 @@ pids+=("$supervisor")
 mapfile -t groups < <(python -m etoc_agent.cli.launch_plan "$scenario" "$per_process") || exit 2
 [ ${#groups[@]} -gt 0 ] || exit 2
 for group in "${groups[@]}"; do
-  $(in_netns "$group") etoc-agent --agent-ids "$group" ${params[@]+--ros-args "${params[@]}"} \
+  mapfile -t own_keys < <(keystore_of "${group%%,*}")
+  agent_params=(${params[@]+"${params[@]}"} ${own_keys[@]+"${own_keys[@]}"})
+  $(in_netns "$group") etoc-agent --agent-ids "$group" ${agent_params[@]+--ros-args "${agent_params[@]}"} \
     >"$out/logs/agent_${group//,/_}.log" 2>&1 &
   pids+=("$!")
 done

@@ -124,6 +124,14 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument(
         "--check", metavar="DIR", help="check that DIR holds every key the scenario's run needs"
     )
+    keys.add_argument(
+        "--for",
+        dest="hosts",
+        action="append",
+        default=[],
+        metavar="WHO=DIR",
+        help="with --check: WHO's keys (supervisor, or agent ids 1,2) are in DIR instead",
+    )
     return parser
 
 
@@ -297,7 +305,17 @@ def _cmd_keys(args: argparse.Namespace) -> int:
 
     ids = agent_ids(args.scenario)
     if args.check:
-        load_keystore(args.check, [SUPERVISOR_ID, *ids], [SUPERVISOR_ID, *ids])
+        where = {p: args.check for p in [SUPERVISOR_ID, *ids]}
+        for spec in args.hosts:
+            who, _, folder = spec.partition("=")
+            for name in who.split(","):
+                principal = SUPERVISOR_ID if name == "supervisor" else int(name)
+                if principal not in where:
+                    raise EtocError(f"--for {spec}: {name} is not in {args.scenario}")
+                where[principal] = folder
+        for folder in sorted(set(where.values())):
+            mine = [p for p, f in where.items() if f == folder]
+            load_keystore(folder, mine, [SUPERVISOR_ID, *ids])
         print(f"keystore {args.check}: the supervisor's and agents {ids}' keys match the roster")
         return 0
     out = make_keystore(Path(args.scenario).stem, ids, args.out)

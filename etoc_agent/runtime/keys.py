@@ -6,9 +6,10 @@ For a run with id ``run_id``, the key of the link ``a -> b`` is
 
     HKDF-SHA256(X25519(a, b), salt = run_id, info = "etoc link a->b")
 
-which only ``a`` and ``b`` can compute. A message carries one 16-byte HMAC-SHA256 tag per
-receiver (``mac_to``, ``mac``: the last two fields of every etoc message), over the topic
-and every byte of the message before ``mac_to``. So a process without the run's private
+which only ``a`` and ``b`` can compute. A message carries one 16-byte tag per receiver
+(``mac_to``, ``mac``: the last two fields of every etoc message): keyed BLAKE2b (RFC 7693's
+MAC mode; a third of HMAC-SHA256's cost on a short message here) under the link key, over
+the topic and every byte of the message before ``mac_to``. So a process without the run's private
 keys cannot make a message any receiver takes, an agent's host cannot speak for an agent
 it does not host, and nothing from another run (another ``run_id``) passes a check.
 Co-located agents hand each other messages in memory and do not check them (one
@@ -17,6 +18,7 @@ process, one trust domain). See docs/security.md for the threat model.
 
 from __future__ import annotations
 
+import hashlib
 import hmac
 import json
 import os
@@ -138,6 +140,10 @@ def load_keystore(path: str | Path, mine: Iterable[int], everyone: Iterable[int]
 _U32 = struct.Struct("<I")
 
 
+def _tag(key: bytes, signed: bytes) -> bytes:
+    return hashlib.blake2b(signed, key=key, digest_size=TAG_BYTES).digest()
+
+
 class LinkKeys:
     """One principal's view of a run's links: tags what it sends, checks what it receives."""
 
@@ -165,11 +171,9 @@ class LinkKeys:
         """The CDR bytes of ``mac_to`` and ``mac`` for a message whose other bytes are
         ``covered`` (which end 4-aligned: every etoc message's field before mac_to does)."""
         signed = topic.encode() + b"\0" + covered
-        tags = b"".join(
-            hmac.digest(self.key(sender, r), signed, "sha256")[:TAG_BYTES] for r in receivers
-        )
         n = len(receivers)
-        return struct.pack(f"<I{n}II", n, *receivers, n * TAG_BYTES) + tags
+        head = struct.pack(f"<I{n}II", n, *receivers, n * TAG_BYTES)
+        return head + b"".join(_tag(self.key(sender, r), signed) for r in receivers)
 
     def seal(self, sender: int, topic: str, unsealed: bytes, receivers: Sequence[int]) -> bytes:
         """``unsealed`` (a serialized message with empty mac_to and mac) with its tags."""
@@ -204,7 +208,7 @@ class LinkKeys:
         index = list(mac_to).index(receiver)
         start = len(raw) - TAG_BYTES * (n - index)
         signed = topic.encode() + b"\0" + raw[:end]
-        want = hmac.digest(self.key(sender, receiver), signed, "sha256")[:TAG_BYTES]
+        want = _tag(self.key(sender, receiver), signed)
         if not hmac.compare_digest(want, raw[start : start + TAG_BYTES]):
             return "bad tag (not the sender's, or not this run's)"
         return None

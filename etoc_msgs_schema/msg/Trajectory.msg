@@ -30,8 +30,8 @@ float64[] compute_seconds
 # sequence numbers are accepted without a false gap or a false "invalid".
 uint32 incarnation
 # Authentication (docs/security.md): one 16-byte tag per receiver, mac_to[n] being the
-# receiver of bytes mac[16 n : 16 n + 16] (0 = the supervisor). Each tag is an HMAC-SHA256,
-# truncated, under the key of the link sender -> receiver for this run, over the topic and
+# receiver of bytes mac[16 n : 16 n + 16] (0 = the supervisor). Each tag is keyed BLAKE2b
+# (16 bytes) under the key of the link sender -> receiver for this run, over the topic and
 # every byte of the message before mac_to. Empty in a run without keys.
 uint32[] mac_to
 uint8[] mac

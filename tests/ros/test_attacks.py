@@ -12,6 +12,7 @@ import pytest
 from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
 from etoc_msgs.msg import Ack, Plan, StateBroadcast, Tick
 from mcap.reader import make_reader
+from rosbags.highlevel import AnyReader
 
 from etoc_agent.records.reader import mcap_file, read_bag
 from etoc_agent.records.summary import inspect_summary
@@ -98,6 +99,15 @@ def test_forged_replayed_and_stop_messages_mid_run_change_nothing(tmp_path):
     named = [p for p in rejected[STATE_1]["publishers"] if p.startswith("/etoc_agent_1 gid=")]
     assert len(named) == 2, rejected[STATE_1]["publishers"]
     assert sorted(t for t, _ in _rejected(out)) == ["/etoc/agent_1/state"] * 2 + ["/etoc/tick"]
+    # An independent reader decodes every channel, the rejected one and the tags included.
+    with AnyReader([out / "bag"]) as reader:
+        decoded = {}
+        for conn, _, raw in reader.messages():
+            decoded.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    assert len(decoded["/etoc/rejected"]) == 3
+    assert {m.topic for m in decoded["/etoc/rejected"]} == {STATE_1, "/etoc/tick"}
+    genuine = decoded[STATE_1]
+    assert all(list(m.mac_to) == [2, 0] and len(m.mac) == 32 for m in genuine)
 
 
 def _plan_of(bag) -> bytes:

@@ -114,7 +114,7 @@ def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
     assert rec.result["rejected_messages"]["/etoc/agent_1/state"]["count"] == 3
     assert "etoc_intruder" in rec.result["unexpected_publishers"]["/etoc/agent_1/state"]
     assert "etoc_intruder" in rec.result["unexpected_publishers"]["/etoc/agent_99/state"]
-    assert any("etoc_agent_99/state" in s for s in summary["suspicions"])
+    assert any("/etoc/agent_99/state" in s for s in summary["suspicions"])
 
 
 def test_two_runs_at_once_do_not_see_each_other(tmp_path):

@@ -10,6 +10,7 @@ message takes the shared-memory shortcut: everything crosses the veth links.
 from __future__ import annotations
 
 import re
+import shutil
 import subprocess
 import time
 from collections.abc import Iterator
@@ -68,10 +69,30 @@ def stop(proc: subprocess.Popen) -> None:
             proc.communicate()
 
 
+def host_keystores(tmp_path: Path) -> list[str]:
+    """A keystore made once, copied as a user would: each host gets the roster and only
+    the private keys of what it runs (mode 0600 kept); the --keys-for options for them."""
+    store = tmp_path / "keystore"
+    made = subprocess.run(["etoc", "keys", str(PAPER), "--out", str(store)], capture_output=True)
+    assert made.returncode == 0, made.stderr
+    options = []
+    for host in HOSTS:
+        whos = [who for who, h in PLACEMENT.items() if h == host]
+        copy = tmp_path / "hosts" / host
+        copy.mkdir(parents=True)
+        shutil.copy(store / "roster.json", copy)
+        for who in whos:
+            name = "supervisor.key" if who == "supervisor" else f"agent_{who}.key"
+            shutil.copy2(store / name, copy)
+        options += ["--keys-for", f"{','.join(whos)}={copy}"]
+    return options
+
+
 def test_agents_on_three_hosts_match_the_twin(lan, tmp_path: Path):
     duration = 3.0
     out = tmp_path / "run"
-    proc = start(PAPER, out, "--duration", str(duration), *netns_options(lan))
+    keys = host_keystores(tmp_path)
+    proc = start(PAPER, out, "--duration", str(duration), *netns_options(lan), *keys)
     try:
         status, output = finish(proc, timeout=120)
     finally:
@@ -81,6 +102,7 @@ def test_agents_on_three_hosts_match_the_twin(lan, tmp_path: Path):
         assert netns.bridge_bytes(host) > 10_000, host
     summary = inspect_summary(read_bag(out / "bag"))
     assert summary["ended"] == "normal", summary["detail"]
+    assert summary["authenticated"] and "keystore" in output
     twin = run_twin(load_scenario(PAPER), duration=duration)
     counts = {a["id"]: (a["comm_events"], a["control_events"]) for a in summary["agents"]}
     assert counts == {i: (twin.comm_counts[i], twin.control_counts[i]) for i in twin.agent_ids}
