@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import struct
 import sys
 import time
 from collections.abc import Callable
@@ -30,15 +29,14 @@ import rclpy
 from etoc_msgs.msg import Ack
 
 sys.path.insert(0, __file__.rsplit("/", 2)[0])
-from etoc_agent.ros.convert import ack_bytes
 from etoc_agent.ros.executor import cpu_seconds, make_executor
 from etoc_agent.ros.qos import ACK_QOS
+from etoc_msgs_schema.encode import ack_bytes, ack_tick
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import AgentStep
 
 TOPIC = "/etoc_bench/barrier_{}/ack"
 STALL_S = 60.0  # a peer that waits this long for a tick's acks gives up (a peer died)
-_TICK = struct.Struct("<q")  # Ack.tick: after the 4-byte CDR header, agent_id and padding
 
 
 def agent_tick(path: str, agent_id: int) -> Callable[[], object]:
@@ -73,7 +71,7 @@ def main() -> int:
     acked = dict.fromkeys(senders, -1)
 
     def on_ack(data: bytes, sender: int) -> None:
-        acked[sender] = max(acked[sender], _TICK.unpack_from(data, 12)[0])
+        acked[sender] = max(acked[sender], ack_tick(data))
 
     for j in senders:
         node.create_subscription(

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from etoc_agent.atomic import write_atomic
+
 __all__ = ["machine", "write_json"]
 
 
@@ -23,8 +25,5 @@ def machine() -> dict:
 
 def write_json(doc: dict, out: Path, indent: int = 1) -> None:
     """Write ``doc`` to ``out`` through a temp file, so a failed run leaves the old one."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(doc, indent=indent) + "\n")
-    os.replace(tmp, out)
+    write_atomic(out, json.dumps(doc, indent=indent) + "\n")
     print(f"wrote {out}")

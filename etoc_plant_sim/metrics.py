@@ -83,12 +83,7 @@ def compare_modes(
     final error ``max_i |y_i - y*|`` and, per tolerance, the time by which every agent has
     reached and stays within it (``None``: not reached).
     """
-    changes: dict[str, float] = {}
-    if duration is not None:
-        changes["duration"] = float(duration)
-    if h is not None:
-        changes["h"] = float(h)
-    base = scenario.with_params(**changes) if changes else scenario
+    base = scenario.with_overrides(duration, h)
     p = base.params
     rows = []
     for comm in MODES:

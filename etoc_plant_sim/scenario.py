@@ -179,6 +179,13 @@ class Scenario:
         """``{j: a_ij}`` of the in-neighbours of ``agent_id``, ascending j."""
         return self.graph.in_weights(agent_id)
 
+    def with_overrides(self, duration: float | None = None, h: float | None = None) -> Scenario:
+        """The run's ``duration`` / ``h`` overrides (``None``: not given, the file's value);
+        the one place ``etoc simulate/compare --duration/--h``, the twin and the supervisor's
+        parameters turn into a scenario."""
+        changes = {k: float(v) for k, v in (("duration", duration), ("h", h)) if v is not None}
+        return self.with_params(**changes) if changes else self
+
     def with_params(self, **changes: Any) -> Scenario:
         """Copy with parameters overridden (h, duration, modes ...), checked like the file's.
 

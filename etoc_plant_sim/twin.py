@@ -194,15 +194,6 @@ def _record_outputs(rec: _Recorder, tick: int, outs: list[StepOutput]) -> None:
     )
 
 
-def _resolve(scenario: Scenario, duration: float | None, h: float | None) -> Scenario:
-    changes = {}
-    if duration is not None:
-        changes["duration"] = float(duration)
-    if h is not None:
-        changes["h"] = float(h)
-    return scenario.with_params(**changes) if changes else scenario
-
-
 def run_twin(
     scenario: Scenario,
     duration: float | None = None,
@@ -213,7 +204,7 @@ def run_twin(
     record_events: bool = True,
 ) -> TwinResult:
     """Reference run: one ``AgentStep`` per agent, lockstep, agent-id order every tick."""
-    sc = _resolve(scenario, duration, h)
+    sc = scenario.with_overrides(duration, h)
     p = sc.params
     n_ticks = p.n_ticks
     ids = tuple(a.id for a in sc.agents)
@@ -288,7 +279,7 @@ def run_twin_vectorised(
     is integrated with ``integrate_z``, with its own adaptive step, exactly as ``AgentStep``
     does. With ``exact_quadratic=False`` the run is event for event the reference run.
     """
-    sc = _resolve(scenario, duration, h)
+    sc = scenario.with_overrides(duration, h)
     p = sc.params
     n_ticks = p.n_ticks
     hh = p.h

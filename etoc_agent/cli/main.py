@@ -21,6 +21,7 @@ from pathlib import Path
 import yaml
 
 from etoc_agent.cli import tune_cmd
+from etoc_agent.cli.progress import progress
 from etoc_agent.records.twin_folder import write_twin_folder
 from etoc_plant_sim.audit import audit
 from etoc_plant_sim.errors import EtocError
@@ -133,40 +134,25 @@ def _load(path: str) -> Scenario:
     return load_scenario(path)
 
 
-def _progress_printer() -> Callable[[int, int], None]:
-    def show(k: int, n: int) -> None:
-        sys.stderr.write(f"\retoc: tick {k}/{n} ({100 * k // max(n, 1)}%)")
-        if k == n:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-    return show
-
-
-def _with_overrides(sc: Scenario, duration: float | None, h: float | None) -> Scenario:
-    changes = {}
-    if duration is not None:
-        changes["duration"] = duration
-    if h is not None:
-        changes["h"] = h
-    return sc.with_params(**changes) if changes else sc
-
-
 def _fmt_interval(x: float | None) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
 @_command("simulate")
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    sc = _with_overrides(_load(args.scenario), args.duration, args.h)
-    progress = _progress_printer() if (not args.json and sys.stderr.isatty()) else None
+    sc = _load(args.scenario).with_overrides(args.duration, args.h)
+    bar = progress("etoc simulate", "tick", quiet=args.json)
     record = args.out is not None
-    result = run_twin(
-        sc,
-        progress=progress,
-        sample_every=1 if record else 0,
-        record_events=record,
-    )
+    try:
+        result = run_twin(
+            sc,
+            progress=bar.at if bar else None,
+            sample_every=1 if record else 0,
+            record_events=record,
+        )
+    finally:
+        if bar:
+            bar.close()
     if args.out is not None:
         write_twin_folder(result, args.out, sc, args.scenario)
     summary = result.summary()
@@ -316,16 +302,17 @@ def _fmt_time(x: float | None) -> str:
 def _cmd_compare(args: argparse.Namespace) -> int:
     from etoc_plant_sim.metrics import compare_modes
 
-    progress = None
-    if not args.json and sys.stderr.isatty():
-
-        def progress(label: str, k: int, n: int) -> None:
-            sys.stderr.write(f"\retoc: {label:<17} tick {k}/{n} ({100 * k // max(n, 1)}%)")
-            if k == n:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
-
-    table = compare_modes(_load(args.scenario), args.duration, args.h, progress=progress)
+    bar = progress("etoc compare", "tick", quiet=args.json)
+    try:
+        table = compare_modes(
+            _load(args.scenario),
+            args.duration,
+            args.h,
+            progress=(lambda label, k, n: bar.at(k, n, label)) if bar else None,
+        )
+    finally:
+        if bar:
+            bar.close()
     if args.json:
         print(json.dumps(table))
         return 0

@@ -9,17 +9,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import shlex
 import sys
-import tempfile
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from etoc_agent.atomic import atomic_file
+from etoc_agent.cli.progress import progress
 from etoc_plant_sim.audit import audit
 from etoc_plant_sim.scenario import (
     Scenario,
@@ -112,39 +111,9 @@ def _rounded(params: dict[str, float]) -> dict[str, float]:
 
 
 def _progress_bar(total: int) -> tuple[Callable[[int], None] | None, Callable[[], None]]:
-    """A tqdm bar on a terminal; nothing off one (logs and pipes stay clean)."""
-    if not sys.stderr.isatty():
-        return None, lambda: None
-    from tqdm import tqdm
-
-    size = os.get_terminal_size(sys.stderr.fileno())  # 0 x 0 on a pty nobody sized: tqdm
-    bar = tqdm(  # then draws nothing, so fall back to 80 x 24
-        total=total,
-        desc="etoc tune",
-        unit="trial",
-        file=sys.stderr,
-        leave=False,
-        ncols=size.columns or 80,
-        nrows=size.lines or 24,
-    )
-    return bar.update, bar.close
-
-
-@contextmanager
-def _atomic_file(path: Path) -> Iterator[Path]:
-    """A temp path beside ``path``, renamed onto it on success, removed on failure."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # as open() would have made it, not mkstemp's 0600
-    try:
-        yield Path(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """The commands' progress line (:mod:`etoc_agent.cli.progress`): on a terminal only."""
+    bar = progress("etoc tune", "trial", total)
+    return (bar.advance, bar.close) if bar else (None, lambda: None)
 
 
 def _fmt(x: float | None, spec: str = ".4g") -> str:
@@ -230,7 +199,7 @@ def _plot(res: TuneResult, best: Trial, horizon: float, directory: Path) -> Path
     fig.tight_layout()
     directory.mkdir(parents=True, exist_ok=True)
     out = directory / "trials.png"
-    with _atomic_file(out) as tmp:
+    with atomic_file(out) as tmp:
         fig.savefig(tmp, format="png")
     return out
 
@@ -282,7 +251,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
             out_data, sort_keys=False, default_flow_style=None, width=100
         )
         scenario_from_dict(yaml.safe_load(text), str(args.out))  # what is written loads
-        with _atomic_file(args.out) as tmp:
+        with atomic_file(args.out) as tmp:
             tmp.write_text(text, encoding="utf-8")
         doc["out"] = str(args.out)
     if args.json:

@@ -9,13 +9,14 @@ and the reports all build or read them here, so each field has one spelling.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypedDict
 
 import yaml
+
+from etoc_agent.atomic import write_atomic
 
 __all__ = [
     "BAG_VERSION",
@@ -227,8 +228,6 @@ _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml: 4x faster (2
 
 
 def write_bag_info(directory: Path, info: dict[str, Any]) -> None:
-    """Replace ``metadata.yaml`` atomically (temp file, rename). Not fsynced: a killed
-    process cannot tear a rename, and after a power loss ``etoc recover`` writes it anew."""
-    tmp = directory / f".{METADATA_YAML}.tmp"
-    tmp.write_text(yaml.dump(info, Dumper=_DUMPER, sort_keys=False))
-    os.replace(tmp, directory / METADATA_YAML)
+    """Replace ``metadata.yaml`` atomically; after a power loss ``etoc recover`` writes it
+    anew."""
+    write_atomic(directory / METADATA_YAML, yaml.dump(info, Dumper=_DUMPER, sort_keys=False))

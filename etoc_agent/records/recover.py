@@ -35,6 +35,7 @@ from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
 
+from etoc_agent.atomic import atomic_file
 from etoc_agent.records.model import (
     RESULT_METADATA,
     RUN_METADATA,
@@ -113,16 +114,12 @@ def recover(path: str | Path) -> Recovery:
             Metadata(RESULT_METADATA, {k: json.dumps(v) for k, v in result.items()})
         )
         meta[RESULT_METADATA] = dict(result)
-    tmp = mcap_path.with_name(f".{mcap_path.name}.recovering")
-    try:
+    with atomic_file(mcap_path) as tmp:
         _write(salvage, tmp)
-        # metadata.yaml first: until the rename below, it describes the file being renamed in
-        # beside a torn MCAP (recovering again gives the same); never a stale one beside a
-        # finished MCAP.
+        # metadata.yaml first: until the rename at the end of this block, it describes the
+        # file being renamed in beside a torn MCAP (recovering again gives the same); never
+        # a stale one beside a finished MCAP.
         write_bag_info(directory, _info_of(tmp, mcap_path.name))
-        os.replace(tmp, mcap_path)
-    finally:
-        tmp.unlink(missing_ok=True)
     result = meta[RESULT_METADATA]
     return Recovery(
         path=directory,

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import math
-import struct
 
 from builtin_interfaces.msg import Time
 from etoc_msgs.msg import ControlUpdate, StateBroadcast, Telemetry, Trajectory
 
 from etoc_agent.runtime.protocol import Batch, Report
+from etoc_msgs_schema.encode import ack_bytes  # packed by the byte: one per agent and tick
 from etoc_plant_sim.step import StepOutput
 
 __all__ = [
@@ -48,17 +48,6 @@ def control_msg(agent_id: int, seq: int, out: StepOutput) -> ControlUpdate:
         x=[float(v) for v in out.x],
         z=out.z,
     )
-
-
-# Plain little-endian CDR of Ack: uint32 agent_id, 4 bytes of padding, int64 tick, uint64 seq.
-_ACK = struct.Struct("<I4xqQIII")  # ..., incarnation, then mac_to and mac (empty)
-_CDR_LE = b"\x00\x01\x00\x00"
-
-
-def ack_bytes(agent_id: int, tick: int, seq: int) -> bytes:
-    """The serialized Ack, packed here: one is published per agent and tick, and building
-    an rclpy message for it was a fifth of the publish (bench: 47 vs 38 us per publish)."""
-    return _CDR_LE + _ACK.pack(agent_id, tick, seq, 0, 0, 0)
 
 
 def report_msg(agent_id: int, report: Report) -> Telemetry:

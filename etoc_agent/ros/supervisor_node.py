@@ -14,10 +14,8 @@ that names it, and the bag is finished on every exit path.
 
 from __future__ import annotations
 
-import os
 import signal
 import statistics
-import struct
 import sys
 import time
 from array import array
@@ -40,6 +38,7 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
+from etoc_agent.atomic import write_atomic
 from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, link_report
 from etoc_agent.records.writer import BagWriter
 from etoc_agent.ros.convert import time_msg
@@ -71,6 +70,7 @@ from etoc_msgs_schema import (
     telemetry_topic,
     trajectory_topic,
 )
+from etoc_msgs_schema.encode import clock_bytes
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.plan import FORMAT, RunPlan
 from etoc_plant_sim.scenario_yaml import agent_ids
@@ -78,15 +78,13 @@ from etoc_plant_sim.scenario_yaml import agent_ids
 __all__ = ["SupervisorNode", "main"]
 
 
-def resolve_plan(scenario_file: str, duration: float, h: float) -> RunPlan:
-    """The scenario with the run's overrides, resolved into the numeric plan (heavy imports:
-    sympy, python-control, scipy, networkx, in this process only)."""
+def resolve_plan(scenario_file: str, duration: float | None, h: float | None) -> RunPlan:
+    """The scenario with the run's overrides (``None``: not given), resolved into the numeric
+    plan (heavy imports: sympy, scipy, networkx, in this process only)."""
     from etoc_plant_sim.plan import plan_from_scenario
     from etoc_plant_sim.scenario import load_scenario
 
-    scenario = load_scenario(scenario_file)
-    changes = {k: v for k, v in (("duration", duration), ("h", h)) if v > 0}
-    return plan_from_scenario(scenario.with_params(**changes) if changes else scenario)
+    return plan_from_scenario(load_scenario(scenario_file).with_overrides(duration, h))
 
 
 class SupervisorNode(Node):
@@ -129,7 +127,9 @@ class SupervisorNode(Node):
             self._record_raw(Telemetry, telemetry_topic(i), self._on_telemetry(i))
             batches = self._record_raw(Trajectory, trajectory_topic(i), self._on_trajectory(i))
             self._batch_subs.append(batches)
-        self.plan = resolve_plan(scenario_file, float(run["duration"]), float(run["h"]))
+        # A ROS parameter cannot be None: its 0 default means "not given".
+        given = {k: float(run[k]) or None for k in ("duration", "h")}
+        self.plan = resolve_plan(scenario_file, given["duration"], given["h"])
         if self.plan.ids != self.ids:  # the same file read twice: only if it changed
             raise EtocError(f"{scenario_file}: agents: changed while the supervisor read it")
         self.h = self.plan.params.h
@@ -201,13 +201,9 @@ class SupervisorNode(Node):
         self.bag.write(topic, data)
 
     def _publish_clock(self, t: float) -> None:
-        """``/clock`` = t, encoded here (plain CDR: sec, nanosec): in lockstep it goes out
-        every tick, and rclpy's message object and serialisation were a tenth of the
-        supervisor's time per tick (py-spy)."""
-        ns = round(t * 1e9)
-        self._publish(
-            self._clock_pub, CLOCK_TOPIC, _CDR_HEADER + _CLOCK.pack(ns // 10**9, ns % 10**9)
-        )
+        """``/clock`` = t, packed by :mod:`etoc_msgs_schema.encode` (an rclpy message and its
+        serialisation were a tenth of the supervisor's time when it went out every tick)."""
+        self._publish(self._clock_pub, CLOCK_TOPIC, clock_bytes(t))
 
     def _record_raw(self, cls: type, topic: str, handler, qos=EVENT_QOS):
         self._channels.append((topic, _type_name(cls), qos))
@@ -327,10 +323,7 @@ class SupervisorNode(Node):
         t = c.tick * self.h if self.clock_mode == "lockstep" else c.realtime_now(time.time())
         rtf = t / wall if wall > 0 else 0.0
         line = f"tick {c.tick}/{self.n_ticks}  t = {t:.2f} s  real-time factor {rtf:.2f}"
-        tmp = f"{self.progress_file}.tmp"
-        with open(tmp, "w") as f:
-            f.write(line + "\n")
-        os.replace(tmp, self.progress_file)
+        write_atomic(self.progress_file, line + "\n")
 
     # -- watching and ending -------------------------------------------------------------
     def _watchdog(self) -> None:
@@ -431,10 +424,6 @@ class SupervisorNode(Node):
         if code is not None:
             self._finish(code, detail)
         self.bag.finish()
-
-
-_CLOCK = struct.Struct("<iI")  # builtin_interfaces/Time after the CDR header
-_CDR_HEADER = cdr.ENCAPSULATION_CDR_LE + b"\x00\x00"
 
 
 def _spread(values: list[float]) -> dict[str, float]:

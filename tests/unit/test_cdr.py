@@ -331,9 +331,37 @@ def test_the_hand_packed_ack_is_what_rclpy_serializes():
     from etoc_msgs.msg import Ack
     from rclpy.serialization import serialize_message
 
-    from etoc_agent.ros.convert import ack_bytes
+    from etoc_msgs_schema.encode import ack_bytes, ack_tick
 
-    for agent_id, tick, seq in [(1, 0, 1), (2**32 - 1, 2**40, 2**63), (7, -1, 0)]:
-        assert ack_bytes(agent_id, tick, seq) == serialize_message(
-            Ack(agent_id=agent_id, tick=tick, seq=seq)
+    cases = [(1, 0, 1, 0, [], b""), (2**32 - 1, 2**40, 2**63, 3, [0, 5], bytes(range(32)))]
+    cases += [(7, -1, 0, 2**32 - 1, [9], b"\xff" * 16), (4, 8, 15, 1, [], b"")]
+    for agent_id, tick, seq, inc, mac_to, mac in cases:
+        data = ack_bytes(agent_id, tick, seq, inc, mac_to, mac)
+        ros = serialize_message(
+            Ack(agent_id=agent_id, tick=tick, seq=seq, incarnation=inc, mac_to=mac_to, mac=mac)
         )
+        # Bytes 8..11 pad agent_id to the int64: ours are zero, Fast DDS's not always.
+        assert data[8:12] == bytes(4) and len(data) == len(ros)
+        assert data[:8] + data[12:] == ros[:8] + ros[12:]
+        assert ack_tick(data) == tick
+        back = decoder("etoc_msgs/msg/Ack")(data)
+        assert (back.agent_id, back.seq, list(back.mac_to), bytes(back.mac)) == (
+            agent_id,
+            seq,
+            mac_to,
+            mac,
+        )
+
+
+def test_the_hand_packed_clock_is_what_rclpy_serializes():
+    pytest.importorskip("rclpy")
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+
+    from etoc_msgs_schema.encode import clock_bytes
+
+    for t in (0.0, 0.001, 1.5, 12345.999999999, 2.0**31 - 1):
+        ns = round(t * 1e9)
+        want = Clock(clock=Time(sec=ns // 10**9, nanosec=ns % 10**9))
+        assert clock_bytes(t) == serialize_message(want)
