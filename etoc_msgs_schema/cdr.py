@@ -388,6 +388,7 @@ class _Readers(dict):
     """``unpack_from`` of ``<n><code>`` by element count ``n``, made on first use."""
 
     __slots__ = ("code",)
+    code: str
     LIMIT = 4096  # longer sequences are rare: do not keep a Struct for each length
 
     def new(self, n: int) -> Callable[..., tuple]:

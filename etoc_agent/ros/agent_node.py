@@ -23,6 +23,7 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
+from typing import assert_never
 
 import rclpy
 from etoc_msgs.msg import Ack, ControlUpdate, Plan, StateBroadcast, Telemetry, Tick, Trajectory
@@ -89,7 +90,11 @@ class AgentNode(Node):
         }
         decode_plan = cdr.decoder("etoc_msgs/msg/Plan")
         self._plan_sub = self.create_subscription(
-            Plan, PLAN_TOPIC, lambda data: self._on_plan(decode_plan(data)), PLAN_QOS, raw=True
+            Plan,
+            PLAN_TOPIC,
+            lambda data: self._on_plan(decode_plan(data)),  # type: ignore[arg-type]  # raw: bytes
+            PLAN_QOS,
+            raw=True,
         )
 
     @property
@@ -131,7 +136,7 @@ class AgentNode(Node):
             self.create_subscription(
                 StateBroadcast,
                 state_topic(j),
-                lambda data, j=j: self._send(
+                lambda data, j=j: self._send(  # type: ignore[misc]  # raw=True: bytes
                     p.on_state(j, self._decode_state(data), time.monotonic())
                 ),
                 EVENT_QOS,
@@ -142,7 +147,9 @@ class AgentNode(Node):
             self.create_subscription(
                 Ack,
                 ack_topic(j),
-                lambda data, j=j: self._send(p.on_ack(j, decode_ack(data), time.monotonic())),
+                lambda data, j=j: self._send(  # type: ignore[misc]  # raw=True: bytes
+                    p.on_ack(j, decode_ack(data), time.monotonic())
+                ),
                 ACK_QOS,
                 raw=True,
             )
@@ -173,6 +180,7 @@ class AgentNode(Node):
     def _on_local(self, kind: str, sender: int, msg) -> None:
         """A co-located in-neighbour's broadcast or acknowledgement (``LocalBus``)."""
         p, now = self.protocol, time.monotonic()
+        assert p is not None, "the local bus delivers only after the plan"
         self._send(p.on_state(sender, msg, now) if kind == "state" else p.on_ack(sender, msg, now))
 
     def _send(self, publishes: list[Publish]) -> None:
@@ -194,8 +202,10 @@ class AgentNode(Node):
                 self._pubs["batch"].publish(trajectory_msg(i, data))
             elif kind == "report":
                 self._pubs["report"].publish(report_msg(i, data))
-            else:
+            elif kind == "dropped":
                 self.get_logger().warning(str(data))
+            else:
+                assert_never(kind)
 
 
 def _agent_ids(text: str) -> list[int]:

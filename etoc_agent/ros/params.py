@@ -6,6 +6,9 @@ defaults live in :mod:`etoc_agent.runtime.contracts`.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
@@ -18,9 +21,9 @@ _POSITIVE = {"agent_timeout", "real_time_factor", "startup_timeout", "clock_tole
 _NON_NEGATIVE = {"duration", "h"}
 
 
-def declare(node: Node, defaults: dict[str, object]) -> dict[str, object]:
+def declare(node: Node, defaults: Mapping[str, Any]) -> dict[str, Any]:
     """Declare ``defaults`` on ``node`` (read-only) and return the checked values."""
-    values: dict[str, object] = {}
+    values: dict[str, Any] = {}
     for name, default in defaults.items():
         # Dynamic typing: ``-p duration:=2`` arrives as an integer; convert it below.
         descriptor = ParameterDescriptor(dynamic_typing=True, read_only=True)

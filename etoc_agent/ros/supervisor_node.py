@@ -21,6 +21,7 @@ import time
 from array import array
 from collections.abc import Sequence
 from pathlib import Path
+from typing import assert_never
 
 import rclpy
 from etoc_msgs.msg import (
@@ -35,7 +36,10 @@ from etoc_msgs.msg import (
 )
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 
 from etoc_agent.atomic import write_atomic
@@ -55,8 +59,7 @@ from etoc_agent.runtime.contracts import (
 )
 from etoc_agent.runtime.faults import parse_fault
 from etoc_agent.runtime.inbox import Inbox
-from etoc_agent.runtime.protocol import Publish
-from etoc_agent.runtime.supervision import RunClock
+from etoc_agent.runtime.supervision import ClockTo, Order, RunClock, RunEnd, Running, SendTick
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
     PLAN_TOPIC,
@@ -111,7 +114,7 @@ class SupervisorNode(Node):
         # then matches them with the agents' in its own threads while this thread
         # resolves the plan, the slow part of start-up.
         self.ids = agent_ids(scenario_file)
-        self._channels: list[tuple[str, str, object]] = []  # for the bag, once it exists
+        self._channels: list[tuple[str, str, QoSProfile]] = []  # for the bag, once it exists
         self._clock_pub = self._publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         self._tick_pub = self._publisher(Tick, TICK_TOPIC, TICK_QOS)
         self._status_pub = self._publisher(RunStatus, STATUS_TOPIC, EVENT_QOS)
@@ -188,10 +191,10 @@ class SupervisorNode(Node):
         self._status(RunStatus.STARTING, "waiting for every agent's t = 0 broadcast")
         self._publish_clock(0.0)
         self.create_timer(0.1, self._watchdog)
-        self._realtime_timer = None
+        self._realtime_timer: Timer | None = None
 
     # -- publishing and recording --------------------------------------------------------
-    def _publisher(self, cls: type, topic: str, qos) -> object:
+    def _publisher(self, cls: type, topic: str, qos: QoSProfile) -> Publisher:
         self._channels.append((topic, _type_name(cls), qos))
         return self.create_publisher(cls, topic, qos)
 
@@ -267,29 +270,31 @@ class SupervisorNode(Node):
         return handle
 
     # -- what the protocol asks for -------------------------------------------------------
-    def _do(self, outs: list[Publish]) -> None:
+    def _do(self, outs: list[Order]) -> None:
         for out in outs:
-            if out.kind == "clock":
-                self._publish_clock(out.data)
-            elif out.kind == "tick":
-                self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(out.data))
-            elif out.kind == "running":
-                self._running(out.data)
-            elif out.kind == "end":
-                code, detail = out.data
-                if code:
-                    self.get_logger().error(detail)
-                self._finish(code, detail)
+            match out:
+                case ClockTo(t):
+                    self._publish_clock(t)
+                case SendTick(stop):
+                    self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(stop))
+                case Running(detail):
+                    self._running(detail)
+                case RunEnd(code, detail):
+                    if code:
+                        self.get_logger().error(detail)
+                    self._finish(code, detail)
+                case _:
+                    assert_never(out)
 
     def _running(self, detail: str) -> None:
         self._status(RunStatus.RUNNING, detail)
         self._ready_unix = time.time()
         self._rss_at_start = rss_mib()
         self._cpu_at_start = cpu_seconds()
+        ready_after = (self.clock.running_since or self._started_wall) - self._started_wall
         self.get_logger().info(
-            f"all {len(self.ids)} agents ready after "
-            f"{self.clock.running_since - self._started_wall:.2f} s; {self.n_ticks} ticks of "
-            f"{self.h} s, clock {self.clock_mode}"
+            f"all {len(self.ids)} agents ready after {ready_after:.2f} s; {self.n_ticks} ticks "
+            f"of {self.h} s, clock {self.clock_mode}"
         )
         if self.clock_mode == "realtime":  # /clock for tools only: once per simulated second
             self._realtime_timer = self.create_timer(
@@ -469,7 +474,7 @@ def main(args: Sequence[str] | None = None) -> int:
         print(f"etoc-supervisor: bag: {node.bag.directory}", flush=True)
         if node.exit_code:
             print(f"etoc-supervisor: error: {node.detail}", file=sys.stderr, flush=True)
-        return node.exit_code
+        return node.exit_code or 0
     except EtocError as exc:
         print(f"etoc-supervisor: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -64,8 +64,8 @@ class Inbox:
             return reason
         link.gaps += seq - link.last_seq - 1
         link.last_seq = seq
-        dropping = self._drop is not None and self._drop[0] == topic_sender and seq > 1
-        if dropping and self._drop[2].random() < self._drop[1]:
+        drop = self._drop
+        if drop is not None and drop[0] == topic_sender and seq > 1 and drop[2].random() < drop[1]:
             link.injected += 1
             self._lost[topic_sender].add(seq)
             return None

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from etoc_agent.runtime.contracts import (
     BATCH_SIM_S,
@@ -42,7 +42,17 @@ from etoc_agent.runtime.faults import Fault
 from etoc_agent.runtime.inbox import Inbox, LinkCounters
 from etoc_plant_sim.step import AgentStep, StepOutput
 
-__all__ = ["FINAL", "READY", "WAITING", "AgentProtocol", "Batch", "Publish", "Report", "Row"]
+__all__ = [
+    "FINAL",
+    "READY",
+    "WAITING",
+    "AgentProtocol",
+    "Batch",
+    "Publish",
+    "PublishKind",
+    "Report",
+    "Row",
+]
 
 # Report codes, as in Telemetry.msg.
 READY, FINAL, WAITING = -1, -2, -3
@@ -77,9 +87,16 @@ class Report:
     waiting_for: tuple[int, ...] = ()
 
 
+# What an agent publishes, and what ``data`` then is: "state" a StepOutput (a broadcast),
+# "control" (control events so far, StepOutput), "ack" (tick, seq), "report" a Report,
+# "batch" a Batch, "dropped" a line naming an invalid message (logged, not published).
+# A closed set: the agent node matches every kind, so a new one fails the type check.
+PublishKind = Literal["state", "control", "ack", "report", "batch", "dropped"]
+
+
 @dataclass(frozen=True)
 class Publish:
-    kind: str  # "state" | "control" | "ack" | "report" | "batch"
+    kind: PublishKind
     data: Any
 
 
@@ -332,6 +349,7 @@ class AgentProtocol:
         return [Publish("batch", Batch(rows, rows[-1].out.t if math.isnan(clock) else clock))]
 
     def _report(self, code: int, waiting_for: tuple[int, ...] = ()) -> Report:
+        assert self._last_out is not None, "a report before the first step"
         return Report(
             code,
             self._last_out,

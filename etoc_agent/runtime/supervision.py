@@ -1,10 +1,12 @@
 """The supervisor's side of the clock protocol, as a state machine with no ROS in it.
 
 Inputs are what the agents report (decoded fields) and times; each method returns what
-to publish or how the run ends, as :class:`~etoc_agent.runtime.protocol.Publish` records:
-``("clock", t)``, ``("tick", stop)``, ``("running", detail)``, ``("end", (code, detail))``.
-The supervisor node only wires these to rclpy and the bag (tests/test_supervision.py
-drives it without DDS).
+to publish or how the run ends, as a list of :data:`Order` values, a closed union of four
+frozen records: :class:`ClockTo` (``/clock`` at t), :class:`SendTick` (the tick message,
+or the stop), :class:`Running` (every agent ready) and :class:`RunEnd` (exit code and
+detail). The supervisor node only wires these to rclpy and the bag, matching each kind,
+so one it does not handle fails the type check (tests/unit/test_supervision.py drives
+the clock without DDS).
 
 Start: once every agent is READY and its t = 0 broadcast is seen (and the node says every
 agent's subscriptions are matched), lockstep grants the first horizon, realtime announces
@@ -22,16 +24,48 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeAlias
 
 from etoc_agent.runtime.contracts import EXIT_FAULT, EXIT_OK, LOCKSTEP_LEAD_TICKS
-from etoc_agent.runtime.protocol import FINAL, READY, WAITING, Publish
+from etoc_agent.runtime.protocol import FINAL, READY, WAITING
 from etoc_agent.runtime.watch import AgentWatch, clock_fault, diagnose_stall
 
-__all__ = ["START_MARGIN_S", "RunClock"]
+__all__ = ["START_MARGIN_S", "ClockTo", "Order", "RunClock", "RunEnd", "Running", "SendTick"]
 
 # Realtime: wall seconds between t = 0 being announced and t = 0 itself.
 START_MARGIN_S = 0.2
+
+
+@dataclass(frozen=True)
+class ClockTo:
+    """Publish ``/clock`` at ``t`` simulated seconds."""
+
+    t: float
+
+
+@dataclass(frozen=True)
+class SendTick:
+    """Publish the tick message (the horizon, or the realtime start); ``stop``: the stop."""
+
+    stop: bool
+
+
+@dataclass(frozen=True)
+class Running:
+    """Every agent is ready and the run has started."""
+
+    detail: str
+
+
+@dataclass(frozen=True)
+class RunEnd:
+    """The run is over: ``code`` is the exit status, ``detail`` says why."""
+
+    code: int
+    detail: str
+
+
+Order: TypeAlias = ClockTo | SendTick | Running | RunEnd
 
 
 @dataclass
@@ -69,12 +103,16 @@ class RunClock:
         return (wall - self.start_unix) * self.rtf if self.start_unix else 0.0
 
     # -- what the agents report ----------------------------------------------------------
-    def on_state(self, agent_id: int, seq: int, now: float, wall: float, matched: bool):
+    def on_state(
+        self, agent_id: int, seq: int, now: float, wall: float, matched: bool
+    ) -> list[Order]:
         watch = self.agents[agent_id]
         watch.state_seen = max(watch.state_seen, seq)
         return self.try_start(now, wall, matched) if self.tick < 0 else []
 
-    def on_report(self, agent_id: int, msg: Any, now: float, wall: float, matched: bool):
+    def on_report(
+        self, agent_id: int, msg: Any, now: float, wall: float, matched: bool
+    ) -> list[Order]:
         """READY, WAITING or FINAL (Telemetry fields)."""
         watch = self.agents[agent_id]
         watch.last_heard = now
@@ -103,7 +141,7 @@ class RunClock:
             return self.try_start(now, wall, matched)
         return []
 
-    def on_batch(self, agent_id: int, msg: Any, now: float, wall: float) -> list[Publish]:
+    def on_batch(self, agent_id: int, msg: Any, now: float, wall: float) -> list[Order]:
         """A trajectory batch: liveness and the agent's completed tick; in realtime also
         its clock readings."""
         watch = self.agents[agent_id]
@@ -130,7 +168,7 @@ class RunClock:
         return self._maybe_stop_realtime(now)
 
     # -- the clock -----------------------------------------------------------------------
-    def try_start(self, now: float, wall: float, matched: bool) -> list[Publish]:
+    def try_start(self, now: float, wall: float, matched: bool) -> list[Order]:
         """Start once every agent is ready and (the node says) every link is matched."""
         if self.tick >= 0 or self.ended or not matched:
             return []
@@ -140,19 +178,19 @@ class RunClock:
         for watch in self.agents.values():
             watch.last_heard = now
         self.tick = 0
-        out = [Publish("running", f"{len(self.ids)} agents ready")]
+        out = [Running(f"{len(self.ids)} agents ready")]
         if self.lockstep:
             return out + self._grant(now)
         self.start_unix = wall + START_MARGIN_S
-        return [*out, Publish("tick", False)]
+        return [*out, SendTick(stop=False)]
 
-    def _grant(self, now: float) -> list[Publish]:
+    def _grant(self, now: float) -> list[Order]:
         """Lockstep: the agents may take ticks up to ``LOCKSTEP_LEAD_TICKS`` past the slowest."""
         self._tick_started = now
         self.horizon = self.tick + LOCKSTEP_LEAD_TICKS - 1
-        return [Publish("tick", False)]
+        return [SendTick(stop=False)]
 
-    def _follow_slowest(self, now: float) -> list[Publish]:
+    def _follow_slowest(self, now: float) -> list[Order]:
         """Lockstep: /clock to the slowest agent's completed tick; the horizon and the
         stop follow it."""
         done = min(a.acked_tick for a in self.agents.values())
@@ -161,36 +199,36 @@ class RunClock:
         self.tick = done + 1
         self._tick_started = now
         self.sim_now = self.tick * self.h
-        out = [Publish("clock", self.sim_now)]
+        out: list[Order] = [ClockTo(self.sim_now)]
         if self.tick >= self.n_ticks:
             return out + self._begin_stop(now)
         if self.tick > self.horizon - LOCKSTEP_LEAD_TICKS // 2 and self.horizon < self.n_ticks:
             out += self._grant(now)
         return out
 
-    def on_clock_timer(self, now: float, wall: float) -> list[Publish]:
+    def on_clock_timer(self, now: float, wall: float) -> list[Order]:
         """Realtime, once per simulated second: /clock for tools, and the end of the run."""
         if self.ended or self.tick >= self.n_ticks or self.start_unix is None:
             return []
         self.tick = min(self.n_ticks, max(0, int(self.realtime_now(wall) / self.h + 1e-9)))
         self.sim_now = self.tick * self.h
-        return [Publish("clock", self.sim_now), *self._maybe_stop_realtime(now)]
+        return [ClockTo(self.sim_now), *self._maybe_stop_realtime(now)]
 
-    def _maybe_stop_realtime(self, now: float) -> list[Publish]:
+    def _maybe_stop_realtime(self, now: float) -> list[Order]:
         last = self.n_ticks - 1
         if self.tick >= self.n_ticks and all(a.acked_tick == last for a in self.agents.values()):
             return self._begin_stop(now)
         return []
 
-    def _begin_stop(self, now: float) -> list[Publish]:
+    def _begin_stop(self, now: float) -> list[Order]:
         """The last tick is done: stop the agents and wait for their final link reports."""
         if self.stopping_since is not None or self.ended:
             return []
         self.stopping_since = now
-        return [Publish("tick", True)]
+        return [SendTick(stop=True)]
 
     # -- watching and ending -------------------------------------------------------------
-    def on_watchdog(self, now: float, wall: float, matched: bool) -> list[Publish]:
+    def on_watchdog(self, now: float, wall: float, matched: bool) -> list[Order]:
         """Every 0.1 s: start-up, silence, stalls, the stop phase."""
         if self.ended:
             return []
@@ -221,11 +259,11 @@ class RunClock:
                 return self._fault(f"agents {stale} did not report the last tick")
         return []
 
-    def _fault(self, detail: str) -> list[Publish]:
+    def _fault(self, detail: str) -> list[Order]:
         return self._end(EXIT_FAULT, detail)
 
-    def _end(self, code: int, detail: str) -> list[Publish]:
+    def _end(self, code: int, detail: str) -> list[Order]:
         if self.ended:
             return []
         self.ended = True
-        return [Publish("end", (code, detail))]
+        return [RunEnd(code, detail)]

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 __all__ = ["AgentWatch", "clock_fault", "diagnose_stall"]
 
@@ -24,7 +23,7 @@ class AgentWatch:
     last_heard: float = field(default_factory=time.monotonic)
     state_seen: int = 0
     waiting_for: list[int] = field(default_factory=list)
-    final: dict[str, Any] | None = None
+    final: dict[int, dict[str, int]] | None = None
     lags: list[float] = field(default_factory=list)
     skews: list[float] = field(default_factory=list)
 

@@ -9,7 +9,7 @@ import pytest
 
 from etoc_agent.runtime.contracts import LOCKSTEP_LEAD_TICKS
 from etoc_agent.runtime.protocol import FINAL, READY, WAITING
-from etoc_agent.runtime.supervision import RunClock
+from etoc_agent.runtime.supervision import ClockTo, RunClock, RunEnd, Running, SendTick
 
 IDS = (1, 2, 3)
 
@@ -24,8 +24,11 @@ def _report(code: int, **fields) -> SimpleNamespace:
     return SimpleNamespace(**{**base, **fields})
 
 
+_KIND = {ClockTo: "clock", SendTick: "tick", Running: "running", RunEnd: "end"}
+
+
 def _kinds(outs) -> list[str]:
-    return [o.kind for o in outs]
+    return [_KIND[type(o)] for o in outs]
 
 
 def _started(mode: str = "lockstep", n_ticks: int = 200) -> RunClock:
@@ -64,7 +67,7 @@ def test_clock_follows_the_slowest_agent_and_the_horizon_moves_on():
     clocks, grants = [], []
     for first in range(0, 48, 16):
         outs = c.on_batch(3, _batch(first, first + 15), 1.0, 100.0)
-        clocks += [o.data for o in outs if o.kind == "clock"]
+        clocks += [o.t for o in outs if isinstance(o, ClockTo)]
         grants += [(c.tick, c.horizon)] if "tick" in _kinds(outs) else []
     assert clocks == pytest.approx([0.16, 0.32, 0.48])  # the slowest agent's completed tick
     # Past half the lead (tick 32 > 63 - 32) the horizon moves on by the lead.
@@ -75,8 +78,7 @@ def test_a_batch_out_of_order_ends_the_run_naming_the_agent():
     c = _started()
     c.on_batch(2, _batch(0, 15), 1.0, 100.0)
     outs = c.on_batch(2, _batch(17, 20), 1.0, 100.0)
-    assert outs[0].kind == "end"
-    assert outs[0].data == (1, "agent 2 reported ticks 17..20 after tick 15")
+    assert outs[0] == RunEnd(1, "agent 2 reported ticks 17..20 after tick 15")
 
 
 def test_the_run_ends_after_the_last_tick_and_every_final_report():
@@ -84,10 +86,10 @@ def test_the_run_ends_after_the_last_tick_and_every_final_report():
     outs = []
     for i in IDS:
         outs += c.on_batch(i, _batch(0, 2), 1.0, 100.0)
-    assert outs[-1].kind == "tick" and outs[-1].data is True  # the stop message
+    assert outs[-1] == SendTick(stop=True)  # the stop message
     assert c.on_report(1, _report(FINAL), 1.1, 100.0, True) == []
     assert c.on_report(2, _report(FINAL), 1.1, 100.0, True) == []
-    assert c.on_report(3, _report(FINAL), 1.1, 100.0, True)[0].data == (0, "run completed")
+    assert c.on_report(3, _report(FINAL), 1.1, 100.0, True)[0] == RunEnd(0, "run completed")
 
 
 def test_a_silent_agent_is_named_and_a_blocked_one_is_listed_as_blocked():
@@ -96,7 +98,7 @@ def test_a_silent_agent_is_named_and_a_blocked_one_is_listed_as_blocked():
     c.on_report(3, _report(WAITING, waiting_for=[2]), 2.0, 100.0, True)
     assert c.on_watchdog(2.1, 100.0, True) == []
     outs = c.on_watchdog(3.5, 100.0, True)  # agent 2 silent since 0.2 s (timeout 2 s)
-    code, detail = outs[0].data
+    code, detail = outs[0].code, outs[0].detail
     assert code == 1 and detail.startswith("agent 2 stopped answering")
     assert "blocked waiting for them: agents [3]" in detail
 
@@ -108,17 +110,17 @@ def test_realtime_names_a_drifting_clock_and_stops_after_the_last_tick():
     assert c.on_batch(1, batch, 1.0, 100.2 + 0.021) == []
     late = SimpleNamespace(tick=[0], latest_seq=[1], clock_seen=[0.01], clock_now=-2.97)
     outs = c.on_batch(2, late, 1.0, 100.2 + 0.03)
-    assert outs[0].kind == "end" and "agent 2's clock drifts: +3.000 s" in outs[0].data[1]
+    assert outs[0].code == 1 and "agent 2's clock drifts: +3.000 s" in outs[0].detail
 
     c = _started("realtime", n_ticks=100)
-    assert [o.data for o in c.on_clock_timer(1.0, 100.2 + 0.5)] == [pytest.approx(0.5)]
+    assert c.on_clock_timer(1.0, 100.2 + 0.5) == [ClockTo(pytest.approx(0.5))]
     ticks = list(range(100))
     seen = [(k + 1) * 0.01 for k in ticks]
     run = SimpleNamespace(tick=ticks, latest_seq=[4] * 100, clock_seen=seen, clock_now=1.0)
     for i in IDS:
         assert c.on_batch(i, run, 1.5, 100.2 + 1.0) == []  # the clock is not at the end yet
     outs = c.on_clock_timer(1.6, 100.2 + 1.001)
-    assert _kinds(outs) == ["clock", "tick"] and outs[-1].data is True
+    assert _kinds(outs) == ["clock", "tick"] and outs[-1] == SendTick(stop=True)
 
 
 def test_agents_not_ready_in_time_are_named():
@@ -126,4 +128,4 @@ def test_agents_not_ready_in_time_are_named():
     c.on_state(1, 1, 0.1, 100.0, True)
     c.on_report(1, _report(READY), 0.2, 100.0, True)
     outs = c.on_watchdog(31.0, 130.0, True)
-    assert outs[0].data == (1, "agents [2, 3] not ready within the start-up timeout of 30 s")
+    assert outs[0] == RunEnd(1, "agents [2, 3] not ready within the start-up timeout of 30 s")
