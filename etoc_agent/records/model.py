@@ -9,6 +9,7 @@ and the reports all build or read them here, so each field has one spelling.
 
 from __future__ import annotations
 
+import statistics
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,13 +27,16 @@ __all__ = [
     "LinkTotals",
     "QosDict",
     "ResultRecord",
+    "RunEnding",
     "RunRecord",
+    "Spread",
     "TopicCount",
     "bag_info",
     "custom_data",
     "cut_short_result",
     "link_report",
     "link_totals",
+    "spread",
     "write_bag_info",
 ]
 
@@ -72,18 +76,103 @@ class Link(TypedDict):
     accounted: bool
 
 
+class Spread(TypedDict):
+    """Mean, extremes and count of a series (realtime lags and clock skews, seconds)."""
+
+    mean: float
+    max: float
+    min: float
+    count: int
+
+
 class ResultRecord(TypedDict, total=False):
-    """``etoc.result``: written when the run ends (or by ``etoc recover`` when it did not)."""
+    """``etoc.result``: written when the run ends (or by ``etoc recover`` when it did not).
+
+    The supervisor's record (:meth:`RunEnding.record`) has every key but ``recovered``;
+    ``lag_seconds`` and ``clock_skew_seconds`` only in realtime. ``etoc recover``'s
+    (:func:`cut_short_result`) has the first five, the three tables and ``recovered``.
+    """
 
     ended: str  # "normal" | "fault" | "interrupted" | "cut short"
     exit_code: int | None
     detail: str
     ticks_completed: int
     t_final: float
+    wall_seconds: float  # from the start of ticking (or of the supervisor) to the end
+    startup_seconds: float  # supervisor start to every agent ready
+    ready_unix_time: float | None
+    supervisor_cpu_s_ticking: float  # the supervisor's CPU from the first tick to the end
+    supervisor_rss_mib: dict[str, float | None]  # "running" (at the start), "end"
     links: list[dict[str, Any]]
     invalid_messages: dict[str, int]
+    gaps_seen_by_recorder: dict[str, int]  # per state topic, gaps the recorder saw
     unexpected_publishers: dict[str, list[str]]
+    fault: str | None  # the injected fault, described
+    lag_seconds: dict[str, Spread]  # realtime: per agent, its ticks behind the clock
+    clock_skew_seconds: dict[str, Spread]  # realtime: per agent, its clock's offset
     recovered: dict[str, Any]
+
+
+def spread(values: Iterable[float]) -> Spread:
+    values = list(values)
+    return {
+        "mean": statistics.fmean(values),
+        "max": max(values),
+        "min": min(values),
+        "count": len(values),
+    }
+
+
+@dataclass(frozen=True)
+class RunEnding:
+    """What the supervisor knows when a run ends, plain values (the node fills it in);
+    :meth:`record` is the ``etoc.result`` it writes."""
+
+    code: int
+    detail: str
+    interrupted: bool
+    ticks_completed: int
+    t_final: float
+    wall_seconds: float
+    startup_seconds: float
+    ready_unix_time: float | None
+    cpu_s_ticking: float
+    rss_mib_running: float | None
+    rss_mib_end: float
+    in_neighbours: Mapping[int, tuple[int, ...]]
+    sent: Mapping[int, int]  # per agent, its latest broadcast sequence number
+    finals: Mapping[int, Mapping[int, Mapping[str, int]] | None]  # FINAL link counters
+    invalid_messages: Mapping[str, int]
+    gaps_seen_by_recorder: Mapping[str, int]
+    unexpected_publishers: Mapping[str, list[str]]
+    fault: str | None
+    lags: Mapping[int, list[float]] | None = None  # realtime only
+    skews: Mapping[int, list[float]] | None = None  # realtime only
+
+    def record(self) -> ResultRecord:
+        ended = "normal" if self.code == 0 else "interrupted" if self.interrupted else "fault"
+        result: ResultRecord = {
+            "ended": ended,
+            "exit_code": self.code,
+            "detail": self.detail,
+            "ticks_completed": self.ticks_completed,
+            "t_final": self.t_final,
+            "wall_seconds": self.wall_seconds,
+            "startup_seconds": self.startup_seconds,
+            "ready_unix_time": self.ready_unix_time,
+            "supervisor_cpu_s_ticking": self.cpu_s_ticking,
+            "supervisor_rss_mib": {"running": self.rss_mib_running, "end": self.rss_mib_end},
+            "links": link_report(self.in_neighbours, self.sent, self.finals),
+            "invalid_messages": dict(self.invalid_messages),
+            "gaps_seen_by_recorder": dict(self.gaps_seen_by_recorder),
+            "unexpected_publishers": dict(self.unexpected_publishers),
+            "fault": self.fault,
+        }
+        if self.lags is not None:
+            result["lag_seconds"] = {str(i): spread(v) for i, v in self.lags.items() if v}
+        if self.skews is not None:
+            result["clock_skew_seconds"] = {str(i): spread(v) for i, v in self.skews.items() if v}
+        return result
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -53,7 +54,7 @@ class BagWriter:
 
     directory: Path
     sync_s: float = SYNC_S
-    _records: dict[str, dict[str, Any]] = field(default_factory=dict, init=False)
+    _records: dict[str, Mapping[str, Any]] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
         self.directory = Path(self.directory)
@@ -109,7 +110,7 @@ class BagWriter:
         )
         self.maybe_sync()
 
-    def add_metadata(self, name: str, data: dict[str, Any]) -> None:
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         """An MCAP metadata record (values as JSON strings), on disk when this returns."""
         if self._finished:
             return

@@ -15,7 +15,6 @@ that names it, and the bag is finished on every exit path.
 from __future__ import annotations
 
 import signal
-import statistics
 import sys
 import time
 from array import array
@@ -43,7 +42,7 @@ from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 
 from etoc_agent.atomic import write_atomic
-from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, link_report
+from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, RunEnding
 from etoc_agent.records.writer import BagWriter
 from etoc_agent.ros.convert import time_msg
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib, rss_mib
@@ -370,9 +369,6 @@ class SupervisorNode(Node):
         self.invalid[topic] = self.invalid.get(topic, 0) + 1
         self.get_logger().warning(f"dropped an invalid message on {topic}: {why}")
 
-    def _fault(self, detail: str) -> None:
-        self._do(self.clock._fault(detail))
-
     def _finish(self, code: int, detail: str) -> None:
         """End the run: stop the agents, write the result, finish the bag."""
         if self.exit_code is not None:
@@ -386,41 +382,31 @@ class SupervisorNode(Node):
         phase = RunStatus.FINISHED if code == 0 else RunStatus.FAULT
         self._status(phase, detail)
         running_since = self.clock.running_since
-        wall = time.monotonic() - (running_since or self._started_wall)
-        result = {
-            "ended": {0: "normal", EXIT_INTERRUPTED: "interrupted"}.get(code, "fault"),
-            "exit_code": code,
-            "detail": detail,
-            "ticks_completed": max(self.clock.tick, 0),
-            "t_final": self.clock.sim_now,
-            "wall_seconds": wall,
-            "startup_seconds": (running_since or time.monotonic()) - self._started_wall,
-            "ready_unix_time": self._ready_unix,
-            # CPU seconds the supervisor spent from the first tick to the end.
-            "supervisor_cpu_s_ticking": cpu_seconds() - (self._cpu_at_start or cpu_seconds()),
-            "supervisor_rss_mib": {
-                "running": self._rss_at_start,
-                "end": rss_mib(),
+        realtime = self.clock_mode == "realtime"
+        result = RunEnding(
+            code=code,
+            detail=detail,
+            interrupted=code == EXIT_INTERRUPTED,
+            ticks_completed=max(self.clock.tick, 0),
+            t_final=self.clock.sim_now,
+            wall_seconds=time.monotonic() - (running_since or self._started_wall),
+            startup_seconds=(running_since or time.monotonic()) - self._started_wall,
+            ready_unix_time=self._ready_unix,
+            cpu_s_ticking=cpu_seconds() - (self._cpu_at_start or cpu_seconds()),
+            rss_mib_running=self._rss_at_start,
+            rss_mib_end=rss_mib(),
+            in_neighbours={i: tuple(self.plan.agent(i).in_weights) for i in self.ids},
+            sent={i: a.latest_seq for i, a in self.agents.items()},
+            finals={i: a.final for i, a in self.agents.items()},
+            invalid_messages=self.invalid,
+            gaps_seen_by_recorder={
+                state_topic(j): c.gaps for j, c in self.checks.links.items() if c.gaps
             },
-        }
-        result["links"] = link_report(
-            {i: tuple(self.plan.agent(i).in_weights) for i in self.ids},
-            {i: a.latest_seq for i, a in self.agents.items()},
-            {i: a.final for i, a in self.agents.items()},
-        )
-        result["invalid_messages"] = dict(self.invalid)
-        result["gaps_seen_by_recorder"] = {
-            state_topic(j): c.gaps for j, c in self.checks.links.items() if c.gaps
-        }
-        result["unexpected_publishers"] = self.intruders
-        result["fault"] = self.fault.describe() if self.fault else None
-        if self.clock_mode == "realtime":
-            result["lag_seconds"] = {
-                str(i): _spread(a.lags) for i, a in self.agents.items() if a.lags
-            }
-            result["clock_skew_seconds"] = {
-                str(i): _spread(a.skews) for i, a in self.agents.items() if a.skews
-            }
+            unexpected_publishers=self.intruders,
+            fault=self.fault.describe() if self.fault else None,
+            lags={i: a.lags for i, a in self.agents.items()} if realtime else None,
+            skews={i: a.skews for i, a in self.agents.items()} if realtime else None,
+        ).record()
         self._progress(time.monotonic(), final=True)
         self.bag.add_metadata(RESULT_METADATA, result)
         self.result = result
@@ -429,15 +415,6 @@ class SupervisorNode(Node):
         if code is not None:
             self._finish(code, detail)
         self.bag.finish()
-
-
-def _spread(values: list[float]) -> dict[str, float]:
-    return {
-        "mean": statistics.fmean(values),
-        "max": max(values),
-        "min": min(values),
-        "count": len(values),
-    }
 
 
 def _type_name(cls: type) -> str:

@@ -1,0 +1,84 @@
+"""The supervisor's result record is built without ROS: every key the bench and tests
+read, in the order bags have always had them, and only realtime runs carry the spreads."""
+
+from __future__ import annotations
+
+import json
+import typing
+
+import pytest
+
+from etoc_agent.records.model import ResultRecord, RunEnding
+
+LOCKSTEP_KEYS = [
+    "ended",
+    "exit_code",
+    "detail",
+    "ticks_completed",
+    "t_final",
+    "wall_seconds",
+    "startup_seconds",
+    "ready_unix_time",
+    "supervisor_cpu_s_ticking",
+    "supervisor_rss_mib",
+    "links",
+    "invalid_messages",
+    "gaps_seen_by_recorder",
+    "unexpected_publishers",
+    "fault",
+]
+
+
+def _ending(code: int = 0, interrupted: bool = False, realtime: bool = False) -> RunEnding:
+    return RunEnding(
+        code=code,
+        detail="run completed",
+        interrupted=interrupted,
+        ticks_completed=100,
+        t_final=1.0,
+        wall_seconds=0.5,
+        startup_seconds=1.5,
+        ready_unix_time=1.7e9,
+        cpu_s_ticking=0.25,
+        rss_mib_running=80.0,
+        rss_mib_end=81.0,
+        in_neighbours={1: (2,), 2: (1,)},
+        sent={1: 7, 2: 9},
+        finals={1: {2: {"received": 9, "gaps": 0, "invalid": 0, "injected": 0}}, 2: None},
+        invalid_messages={"/etoc/agent_1/state": 1},
+        gaps_seen_by_recorder={},
+        unexpected_publishers={},
+        fault=None,
+        lags={1: [0.01, 0.03], 2: []} if realtime else None,
+        skews={1: [0.002], 2: [0.001, 0.003]} if realtime else None,
+    )
+
+
+def test_a_lockstep_record_has_every_key_in_order():
+    record = _ending().record()
+    assert list(record) == LOCKSTEP_KEYS
+    assert set(record) <= set(typing.get_type_hints(ResultRecord))
+    assert record["supervisor_rss_mib"] == {"running": 80.0, "end": 81.0}
+    assert [(link["from"], link["to"], link["accounted"]) for link in record["links"]] == [
+        (2, 1, True),
+        (1, 2, False),  # agent 2 sent no FINAL report
+    ]
+    json.dumps(record)  # the bag stores it as JSON
+
+
+def test_a_realtime_record_adds_the_spreads_of_agents_that_have_them():
+    record = _ending(realtime=True).record()
+    assert list(record) == [*LOCKSTEP_KEYS, "lag_seconds", "clock_skew_seconds"]
+    assert record["lag_seconds"] == {
+        "1": {"mean": pytest.approx(0.02), "max": 0.03, "min": 0.01, "count": 2}
+    }
+    assert set(record["clock_skew_seconds"]) == {"1", "2"}
+
+
+@pytest.mark.parametrize(
+    ("code", "interrupted", "ended"),
+    [(0, False, "normal"), (1, False, "fault"), (130, True, "interrupted")],
+)
+def test_how_the_run_ended(code, interrupted, ended):
+    record = _ending(code, interrupted).record()
+    assert (record["ended"], record["exit_code"]) == (ended, code)
