@@ -5,8 +5,8 @@ modes with the same initial values: event/event, periodic communication with eve
 control (Corollary 1), and periodic/periodic (the time-scheduled baseline at the same h).
 Events are counted up to the first tick from which ``max_i |y_i - y*|`` stays below the
 tolerance (1e-2 and 1e-3) until the end of the run (``etoc_plant_sim.convergence``).
-Per-agent counts are chaotic (DESIGN.md sec. 2), so every figure is reported as the median
-and range over the initial conditions. Writes JSON.
+Per-agent counts are chaotic (docs/design.md#per-agent-event-counts-are-chaotic), so every
+figure is reported as the median and range over the initial conditions. Writes JSON.
 
     python bench/communication.py [--out bench/results/communication.json] [--smoke]
 

@@ -6,7 +6,7 @@ reads from the bag's result record the wall time of the ticking phase (tick cost
 real-time factor) and the start-up time; from the logs, each process's peak memory.
 In the same run it measures the round trip of one message between two rclpy processes,
 and realtime runs whose bag gives the traffic that is not events, per simulated second
-(``etoc_agent.records.summary.traffic``), and the clock skew and lag the supervisor recorded.
+(``etoc_agent.records.inspect.traffic``), and the clock skew and lag the supervisor recorded.
 The floor under the N = 4 tick comes from the same graph's barrier alone
 (``bench/barrier_peer.py``: bare, with busy work per tick, with the agents' step), with
 what a sleep and wake-up costs a thread on this machine.
@@ -37,8 +37,8 @@ sys.path.insert(0, str(ROOT))
 
 from results_io import machine, write_json  # noqa: E402
 
+from etoc_agent.records.inspect import traffic  # noqa: E402
 from etoc_agent.records.reader import read_bag  # noqa: E402
-from etoc_agent.records.summary import traffic  # noqa: E402
 from etoc_plant_sim.generate import random_scenario_dict  # noqa: E402
 
 H = 0.01

@@ -180,7 +180,8 @@ def _deployment(doc: dict, before: dict | None = None) -> list[str]:
         "`processes` = 1 at N = 4: all four agent nodes in one process (`--agents-per-process "
         "4`), where they take each other's messages from the local bus instead of DDS. "
         "*acks recorded*: `--record-acks`, the supervisor also takes and records every "
-        "agent's per-tick acknowledgement (DESIGN.md's every message on every topic).",
+        "agent's per-tick acknowledgement (every message on every topic: "
+        "docs/design.md#what-the-bag-holds).",
         "",
     ]
     if before:

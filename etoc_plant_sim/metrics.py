@@ -1,7 +1,8 @@
 """Numbers that judge a run: time to tolerance, inter-event times, the periodic baseline.
 
-One source of truth for ``etoc report`` (over a recorded or twin run) and ``etoc compare``
-(the twin in all four trigger modes). Plain functions over arrays; no ROS, no I/O.
+The judging numbers of ``etoc report`` (over a recorded or twin run) and ``etoc compare``
+(the twin in all four trigger modes); the counts and intervals they start from are
+:mod:`etoc_plant_sim.summary`'s. Plain functions over arrays; no ROS, no I/O.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The resolved run: what every agent needs, as numbers and checked expression text.
 
 A scenario is resolved once (LQR gains, regulator equations, ZOH matrices, cost checks:
-sympy, python-control, scipy, networkx) by :func:`plan_from_scenario`, in the supervisor.
+sympy, scipy, networkx) by :func:`plan_from_scenario`, in the supervisor.
 The result is a :class:`RunPlan`, JSON on the wire, from which :func:`make_step` builds
 an agent's :class:`~etoc_plant_sim.step.AgentStep` with the very same arrays and the
 gradient as :mod:`etoc_plant_sim.expr` closures. An agent process therefore imports only

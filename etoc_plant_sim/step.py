@@ -1,7 +1,8 @@
 """The per-agent step: one tick of plant (exact ZOH), generator (held broadcasts), triggers.
 
 This is the single implementation shared by the in-process twin and the ROS agent node,
-so both produce the same floating-point operations in the same order (DESIGN.md sec. 2).
+so both produce the same floating-point operations in the same order
+(docs/design.md#what-lockstep-guarantees).
 
 The formulas of one tick live here once, and the vectorised twin calls the same functions
 on arrays of agents: ``plant_step``, ``generator_update``, ``integrate_z`` (per agent),

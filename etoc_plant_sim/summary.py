@@ -1,4 +1,4 @@
-"""The one summary of a run: per agent its event counts, last output and shortest gaps.
+"""A run's per-agent numbers: its event counts, last output and shortest gaps.
 
 ``etoc simulate --json`` (the twin), ``etoc inspect`` (a bag) and ``etoc report`` (either)
 all build their per-agent numbers with :func:`agent_summary` (``etoc report`` adds the

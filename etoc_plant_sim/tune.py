@@ -9,8 +9,9 @@ The optimiser is scipy's ``differential_evolution``: already a dependency, seede
 seed gives the same result; with ``vectorized=True`` a generation is evaluated as one batch
 and the update is deferred, so the result does not depend on how many processes evaluate
 it), global and derivative-free, which the objective needs: event counts are integers and
-chaotic in the parameters (DESIGN.md sec. 2), so there is no gradient to follow. A batch is
-spread over a ``fork`` process pool. Plain functions and data; no ROS, no file I/O.
+chaotic in the parameters (docs/design.md#per-agent-event-counts-are-chaotic), so there
+is no gradient to follow. A batch is spread over a ``fork`` process pool. Plain functions
+and data; no ROS, no file I/O.
 """
 
 from __future__ import annotations

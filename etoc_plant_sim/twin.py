@@ -9,7 +9,8 @@ in the same order. The one float-level difference left: quadratic costs take the
 linear z update over a tick instead of Dormand-Prince to 1e-10. With
 ``exact_quadratic=False`` the vectorised run is the reference run, bit for bit. With it,
 the two agree event for event until the first trigger test that the difference tips the
-other way; from there per-agent counts drift apart chaotically (DESIGN.md sec. 2).
+other way; from there per-agent counts drift apart chaotically
+(docs/design.md#per-agent-event-counts-are-chaotic).
 ``tests/test_twin.py`` states the measured divergence and bounds it.
 
 Wall time (best of 3 to 5 on the shared 2-core machine, ``sample_every=0``,

@@ -1,5 +1,5 @@
 # The four-agent example of the paper (Section V), reproduced as printed except for the
-# erratum of agent 3 (DESIGN.md sec. 4).
+# erratum of agent 3 (docs/design.md#the-papers-example-errata).
 #
 # Agent 3 as printed (B3 = [0 1 1]^T, C3 = [0 1 0]) has a transmission zero at the origin:
 # det [[A3, B3], [C3, 0]] = 0, so the regulator equations are singular (Assumption 3 fails)

@@ -32,7 +32,8 @@ if [ "$(cat "$venv/.etoc-requirements" 2>/dev/null)" != "$req_hash" ]; then
   "$venv/bin/python" -m pip install --disable-pip-version-check -q --no-deps -e . >>"$log" 2>&1 \
     || { tail -5 "$log" >&2; die "pip install -e . failed (full log: $log)"; }
   # The wheels' exported CMake targets name the include paths of the machine they were
-  # built on; point them at this interpreter's (DESIGN.md 5).
+  # built on; point them at this interpreter's
+  # (docs/design.md#the-environment-ros-2-from-wheels).
   py_inc=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
   np_inc=$("$venv/bin/python" -c 'import numpy; print(numpy.get_include())')
   { grep -rlZ '/opt/python/cp311-cp311' --include='*.cmake' "$venv/share" 2>/dev/null || true; } \

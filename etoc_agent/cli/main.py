@@ -180,8 +180,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 @_command("inspect")
 def _cmd_inspect(args: argparse.Namespace) -> int:
+    from etoc_agent.records.inspect import inspect_summary
     from etoc_agent.records.reader import read_bag
-    from etoc_agent.records.summary import inspect_summary
 
     rec = read_bag(args.bag)
     summary = inspect_summary(rec)

@@ -3,10 +3,12 @@
 State, control and telemetry are RELIABLE and TRANSIENT_LOCAL with KEEP_LAST 100: a
 subscriber that matches late (the recorder, a neighbour that starts after the t = 0
 broadcast) still gets the broadcasts it missed, and reliability with a history far
-deeper than what can be in flight means none is dropped. In lockstep at most one
-message per topic and tick is outstanding (the supervisor waits for every
-acknowledgement before the next tick), so 100 is a wide margin; in realtime mode a
-receiver that falls 100 ticks behind is reported as lagging by the supervisor.
+deeper than what can be in flight means none is dropped. In lockstep the fastest agent
+runs at most ``LOCKSTEP_LEAD_TICKS`` (64) ticks ahead of the slowest, and state and
+control go out only on events, so at most that many messages per topic are outstanding
+and 100 is a margin (telemetry carries only READY, FINAL and WAITING heartbeats, the
+trajectory one batch per ``LOCKSTEP_BATCH_TICKS``). In realtime mode a receiver that
+falls 100 ticks behind is reported as lagging by the supervisor.
 """
 
 from __future__ import annotations

@@ -1,10 +1,14 @@
 """The supervisor: owns ``/clock``, runs the clock protocol, watches agents, records the bag.
 
-Lockstep (default): once every agent has broadcast at t = 0 and reported ready, tick k
-(advance from t_k to t_k+1) carries each agent's latest broadcast sequence number;
-``/clock`` moves to t_k+1 and tick k+1 goes out only when every agent has acknowledged
-tick k. Realtime: ``/clock`` advances one tick every ``h / real_time_factor`` wall
-seconds whatever the agents do; each agent's lag behind it is measured and reported.
+Lockstep (default): once every agent has broadcast at t = 0 and reported ready, the tick
+message grants a horizon (the last tick the agents may take, with each agent's latest
+broadcast sequence number); the agents then pace each other with their acknowledgements
+(a decentralised barrier the supervisor is not on). The supervisor follows each agent's
+trajectory batches: ``/clock`` moves to the slowest agent's completed tick, one message
+per batch, and the horizon moves on with it. Realtime: a tick-0 message announces the
+wall time of t = 0, the agents step on their own clocks, ``/clock`` goes out once per
+simulated second for tools, and each agent's lag and clock skew, read from its batches,
+are measured and reported (docs/design.md#the-clock-protocol).
 
 Either way an agent silent for ``agent_timeout`` seconds ends the run with an error
 that names it, and the bag is finished on every exit path.

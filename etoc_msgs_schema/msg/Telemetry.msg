@@ -1,5 +1,5 @@
-# Agent -> supervisor, on /etoc/agent_<i>/telemetry, once per completed tick.
-# In lockstep it is the acknowledgement of tick `tick`. Three reports are not ticks:
+# Agent -> supervisor, on /etoc/agent_<i>/telemetry: the reports that are not ticks (the
+# per-tick reports travel in Trajectory batches, the lockstep acknowledgements on Ack):
 # READY at t = 0; FINAL after the stop tick, with the link counters complete; WAITING, a
 # heartbeat while a tick waits for a neighbour's broadcast (see waiting_for).
 int64 READY=-1

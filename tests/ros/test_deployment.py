@@ -17,8 +17,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from etoc_agent.records.inspect import inspect_summary, traffic
 from etoc_agent.records.reader import read_bag
-from etoc_agent.records.summary import inspect_summary, traffic
 from etoc_agent.runtime.contracts import LOCKSTEP_BATCH_TICKS
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import threshold

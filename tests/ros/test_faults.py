@@ -8,8 +8,8 @@ import subprocess
 
 import pytest
 
+from etoc_agent.records.inspect import inspect_summary
 from etoc_agent.records.reader import read_bag
-from etoc_agent.records.summary import inspect_summary
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
 from tests.support.deploy import FAST, PAPER, launch, start, wait_mid_run

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from etoc_agent.records.inspect import inspect_summary, traffic
 from etoc_agent.records.reader import read_bag
-from etoc_agent.records.summary import inspect_summary, traffic
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
 from tests.support import netns

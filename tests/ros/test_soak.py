@@ -8,8 +8,8 @@ import math
 import pytest
 import yaml
 
+from etoc_agent.records.inspect import inspect_summary
 from etoc_agent.records.reader import read_bag
-from etoc_agent.records.summary import inspect_summary
 from etoc_agent.runtime.contracts import LOCKSTEP_BATCH_TICKS
 from etoc_plant_sim.generate import random_scenario_dict
 from tests.support.deploy import launch

@@ -112,7 +112,7 @@ def test_vectorised_is_the_reference_bit_for_bit_without_exact_quadratics(name, 
 # Measured (this machine, h = 10 ms) with the exact linear z update of the quadratic costs,
 # against the reference's Dormand-Prince to rtol = atol = 1e-10 per step: that is the one
 # float-level difference left, and it grows through the closed loop until a trigger test
-# falls the other way (DESIGN.md sec. 2: per-agent counts are chaotic). Measured: first
+# falls the other way (docs/design.md#per-agent-event-counts-are-chaotic). Measured: first
 # divergent event tick; largest gap in x, y, z, v, u before it; over the whole run.
 # - paper, 30 s: none; 8.0e-7 (a 120 s run first diverges at tick 4923, 49 s).
 # - fast_consensus, 40 s: tick 2655 (26.6 s); 3.8e-7; 1.7e-4 (u held from different
