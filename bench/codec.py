@@ -1,20 +1,23 @@
-"""Does the hand-written CDR decoder earn its keep? Decode time per message, four ways.
+"""What decoding the messages a node decodes costs, per message and per lockstep tick.
 
 For every message type a node decodes (``etoc_msgs_schema.cdr`` in the agents and the
 supervisor), the bytes Fast DDS writes for a message of the deployed size are decoded by:
-``cdr`` (this project's decoder, lists; ``cdr_array``: array.array sequences), rosbags'
-typestore (``deserialize_cdr``, a codec generated per type; ``rosbags_direct``: its generated
-function called without the per-call lookup and checks; ``rosbags_lists``: that with
-every numeric sequence turned into a list, as the nodes read them), mcap-ros2's decoder (what
-``etoc inspect`` uses on a bag) and rclpy's ``deserialize_message`` (the C type support).
-Each figure is the least of 41 short ``timeit`` repeats, in microseconds per message.
+``cdr`` (the project's decoder: rosbags' generated codec with every numeric sequence a
+list, as the nodes read them), rosbags' typestore as is (``deserialize_cdr``;
+``rosbags_direct``: its generated function called without the per-call lookup and
+checks), mcap-ros2's decoder (what ``etoc inspect`` uses on a bag) and rclpy's
+``deserialize_message`` (the C type support). Each figure is the least of 41 short
+``timeit`` repeats, in microseconds per message.
 
 The per-tick cost is what a node decodes per lockstep tick on the deployment bench's
 N = 4 scenario (``bench/deployment.py``: the same seed), counted from the twin: an agent
 decodes one Ack per in-neighbour, its in-neighbours' broadcasts and a Tick every half
-lead; the supervisor every broadcast and one Trajectory per agent and batch. That
-multiplied by the difference in decode time, against the measured lockstep tick and CPU
-per tick per process in ``bench/results/deployment.json``, says what a library would cost.
+lead; the supervisor every broadcast and one Trajectory per agent and batch; against the
+measured lockstep tick and CPU per tick per process in ``bench/results/deployment.json``.
+
+``results/codec_handwritten.json`` is this bench run while ``cdr`` was a hand-written
+decoder (commit "bench: codec.py"): the figures that decided for the library (its 500
+lines saved 5 to 7 us per agent tick, under 1 % of the 761 us tick).
 
     python bench/codec.py [--out bench/results/codec.json] [--smoke]
 """
@@ -47,7 +50,7 @@ N = 4  # the deployment bench's lockstep row
 H = 0.01
 TICKS = 500
 MAC = 16  # bytes of one authentication tag
-CODECS = ("cdr", "cdr_array", "rosbags", "rosbags_direct", "rosbags_lists", "mcap_ros2", "rclpy")
+CODECS = ("cdr", "rosbags", "rosbags_direct", "mcap_ros2", "rclpy")
 
 
 def _scenario(n: int, ticks: int):
@@ -111,32 +114,12 @@ def _decoders(type_name: str, cls: type) -> dict[str, Callable[[bytes], Any]]:
     schema = Schema(id=1, name=type_name, encoding="ros2msg", data=definition(type_name).encode())
     return {
         "cdr": cdr.decoder(type_name),
-        "cdr_array": cdr.decoder(type_name, sequences="array"),
         "rosbags": lambda data: store.deserialize_cdr(data, type_name),
         # Its generated function, called as a node would once per type (no per-call checks).
         "rosbags_direct": lambda data: direct(data[4:], 0, msg_cls, store)[0],
-        # As a node would use it: that, with every numeric sequence a list (as cdr gives).
-        "rosbags_lists": partial(_with_lists, direct, msg_cls, store, _array_fields(msgdef)),
         "mcap_ros2": DecoderFactory().decoder_for("cdr", schema),
         "rclpy": lambda data: deserialize_message(data, cls),
     }  # fmt: skip
-
-
-def _array_fields(msgdef: Any) -> tuple[str, ...]:
-    from rosbags.interfaces import Nodetype
-
-    seqs = (Nodetype.ARRAY, Nodetype.SEQUENCE)
-    return tuple(
-        n for n, d in msgdef.fields if d[0] in seqs and d[1][0][0] == Nodetype.BASE
-        and d[1][0][1][0] != "string"
-    )  # fmt: skip
-
-
-def _with_lists(read: Callable, cls: type, store: Any, names: tuple[str, ...], data: bytes) -> Any:
-    msg = read(data[4:], 0, cls, store)[0]
-    for name in names:
-        setattr(msg, name, getattr(msg, name).tolist())
-    return msg
 
 
 def _best_us(fn: Callable[[], Any], smoke: bool) -> float:

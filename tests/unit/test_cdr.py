@@ -1,4 +1,5 @@
-"""The generated CDR decoders against rclpy's own serialization, field by field."""
+"""The CDR decoders (rosbags' generated codec, lists for sequences) against rclpy's own
+serialization, field by field, and the hand-packed encoders against rclpy's."""
 
 from __future__ import annotations
 
@@ -6,16 +7,13 @@ import importlib
 import math
 import re
 import struct
-import timeit
-from array import array
-from functools import partial
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from etoc_msgs_schema import message_types
-from etoc_msgs_schema.cdr import decoder, fields, header, message_class
+from etoc_msgs_schema.cdr import decoder, field_names, fields, message_class
 
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("etoc_msgs.msg")
@@ -109,25 +107,21 @@ def same(a, b) -> bool:
     return type(a) is type(b) and a == b
 
 
-def check(decoded, ros, type_name: str, arrays: bool = False) -> None:
+def check(decoded, ros, type_name: str) -> None:
     assert type(decoded) is message_class(type_name)
-    assert decoded._fields == tuple(ros.get_fields_and_field_types())
+    assert field_names(type_name) == tuple(ros.get_fields_and_field_types())
     for name, ftype in fields(type_name):
         got, want = getattr(decoded, name), getattr(ros, name)
         where = f"{type_name}.{name}"
         if "[" in ftype:
-            if arrays and isinstance(want, array):
-                assert isinstance(got, array), where
-                assert got.typecode == want.typecode, where
-            else:
-                assert isinstance(got, list), where
+            assert isinstance(got, list), where
             assert len(got) == len(want), where
             for k, (g, w) in enumerate(zip(got, list(want), strict=True)):
                 w = w.item() if hasattr(w, "item") else w  # numpy scalars of fixed arrays
                 assert same(g, w), f"{where}[{k}]: {g!r} != {w!r}"
         elif "/" in ftype:
             sub = ftype.split("/")
-            check(got, want, f"{sub[0]}/msg/{sub[1]}", arrays)
+            check(got, want, f"{sub[0]}/msg/{sub[1]}")
         else:
             assert same(got, want), f"{where}: {got!r} != {want!r}"
 
@@ -135,7 +129,6 @@ def check(decoded, ros, type_name: str, arrays: bool = False) -> None:
 @pytest.mark.parametrize("type_name", message_types())
 def test_decode_matches_rclpy(type_name: str) -> None:
     decode = decoder(type_name)
-    decode_arrays = decoder(type_name, sequences="array")
     cls = ros_class(type_name)
 
     @SETTINGS
@@ -144,7 +137,6 @@ def test_decode_matches_rclpy(type_name: str) -> None:
         data = serialize_message(msg)
         ros = deserialize_message(data, cls)
         check(decode(data), ros, type_name)
-        check(decode_arrays(data), ros, type_name, arrays=True)
         check(decode(data), msg, type_name)  # and the message as it was built
 
     run()
@@ -207,8 +199,6 @@ def test_result_objects() -> None:
     assert tick == decoder("etoc_msgs/Tick")(data)  # short type name, same cached decoder
     assert decoder("etoc_msgs/msg/Tick") is decoder("etoc_msgs/Tick")
     assert "agent_ids=[1, 2]" in repr(tick)
-    with pytest.raises(AttributeError):
-        tick.not_a_field = 1  # __slots__
     cls = message_class("etoc_msgs/msg/Tick")
     stamp = message_class("builtin_interfaces/msg/Time")(sec=1, nanosec=2)
     assert tick == cls(
@@ -222,21 +212,6 @@ def test_result_objects() -> None:
         mac_to=[],
         mac=[],
     )
-
-
-def test_header() -> None:
-    from builtin_interfaces.msg import Time
-    from etoc_msgs.msg import Telemetry
-
-    msg = Telemetry(agent_id=9, tick=Telemetry.FINAL, stamp=Time(sec=-3, nanosec=4), x=[1.0])
-    data = serialize_message(msg)
-    assert header("etoc_msgs/msg/Telemetry", "agent_id", "tick")(data) == (9, -2)
-    assert header("etoc_msgs/msg/Telemetry", "stamp.sec", "agent_id")(data) == (-3, 9)
-    assert header("etoc_msgs/msg/Telemetry")(data) == ()
-    with pytest.raises(ValueError, match="leading fixed-size"):
-        header("etoc_msgs/msg/Telemetry", "y")  # after the sequence x
-    with pytest.raises(ValueError):
-        header("etoc_msgs/msg/Telemetry", "agent_id")(b"\x00\x00" + data[2:])
 
 
 @pytest.mark.parametrize("head", [b"\x00\x00", b"\x00\x02", b"\x00\x03", b"\x00\x07", b"\x01\x00"])
@@ -266,64 +241,7 @@ def test_bad_arguments() -> None:
         decoder("etoc_msgs/msg/NoSuchMessage")
     with pytest.raises(ValueError):
         decoder("Telemetry")
-    with pytest.raises(ValueError):
-        decoder("etoc_msgs/msg/Tick", sequences="numpy")
     assert struct.calcsize("<d") == 8
-
-
-def test_benchmark(capsys) -> None:
-    """µs per decode, ours against rclpy's deserialize_message (printed, not asserted)."""
-    from builtin_interfaces.msg import Time
-    from etoc_msgs.msg import Telemetry, Tick
-
-    n = 64
-    telemetry = Telemetry(
-        agent_id=3,
-        tick=12345,
-        stamp=Time(sec=1, nanosec=2),
-        clock_seen=Time(sec=1, nanosec=3),
-        latest_seq=77,
-        x=[0.1, 0.2],
-        y=1.0,
-        z=2.0,
-        v=3.0,
-        u=4.0,
-        comm_fired=True,
-        comm_error=0.5,
-        comm_threshold=0.6,
-        comm_events=10,
-        control_events=11,
-        compute_seconds=1e-4,
-        link_from=[1, 2, 4],
-        link_received=[10, 20, 40],
-        link_gaps=[0, 0, 1],
-        link_invalid=[0, 0, 0],
-        link_injected=[0, 0, 0],
-        waiting_for=[],
-    )
-    tick = Tick(
-        tick=12345,
-        stamp=Time(sec=123, nanosec=450000000),
-        agent_ids=list(range(1, n + 1)),
-        latest_seq=[1000 + k for k in range(n)],
-    )
-    rows = []
-    for label, msg in [("Telemetry", telemetry), (f"Tick(N={n})", tick)]:
-        cls, data = type(msg), serialize_message(msg)
-        type_name = f"etoc_msgs/msg/{cls.__name__}"
-        timings = {
-            "rclpy": partial(deserialize_message, data, cls),
-            "cdr": partial(decoder(type_name), data),
-            "cdr array": partial(decoder(type_name, sequences="array"), data),
-        }
-        row = [label, f"{len(data)} B"]
-        for name, fn in timings.items():
-            number = 2000 if name == "rclpy" else 20000
-            best = min(timeit.repeat(fn, number=number, repeat=5)) / number
-            row.append(f"{name} {best * 1e6:7.2f} µs")
-        rows.append("  ".join(row))
-    with capsys.disabled():
-        print("\nCDR decode, µs per message:\n  " + "\n  ".join(rows))
 
 
 def test_the_hand_packed_ack_is_what_rclpy_serializes():
