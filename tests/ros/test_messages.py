@@ -43,6 +43,7 @@ def sample(type_name: str):
             "sequence<uint64>": [4, 5, 6],
             "sequence<int64>": [-7, 8, 9],
             "sequence<boolean>": [True, False, True],
+            "sequence<uint8>": [3, 1, 4],  # the MAC bytes
         }[kind]
         setattr(msg, field, value)
     return msg
