@@ -17,7 +17,7 @@ measured lockstep tick and CPU per tick per process in ``bench/results/deploymen
 
 ``results/codec_handwritten.json`` is this bench run while ``cdr`` was a hand-written
 decoder (commit "bench: codec.py"): the figures that decided for the library (its 500
-lines saved 5 to 7 us per agent tick, under 1 % of the 761 us tick).
+lines saved 4 to 7 us per agent tick over three runs, under 1 % of the 761 us tick).
 
     python bench/codec.py [--out bench/results/codec.json] [--smoke]
 """

@@ -13,7 +13,7 @@ function per type, registered here from the project's own ``.msg`` files (the Ja
 store supplies ``builtin_interfaces`` and ``rosgraph_msgs``). This module used to be a
 500-line hand-written generator of the same kind; ``bench/codec.py`` measured what the
 library costs at the nodes' per-tick use (``bench/results/codec.json`` against
-``codec_handwritten.json``: 5 to 7 us more per agent tick, under 1 % of the 761 us
+``codec_handwritten.json``: 4 to 7 us more per agent tick over three runs, under 1 % of the 761 us
 lockstep tick of the N = 4 deployment), so the library does it now.
 
 Results are rosbags' message dataclasses (attributes named as the fields, nested
