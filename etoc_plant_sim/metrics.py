@@ -1,7 +1,8 @@
 """Numbers that judge a run: time to tolerance, inter-event times, the periodic baseline.
 
-One source of truth for ``etoc report`` (over a recorded or twin run) and ``etoc compare``
-(the twin in all four trigger modes). Plain functions over arrays; no ROS, no I/O.
+The judging numbers of ``etoc report`` (over a recorded or twin run) and ``etoc compare``
+(the twin in all four trigger modes); the counts and intervals they start from are
+:mod:`etoc_plant_sim.summary`'s. Plain functions over arrays; no ROS, no I/O.
 """
 
 from __future__ import annotations
@@ -83,12 +84,7 @@ def compare_modes(
     final error ``max_i |y_i - y*|`` and, per tolerance, the time by which every agent has
     reached and stays within it (``None``: not reached).
     """
-    changes: dict[str, float] = {}
-    if duration is not None:
-        changes["duration"] = float(duration)
-    if h is not None:
-        changes["h"] = float(h)
-    base = scenario.with_params(**changes) if changes else scenario
+    base = scenario.with_overrides(duration, h)
     p = base.params
     rows = []
     for comm in MODES:

@@ -9,7 +9,8 @@ in the same order. The one float-level difference left: quadratic costs take the
 linear z update over a tick instead of Dormand-Prince to 1e-10. With
 ``exact_quadratic=False`` the vectorised run is the reference run, bit for bit. With it,
 the two agree event for event until the first trigger test that the difference tips the
-other way; from there per-agent counts drift apart chaotically (DESIGN.md sec. 2).
+other way; from there per-agent counts drift apart chaotically
+(docs/design.md#per-agent-event-counts-are-chaotic).
 ``tests/test_twin.py`` states the measured divergence and bounds it.
 
 Wall time (best of 3 to 5 on the shared 2-core machine, ``sample_every=0``,
@@ -194,15 +195,6 @@ def _record_outputs(rec: _Recorder, tick: int, outs: list[StepOutput]) -> None:
     )
 
 
-def _resolve(scenario: Scenario, duration: float | None, h: float | None) -> Scenario:
-    changes = {}
-    if duration is not None:
-        changes["duration"] = float(duration)
-    if h is not None:
-        changes["h"] = float(h)
-    return scenario.with_params(**changes) if changes else scenario
-
-
 def run_twin(
     scenario: Scenario,
     duration: float | None = None,
@@ -213,7 +205,7 @@ def run_twin(
     record_events: bool = True,
 ) -> TwinResult:
     """Reference run: one ``AgentStep`` per agent, lockstep, agent-id order every tick."""
-    sc = _resolve(scenario, duration, h)
+    sc = scenario.with_overrides(duration, h)
     p = sc.params
     n_ticks = p.n_ticks
     ids = tuple(a.id for a in sc.agents)
@@ -288,7 +280,7 @@ def run_twin_vectorised(
     is integrated with ``integrate_z``, with its own adaptive step, exactly as ``AgentStep``
     does. With ``exact_quadratic=False`` the run is event for event the reference run.
     """
-    sc = _resolve(scenario, duration, h)
+    sc = scenario.with_overrides(duration, h)
     p = sc.params
     n_ticks = p.n_ticks
     hh = p.h

@@ -23,6 +23,7 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
+from typing import assert_never
 
 import rclpy
 from etoc_msgs.msg import Ack, ControlUpdate, Plan, StateBroadcast, Telemetry, Tick, Trajectory
@@ -98,7 +99,7 @@ class AgentNode(Node):
         self._plan_sub = self.create_subscription(
             Plan,
             PLAN_TOPIC,
-            lambda data: self._on_plan(data, decode_plan(data)),
+            lambda data: self._on_plan(data, decode_plan(data)),  # type: ignore[arg-type]
             PLAN_READER_QOS,
             raw=True,
         )
@@ -163,7 +164,7 @@ class AgentNode(Node):
             self.create_subscription(
                 StateBroadcast,
                 state_topic(j),
-                lambda data, j=j: self._on_state(j, data),
+                lambda data, j=j: self._on_state(j, data),  # type: ignore[misc]
                 EVENT_QOS,
                 raw=True,
             )
@@ -172,7 +173,7 @@ class AgentNode(Node):
             self.create_subscription(
                 Ack,
                 ack_topic(j),
-                lambda data, j=j: self._on_ack(j, data, decode_ack(data)),
+                lambda data, j=j: self._on_ack(j, data, decode_ack(data)),  # type: ignore[misc]
                 ACK_QOS,
                 raw=True,
             )
@@ -205,16 +206,19 @@ class AgentNode(Node):
 
     def _on_state(self, j: int, data: bytes) -> None:
         msg = self._decode_state(data)
+        assert self.protocol is not None  # subscribed once the plan made it
         if self._authentic(state_topic(j), data, j, msg):
             self._send(self.protocol.on_state(j, msg, time.monotonic()))
 
     def _on_ack(self, j: int, data: bytes, msg) -> None:
+        assert self.protocol is not None
         if self._authentic(ack_topic(j), data, j, msg):
             self._send(self.protocol.on_ack(j, msg, time.monotonic()))
 
     def _on_local(self, kind: str, sender: int, msg) -> None:
         """A co-located in-neighbour's broadcast or acknowledgement (``LocalBus``)."""
         p, now = self.protocol, time.monotonic()
+        assert p is not None, "the local bus delivers only after the plan"
         self._send(p.on_state(sender, msg, now) if kind == "state" else p.on_ack(sender, msg, now))
 
     def _send(self, publishes: list[Publish]) -> None:
@@ -240,8 +244,10 @@ class AgentNode(Node):
             elif kind == "report":
                 msg = report_msg(i, data)
                 self._pubs["report"].publish(self._to_supervisor(telemetry_topic(i), msg))
-            else:
+            elif kind == "dropped":
                 self.get_logger().warning(str(data))
+            else:
+                assert_never(kind)
 
     def _to_supervisor(self, topic: str, msg) -> bytes:
         return self.auth.seal(self.agent_id, topic, msg, (SUPERVISOR_ID,))

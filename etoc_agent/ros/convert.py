@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
-import struct
 
 from builtin_interfaces.msg import Time
 from etoc_msgs.msg import ControlUpdate, StateBroadcast, Telemetry, Trajectory
 
 from etoc_agent.runtime.protocol import Batch, Report
+from etoc_msgs_schema import encode
+from etoc_msgs_schema.encode import ack_bytes  # packed by the byte: one per agent and tick
 from etoc_plant_sim.step import StepOutput
 
 __all__ = [
@@ -51,29 +52,9 @@ def control_msg(agent_id: int, seq: int, out: StepOutput) -> ControlUpdate:
     )
 
 
-# Plain little-endian CDR of Ack: uint32 agent_id, 4 bytes of padding, int64 tick, uint64 seq.
-_ACK = struct.Struct("<I4xqQIII")  # ..., incarnation, then mac_to and mac (empty)
-_CDR_LE = b"\x00\x01\x00\x00"
-
-
-# StateBroadcast: agent_id, padding, seq, tick, stamp (sec, nanosec), z, v, incarnation,
-# then mac_to and mac (empty: Auth.seal replaces them).
-_STATE = struct.Struct("<I4xQQiIddIII")
-
-
 def state_bytes(agent_id: int, out: StepOutput, incarnation: int = 0) -> bytes:
-    """The serialized StateBroadcast, packed here: serialize_message costs 18 us a message
-    (measured on this machine), this a few hundred nanoseconds."""
-    ns = round(out.t * 1e9)
-    return _CDR_LE + _STATE.pack(
-        agent_id, out.seq, out.tick, ns // 10**9, ns % 10**9, out.z, out.v, incarnation, 0, 0
-    )
-
-
-def ack_bytes(agent_id: int, tick: int, seq: int) -> bytes:
-    """The serialized Ack, packed here: one is published per agent and tick, and building
-    an rclpy message for it was a fifth of the publish (bench: 47 vs 38 us per publish)."""
-    return _CDR_LE + _ACK.pack(agent_id, tick, seq, 0, 0, 0)
+    """The serialized StateBroadcast of a communication event (to be tagged, then sent)."""
+    return encode.state_bytes(agent_id, out.seq, out.tick, out.t, out.z, out.v, incarnation)
 
 
 def report_msg(agent_id: int, report: Report) -> Telemetry:

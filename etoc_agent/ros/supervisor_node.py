@@ -1,10 +1,14 @@
 """The supervisor: owns ``/clock``, runs the clock protocol, watches agents, records the bag.
 
-Lockstep (default): once every agent has broadcast at t = 0 and reported ready, tick k
-(advance from t_k to t_k+1) carries each agent's latest broadcast sequence number;
-``/clock`` moves to t_k+1 and tick k+1 goes out only when every agent has acknowledged
-tick k. Realtime: ``/clock`` advances one tick every ``h / real_time_factor`` wall
-seconds whatever the agents do; each agent's lag behind it is measured and reported.
+Lockstep (default): once every agent has broadcast at t = 0 and reported ready, the tick
+message grants a horizon (the last tick the agents may take, with each agent's latest
+broadcast sequence number); the agents then pace each other with their acknowledgements
+(a decentralised barrier the supervisor is not on). The supervisor follows each agent's
+trajectory batches: ``/clock`` moves to the slowest agent's completed tick, one message
+per batch, and the horizon moves on with it. Realtime: a tick-0 message announces the
+wall time of t = 0, the agents step on their own clocks, ``/clock`` goes out once per
+simulated second for tools, and each agent's lag and clock skew, read from its batches,
+are measured and reported (docs/design.md#the-clock-protocol).
 
 Either way an agent silent for ``agent_timeout`` seconds ends the run with an error
 that names it, and the bag is finished on every exit path.
@@ -14,15 +18,13 @@ that names it, and the bag is finished on every exit path.
 
 from __future__ import annotations
 
-import os
 import signal
-import statistics
-import struct
 import sys
 import time
 from array import array
 from collections.abc import Sequence
 from pathlib import Path
+from typing import assert_never
 
 import rclpy
 from etoc_msgs.msg import (
@@ -38,10 +40,14 @@ from etoc_msgs.msg import (
 )
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 
-from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, link_report, suspicions
+from etoc_agent.atomic import write_atomic
+from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA, RunEnding
 from etoc_agent.records.writer import BagWriter
 from etoc_agent.ros.auth import load_auth
 from etoc_agent.ros.convert import time_msg
@@ -68,8 +74,7 @@ from etoc_agent.runtime.contracts import (
 from etoc_agent.runtime.faults import parse_fault
 from etoc_agent.runtime.inbox import Inbox
 from etoc_agent.runtime.keys import SUPERVISOR_ID
-from etoc_agent.runtime.protocol import Publish
-from etoc_agent.runtime.supervision import RunClock
+from etoc_agent.runtime.supervision import ClockTo, Order, RunClock, RunEnd, Running, SendTick
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
     PLAN_TOPIC,
@@ -85,6 +90,7 @@ from etoc_msgs_schema import (
     telemetry_topic,
     trajectory_topic,
 )
+from etoc_msgs_schema.encode import clock_bytes
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.plan import FORMAT, RunPlan
 from etoc_plant_sim.scenario_yaml import agent_ids
@@ -92,15 +98,13 @@ from etoc_plant_sim.scenario_yaml import agent_ids
 __all__ = ["SupervisorNode", "main"]
 
 
-def resolve_plan(scenario_file: str, duration: float, h: float) -> RunPlan:
-    """The scenario with the run's overrides, resolved into the numeric plan (heavy imports:
-    sympy, python-control, scipy, networkx, in this process only)."""
+def resolve_plan(scenario_file: str, duration: float | None, h: float | None) -> RunPlan:
+    """The scenario with the run's overrides (``None``: not given), resolved into the numeric
+    plan (heavy imports: sympy, scipy, networkx, in this process only)."""
     from etoc_plant_sim.plan import plan_from_scenario
     from etoc_plant_sim.scenario import load_scenario
 
-    scenario = load_scenario(scenario_file)
-    changes = {k: v for k, v in (("duration", duration), ("h", h)) if v > 0}
-    return plan_from_scenario(scenario.with_params(**changes) if changes else scenario)
+    return plan_from_scenario(load_scenario(scenario_file).with_overrides(duration, h))
 
 
 class SupervisorNode(Node):
@@ -129,7 +133,7 @@ class SupervisorNode(Node):
         self.ids = agent_ids(scenario_file)
         self.auth = load_auth(run, [SUPERVISOR_ID], [SUPERVISOR_ID, *self.ids])
         self.rejected: dict[str, dict] = {}  # topic -> count, reasons, publishers seen
-        self._channels: list[tuple[str, str, object]] = []  # for the bag, once it exists
+        self._channels: list[tuple[str, str, QoSProfile]] = []  # for the bag, once it exists
         self._clock_pub = self._publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         self._tick_pub = self._publisher(Tick, TICK_TOPIC, TICK_QOS)
         self._status_pub = self._publisher(RunStatus, STATUS_TOPIC, EVENT_QOS)
@@ -152,7 +156,9 @@ class SupervisorNode(Node):
             for cls, topic, qos in own:
                 self.create_subscription(cls, topic, self._on_own_topic(cls, topic), qos, raw=True)
             self._channels.append((REJECTED_TOPIC, _type_name(Rejected), EVENT_QOS))
-        self.plan = resolve_plan(scenario_file, float(run["duration"]), float(run["h"]))
+        # A ROS parameter cannot be None: its 0 default means "not given".
+        given = {k: float(run[k]) or None for k in ("duration", "h")}
+        self.plan = resolve_plan(scenario_file, given["duration"], given["h"])
         if self.plan.ids != self.ids:  # the same file read twice: only if it changed
             raise EtocError(f"{scenario_file}: agents: changed while the supervisor read it")
         self.h = self.plan.params.h
@@ -212,10 +218,10 @@ class SupervisorNode(Node):
         self._status(RunStatus.STARTING, "waiting for every agent's t = 0 broadcast")
         self._publish_clock(0.0)
         self.create_timer(0.1, self._watchdog)
-        self._realtime_timer = None
+        self._realtime_timer: Timer | None = None
 
     # -- publishing and recording --------------------------------------------------------
-    def _publisher(self, cls: type, topic: str, qos) -> object:
+    def _publisher(self, cls: type, topic: str, qos: QoSProfile) -> Publisher:
         self._channels.append((topic, _type_name(cls), qos))
         return self.create_publisher(cls, topic, qos)
 
@@ -228,13 +234,9 @@ class SupervisorNode(Node):
         self.bag.write(topic, data)
 
     def _publish_clock(self, t: float) -> None:
-        """``/clock`` = t, encoded here (plain CDR: sec, nanosec): in lockstep it goes out
-        every tick, and rclpy's message object and serialisation were a tenth of the
-        supervisor's time per tick (py-spy)."""
-        ns = round(t * 1e9)
-        self._publish(
-            self._clock_pub, CLOCK_TOPIC, _CDR_HEADER + _CLOCK.pack(ns // 10**9, ns % 10**9)
-        )
+        """``/clock`` = t, packed by :mod:`etoc_msgs_schema.encode` (an rclpy message and its
+        serialisation were a tenth of the supervisor's time when it went out every tick)."""
+        self._publish(self._clock_pub, CLOCK_TOPIC, clock_bytes(t))
 
     def _record_raw(self, cls: type, topic: str, handler, qos=EVENT_QOS, validate=None):
         self._channels.append((topic, _type_name(cls), qos))
@@ -242,7 +244,9 @@ class SupervisorNode(Node):
         # schema-generated CDR decoder, several times cheaper than rclpy's (bench/).
         decode = cdr.decoder(_type_name(cls))
 
-        sender = agent_topic_id(topic)[0]
+        parsed = agent_topic_id(topic)
+        assert parsed is not None, topic  # only agents' topics are recorded raw
+        sender = parsed[0]
 
         def receive(data: bytes) -> None:
             msg = decode(data)
@@ -350,29 +354,31 @@ class SupervisorNode(Node):
         return handle
 
     # -- what the protocol asks for -------------------------------------------------------
-    def _do(self, outs: list[Publish]) -> None:
+    def _do(self, outs: list[Order]) -> None:
         for out in outs:
-            if out.kind == "clock":
-                self._publish_clock(out.data)
-            elif out.kind == "tick":
-                self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(out.data))
-            elif out.kind == "running":
-                self._running(out.data)
-            elif out.kind == "end":
-                code, detail = out.data
-                if code:
-                    self.get_logger().error(detail)
-                self._finish(code, detail)
+            match out:
+                case ClockTo(t):
+                    self._publish_clock(t)
+                case SendTick(stop):
+                    self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(stop))
+                case Running(detail):
+                    self._running(detail)
+                case RunEnd(code, detail):
+                    if code:
+                        self.get_logger().error(detail)
+                    self._finish(code, detail)
+                case _:
+                    assert_never(out)
 
     def _running(self, detail: str) -> None:
         self._status(RunStatus.RUNNING, detail)
         self._ready_unix = time.time()
         self._rss_at_start = rss_mib()
         self._cpu_at_start = cpu_seconds()
+        ready_after = (self.clock.running_since or self._started_wall) - self._started_wall
         self.get_logger().info(
-            f"all {len(self.ids)} agents ready after "
-            f"{self.clock.running_since - self._started_wall:.2f} s; {self.n_ticks} ticks of "
-            f"{self.h} s, clock {self.clock_mode}"
+            f"all {len(self.ids)} agents ready after {ready_after:.2f} s; {self.n_ticks} ticks "
+            f"of {self.h} s, clock {self.clock_mode}"
         )
         if self.clock_mode == "realtime":  # /clock for tools only: once per simulated second
             self._realtime_timer = self.create_timer(
@@ -406,10 +412,7 @@ class SupervisorNode(Node):
         t = c.tick * self.h if self.clock_mode == "lockstep" else c.realtime_now(time.time())
         rtf = t / wall if wall > 0 else 0.0
         line = f"tick {c.tick}/{self.n_ticks}  t = {t:.2f} s  real-time factor {rtf:.2f}"
-        tmp = f"{self.progress_file}.tmp"
-        with open(tmp, "w") as f:
-            f.write(line + "\n")
-        os.replace(tmp, self.progress_file)
+        write_atomic(self.progress_file, line + "\n")
 
     # -- watching and ending -------------------------------------------------------------
     def _watchdog(self) -> None:
@@ -451,9 +454,6 @@ class SupervisorNode(Node):
         self.invalid[topic] = self.invalid.get(topic, 0) + 1
         self.get_logger().warning(f"dropped an invalid message on {topic}: {why}")
 
-    def _fault(self, detail: str) -> None:
-        self._do(self.clock._fault(detail))
-
     def _finish(self, code: int, detail: str) -> None:
         """End the run: stop the agents, write the result, finish the bag."""
         if self.exit_code is not None:
@@ -467,49 +467,37 @@ class SupervisorNode(Node):
         phase = RunStatus.FINISHED if code == 0 else RunStatus.FAULT
         self._status(phase, detail)
         running_since = self.clock.running_since
-        wall = time.monotonic() - (running_since or self._started_wall)
-        result = {
-            "ended": {0: "normal", EXIT_INTERRUPTED: "interrupted"}.get(code, "fault"),
-            "exit_code": code,
-            "detail": detail,
-            "ticks_completed": max(self.clock.tick, 0),
-            "t_final": self.clock.sim_now,
-            "wall_seconds": wall,
-            "startup_seconds": (running_since or time.monotonic()) - self._started_wall,
-            "ready_unix_time": self._ready_unix,
-            # CPU seconds the supervisor spent from the first tick to the end.
-            "supervisor_cpu_s_ticking": cpu_seconds() - (self._cpu_at_start or cpu_seconds()),
-            "supervisor_rss_mib": {
-                "running": self._rss_at_start,
-                "end": rss_mib(),
+        realtime = self.clock_mode == "realtime"
+        result = RunEnding(
+            code=code,
+            detail=detail,
+            interrupted=code == EXIT_INTERRUPTED,
+            ticks_completed=max(self.clock.tick, 0),
+            t_final=self.clock.sim_now,
+            wall_seconds=time.monotonic() - (running_since or self._started_wall),
+            startup_seconds=(running_since or time.monotonic()) - self._started_wall,
+            ready_unix_time=self._ready_unix,
+            cpu_s_ticking=cpu_seconds() - (self._cpu_at_start or cpu_seconds()),
+            rss_mib_running=self._rss_at_start,
+            rss_mib_end=rss_mib(),
+            in_neighbours={i: tuple(self.plan.agent(i).in_weights) for i in self.ids},
+            sent={i: a.latest_seq for i, a in self.agents.items()},
+            finals={i: a.final for i, a in self.agents.items()},
+            invalid_messages=self.invalid,
+            gaps_seen_by_recorder={
+                state_topic(j): c.gaps for j, c in self.checks.links.items() if c.gaps
             },
-        }
-        result["links"] = link_report(
-            {i: tuple(self.plan.agent(i).in_weights) for i in self.ids},
-            {i: a.latest_seq for i, a in self.agents.items()},
-            {i: a.final for i, a in self.agents.items()},
-        )
-        result["invalid_messages"] = dict(self.invalid)
-        result["gaps_seen_by_recorder"] = {
-            state_topic(j): c.gaps for j, c in self.checks.links.items() if c.gaps
-        }
-        result["unexpected_publishers"] = self.intruders
-        result["fault"] = self.fault.describe() if self.fault else None
-        result["authenticated"] = self.auth.on
-        result["rejected_messages"] = self.rejected
-        doubts = suspicions(result)
-        if code == 0 and doubts:
-            code = self.exit_code = EXIT_SUSPECT
-            self.detail = f"{detail}, but not clean: " + "; ".join(doubts)
-            result.update(ended="suspect", exit_code=code, detail=self.detail)
+            unexpected_publishers=self.intruders,
+            fault=self.fault.describe() if self.fault else None,
+            lags={i: a.lags for i, a in self.agents.items()} if realtime else None,
+            skews={i: a.skews for i, a in self.agents.items()} if realtime else None,
+            authenticated=self.auth.on,
+            rejected_messages=self.rejected,
+            suspect_code=EXIT_SUSPECT,
+        ).record()
+        if result["ended"] == "suspect":
+            self.exit_code, self.detail = EXIT_SUSPECT, result["detail"]
             self.get_logger().warning(self.detail)
-        if self.clock_mode == "realtime":
-            result["lag_seconds"] = {
-                str(i): _spread(a.lags) for i, a in self.agents.items() if a.lags
-            }
-            result["clock_skew_seconds"] = {
-                str(i): _spread(a.skews) for i, a in self.agents.items() if a.skews
-            }
         self._progress(time.monotonic(), final=True)
         self.bag.add_metadata(RESULT_METADATA, result)
         self.result = result
@@ -518,19 +506,6 @@ class SupervisorNode(Node):
         if code is not None:
             self._finish(code, detail)
         self.bag.finish()
-
-
-_CLOCK = struct.Struct("<iI")  # builtin_interfaces/Time after the CDR header
-_CDR_HEADER = cdr.ENCAPSULATION_CDR_LE + b"\x00\x00"
-
-
-def _spread(values: list[float]) -> dict[str, float]:
-    return {
-        "mean": statistics.fmean(values),
-        "max": max(values),
-        "min": min(values),
-        "count": len(values),
-    }
 
 
 def _type_name(cls: type) -> str:
@@ -568,7 +543,7 @@ def main(args: Sequence[str] | None = None) -> int:
         if node.exit_code:
             what = "warning" if node.exit_code == EXIT_SUSPECT else "error"
             print(f"etoc-supervisor: {what}: {node.detail}", file=sys.stderr, flush=True)
-        return node.exit_code
+        return node.exit_code or 0
     except EtocError as exc:
         print(f"etoc-supervisor: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

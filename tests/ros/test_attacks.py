@@ -14,8 +14,8 @@ from etoc_msgs.msg import Ack, Plan, StateBroadcast, Tick
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
+from etoc_agent.records.inspect import inspect_summary
 from etoc_agent.records.reader import mcap_file, read_bag
-from etoc_agent.records.summary import inspect_summary
 from etoc_agent.ros.convert import state_bytes
 from etoc_agent.runtime.contracts import EXIT_SUSPECT
 from etoc_agent.runtime.keys import Keystore, LinkKeys, load_keystore
