@@ -373,6 +373,12 @@ def main(argv: list[str] | None = None) -> int:
         "--auth-sizes", default="4,64", help="N of the interleaved runs with and without auth"
     )
     parser.add_argument("--auth-repeats", type=int, default=3)
+    parser.add_argument(
+        "--auth-only",
+        type=Path,
+        metavar="JSON",
+        help="only the interleaved runs with and without authentication, into JSON",
+    )
     parser.add_argument("--realtime-seconds", type=float, default=10.0)
     parser.add_argument("--ticks", type=int, default=500)
     parser.add_argument("--rtt-samples", type=int, default=1000)
@@ -385,6 +391,13 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [4] if args.smoke else [int(s) for s in args.sizes.split(",")]
     ticks = 50 if args.smoke else args.ticks
     os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
+    if args.auth_only:
+        with tempfile.TemporaryDirectory(prefix="etoc-bench-") as tmp:
+            sizes = [int(s) for s in args.auth_sizes.split(",") if s]
+            auth = auth_cost(sizes, ticks, args.auth_repeats, Path(tmp))
+        doc = {"benchmark": "auth_cost", **machine(), "load_average_1min": os.getloadavg()[0]}
+        write_json({**doc, "auth_cost": auth}, args.auth_only)
+        return 0
     rtt = round_trip(100 if args.smoke else args.rtt_samples)
     runs = []
     with tempfile.TemporaryDirectory(prefix="etoc-bench-") as tmp:

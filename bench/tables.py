@@ -269,16 +269,18 @@ def _deployment(doc: dict, before: dict | None = None) -> list[str]:
                 f"{_fmt(None if lag is None else lag * 1e3, 1)} |"
             )
         out.append("")
-    out += _auth_cost(doc.get("auth_cost"))
     return out
 
 
-def _auth_cost(auth: dict | None) -> list[str]:
+def _auth_cost(auth: dict | None, load: float | None = None) -> list[str]:
     if not auth:
         return []
     out = [
-        "What authentication costs (`auth_cost`): lockstep runs with and without it "
-        "(`launch.sh --no-auth`), interleaved; medians over the repeats.",
+        "### What authentication costs (`auth_cost`)",
+        "",
+        "Lockstep runs with and without it (`launch.sh --no-auth`), interleaved; medians "
+        "over the repeats"
+        + (f"; load average {load:.1f} at the start." if load is not None else "."),
         "",
         "| N | agents per process | repeats | tick, authenticated (ms) | tick, without (ms) | "
         "ratio | CPU per tick, authenticated (ms) | without (ms) | ratio |",
@@ -354,6 +356,8 @@ def render(results: Path) -> str:
         lines += ["*communication.json missing: run `bench/run_all.sh`.*", ""]
     before = _load(results, "deployment_before")
     lines += _deployment(dep, before) if dep else ["*deployment.json missing.*", ""]
+    auth = _load(results, "auth_cost") or dep or {}
+    lines += _auth_cost(auth.get("auth_cost"), auth.get("load_average_1min"))
     lines += _throughput(thr) if thr else ["*twin_throughput.json missing.*", ""]
     codec = _load(results, "codec")
     lines += _codec(codec, _load(results, "codec_handwritten")) if codec else []
