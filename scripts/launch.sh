@@ -36,7 +36,7 @@ run_params=() supervisor_params=()
 declare -A netns_of=() keys_of=()
 keys_for=()
 while [ $# -gt 0 ]; do
-  if [ "$1" = --record-acks ]; then supervisor_params+=(-p "record_acks:=true"); shift; continue; fi
+  if [ "$1" = --record-acks ]; then run_params+=(-p "record_acks:=true"); shift; continue; fi
   if [ "$1" = --no-auth ]; then auth=0; shift; continue; fi
   [ $# -ge 2 ] || die "$1: needs a value"
   case "$1" in

@@ -84,7 +84,8 @@ class AgentNode(Node):
         self.error: str | None = None  # bad input (a plan that does not name this agent)
         self.auth = load_auth(values, [agent_id], [SUPERVISOR_ID, agent_id])
         self.rejected: dict[str, int] = {}  # topic -> messages that failed their check
-        self._out: list[int] = [SUPERVISOR_ID]  # who a broadcast or ack is tagged for
+        self._out: list[int] = [SUPERVISOR_ID]  # who a broadcast is tagged for
+        self._ack_out: list[int] = []  # who an acknowledgement is tagged for
         self._decode_state = cdr.decoder("etoc_msgs/msg/StateBroadcast")
         self._pubs = {
             "state": self.create_publisher(StateBroadcast, state_topic(agent_id), EVENT_QOS),
@@ -157,6 +158,7 @@ class AgentNode(Node):
         out = [k for k in plan.ids if k != i and i in plan.agent(k).in_weights]
         self._local_out = [k for k in out if self.bus.wants(k, i)]
         self._out = [k for k in out if k not in self._local_out] + [SUPERVISOR_ID]
+        self._ack_out = self._out if self.run["record_acks"] else self._out[:-1]
         if self.auth.on:  # the neighbours' public keys are checked now that we know them
             self.auth = load_auth(self.run, [i], [SUPERVISOR_ID, *plan.ids])
         self.bus.listen(i, self._on_local)
@@ -235,7 +237,7 @@ class AgentNode(Node):
                 self._pubs["control"].publish(self._to_supervisor(control_topic(i), msg))
             elif kind == "ack":
                 raw = ack_bytes(i, *data)
-                self._pubs["ack"].publish(self.auth.seal(i, ack_topic(i), raw, self._out))
+                self._pubs["ack"].publish(self.auth.seal(i, ack_topic(i), raw, self._ack_out))
                 if self._local_out:
                     self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
             elif kind == "batch":

@@ -59,14 +59,15 @@ RUN_DEFAULTS: dict[str, object] = {
     # which every link key of the run is derived. "" = unauthenticated (benchmarks only).
     "keystore": "",
     "run_id": "",
+    # Also record the lockstep acknowledgements (agent to agent, one per agent and tick;
+    # every trajectory row holds the same tick and seq). Off: it costs the supervisor a
+    # DDS delivery per agent and tick (bench/README.md). The agents know it too: they tag
+    # their acknowledgements for the recorder only when it takes them.
+    "record_acks": False,
 }
 SUPERVISOR_DEFAULTS: dict[str, object] = {
     "scenario_file": "",
     "bag_dir": "",
-    # Also record the lockstep acknowledgements (agent to agent, one per agent and tick;
-    # every trajectory row holds the same tick and seq). Off: it costs the supervisor a
-    # DDS delivery per agent and tick (bench/README.md).
-    "record_acks": False,
     # 0 keeps the scenario's own duration / event-check period.
     "duration": 0.0,
     "h": 0.0,

@@ -140,8 +140,7 @@ def load_keystore(path: str | Path, mine: Iterable[int], everyone: Iterable[int]
 _U32 = struct.Struct("<I")
 
 
-def _tag(key: bytes, signed: bytes) -> bytes:
-    return hashlib.blake2b(signed, key=key, digest_size=TAG_BYTES).digest()
+_blake2b = hashlib.blake2b  # keyed: RFC 7693's MAC mode
 
 
 class LinkKeys:
@@ -154,6 +153,8 @@ class LinkKeys:
         self.me = tuple(me)
         self._salt = run_id.encode()
         self._keys: dict[tuple[int, int], bytes] = {}
+        self._seals: dict[tuple[int, str, tuple[int, ...]], tuple[bytes, bytes, list[bytes]]] = {}
+        self._checks: dict[tuple[str, int, int], tuple[bytes, bytes]] = {}
 
     def key(self, sender: int, receiver: int) -> bytes:
         """The link key ``sender -> receiver`` of this run (one end must be ours)."""
@@ -167,13 +168,26 @@ class LinkKeys:
             self._keys[(sender, receiver)] = got
         return got
 
+    def _sealing(self, sender: int, topic: str, receivers: Sequence[int]):
+        """What tagging ``sender``'s messages on ``topic`` for ``receivers`` needs, made once:
+        the topic's prefix, the mac_to and mac length fields, the link keys."""
+        plan = self._seals.get((sender, topic, tuple(receivers)))
+        if plan is None:
+            n = len(receivers)
+            head = struct.pack(f"<I{n}II", n, *receivers, n * TAG_BYTES)
+            keys = [self.key(sender, r) for r in receivers]
+            plan = (topic.encode() + b"\0", head, keys)
+            self._seals[(sender, topic, tuple(receivers))] = plan
+        return plan
+
     def tail(self, sender: int, topic: str, covered: bytes, receivers: Sequence[int]) -> bytes:
         """The CDR bytes of ``mac_to`` and ``mac`` for a message whose other bytes are
         ``covered`` (which end 4-aligned: every etoc message's field before mac_to does)."""
-        signed = topic.encode() + b"\0" + covered
-        n = len(receivers)
-        head = struct.pack(f"<I{n}II", n, *receivers, n * TAG_BYTES)
-        return head + b"".join(_tag(self.key(sender, r), signed) for r in receivers)
+        prefix, head, keys = self._sealing(sender, topic, receivers)
+        signed = prefix + covered
+        return head + b"".join(
+            [_blake2b(signed, key=k, digest_size=TAG_BYTES).digest() for k in keys]
+        )
 
     def seal(self, sender: int, topic: str, unsealed: bytes, receivers: Sequence[int]) -> bytes:
         """``unsealed`` (a serialized message with empty mac_to and mac) with its tags."""
@@ -199,16 +213,19 @@ class LinkKeys:
             receiver = None
         if receiver is None:
             return "no tag" if not mac_to else f"no tag for {_name(self.me[0])}"
-        if sender not in self.store.public:
-            return f"{_name(sender)} is not in the roster"
+        plan = self._checks.get((topic, sender, receiver))
+        if plan is None:
+            if sender not in self.store.public:
+                return f"{_name(sender)} is not in the roster"
+            plan = (topic.encode() + b"\0", self.key(sender, receiver))
+            self._checks[(topic, sender, receiver)] = plan
         n = len(mac_to)
-        end = len(raw) - 8 - 4 * n - TAG_BYTES * n
+        size = len(raw)
+        end = size - 8 - (4 + TAG_BYTES) * n
         if end < 4 or _U32.unpack_from(raw, end)[0] != n:
             return "malformed tags"
-        index = list(mac_to).index(receiver)
-        start = len(raw) - TAG_BYTES * (n - index)
-        signed = topic.encode() + b"\0" + raw[:end]
-        want = _tag(self.key(sender, receiver), signed)
+        start = size - TAG_BYTES * (n - list(mac_to).index(receiver))
+        want = _blake2b(plan[0] + raw[:end], key=plan[1], digest_size=TAG_BYTES).digest()
         if not hmac.compare_digest(want, raw[start : start + TAG_BYTES]):
             return "bad tag (not the sender's, or not this run's)"
         return None
