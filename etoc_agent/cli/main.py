@@ -195,7 +195,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 @_command("inspect")
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from etoc_agent.records.reader import read_bag
-    from etoc_agent.records.summary import inspect_summary
+    from etoc_agent.records.summary import inspect_summary, realtime_line
 
     rec = read_bag(args.bag)
     summary = inspect_summary(rec)
@@ -252,6 +252,9 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
             f"{max(share['comm_events']):.1f} %, control updates "
             f"{min(share['control_events']):.1f}-{max(share['control_events']):.1f} %"
         )
+    line = realtime_line(summary["realtime"])
+    if line:
+        print(line)
     print("messages per topic:")
     for topic, count in summary["topics"].items():
         print(f"  {topic:<28} {count:>7}")

@@ -83,6 +83,12 @@ class ResultRecord(TypedDict, total=False):
     invalid_messages: dict[str, int]
     unexpected_publishers: dict[str, list[str]]
     recovered: dict[str, Any]
+    # Realtime only (older bags lack them): per agent {p50, p99, max, min, mean, count} of
+    # each tick's lag on the agent's own clock and of the skew estimate after each batch,
+    # and the run's {p50, p99, max} over every agent (etoc_agent/runtime/lag.py).
+    lag_seconds: dict[str, dict[str, float]]
+    clock_skew_seconds: dict[str, dict[str, float]]
+    realtime: dict[str, dict[str, float] | None]
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import os
 import signal
-import statistics
 import struct
 import sys
 import time
@@ -58,6 +57,7 @@ from etoc_agent.runtime.faults import parse_fault
 from etoc_agent.runtime.inbox import Inbox
 from etoc_agent.runtime.protocol import Publish
 from etoc_agent.runtime.supervision import RunClock
+from etoc_agent.runtime.watch import realtime_figures
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
     PLAN_TOPIC,
@@ -417,12 +417,7 @@ class SupervisorNode(Node):
         result["unexpected_publishers"] = self.intruders
         result["fault"] = self.fault.describe() if self.fault else None
         if self.clock_mode == "realtime":
-            result["lag_seconds"] = {
-                str(i): _spread(a.lags) for i, a in self.agents.items() if a.lags
-            }
-            result["clock_skew_seconds"] = {
-                str(i): _spread(a.skews) for i, a in self.agents.items() if a.skews
-            }
+            result.update(realtime_figures(self.agents))
         self._progress(time.monotonic(), final=True)
         self.bag.add_metadata(RESULT_METADATA, result)
         self.result = result
@@ -435,15 +430,6 @@ class SupervisorNode(Node):
 
 _CLOCK = struct.Struct("<iI")  # builtin_interfaces/Time after the CDR header
 _CDR_HEADER = cdr.ENCAPSULATION_CDR_LE + b"\x00\x00"
-
-
-def _spread(values: list[float]) -> dict[str, float]:
-    return {
-        "mean": statistics.fmean(values),
-        "max": max(values),
-        "min": min(values),
-        "count": len(values),
-    }
 
 
 def _type_name(cls: type) -> str:

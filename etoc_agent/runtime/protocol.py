@@ -125,6 +125,12 @@ class AgentProtocol:
             else max(1, round(BATCH_SIM_S / self.h))
         )
         self.batch_wall = self.agent_timeout / 4
+        # Realtime: each agent flushes on ticks of its own phase, so the agents' batches
+        # (and the supervisor's work on them) spread over the batch period instead of
+        # all falling on the same tick. Lockstep keeps phase 0: its batches pace the horizon.
+        self._flush_phase = (
+            0 if self.clock_mode == "lockstep" else (self.id * 37) % self.batch_ticks
+        )
         self.silence_timeout = self.agent_timeout * 6
         self._horizon = -1  # lockstep: the last tick the supervisor has granted
         self._acks: dict[int, dict[int, int]] = {j: {} for j in self.neighbours}
@@ -205,6 +211,17 @@ class AgentProtocol:
         if self._rows and self.step.tick >= self.n_ticks:
             out += self._flush(wall)  # the last tick: no need to wait for the batch period
         return out
+
+    def next_due(self) -> float | None:
+        """Realtime: the Unix time at which this agent's next tick falls due on its own
+        clock, ``start + ((k + 1) h - offset) / rtf``; None when no tick is to come. The
+        process wakes at these absolute times (no free-running timer: no phase offset)."""
+        rt = self._realtime
+        if rt is None or self.done or self._stop is not None or self.step.tick >= self.n_ticks:
+            return None
+        if self.frozen:
+            return None
+        return rt.start_unix + ((self.step.tick + 1) * self.h - self.clock_offset) / rt.rtf
 
     def on_heartbeat(self, now: float, wall: float) -> list[Publish]:
         """Every HEARTBEAT_S wall seconds: WAITING reports, the FINAL deadline, liveness."""
@@ -308,7 +325,10 @@ class AgentProtocol:
             self.control_events,
         )
         self._rows.append(row)
-        if len(self._rows) >= self.batch_ticks:
+        if (
+            len(self._rows) >= self.batch_ticks
+            or (k + 1 + self._flush_phase) % self.batch_ticks == 0
+        ):
             events += self._flush(wall)
         return events
 

@@ -24,9 +24,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from etoc_agent.runtime.contracts import EXIT_FAULT, EXIT_OK, LOCKSTEP_LEAD_TICKS
+from etoc_agent.runtime.contracts import (
+    EXIT_FAULT,
+    EXIT_OK,
+    LOCKSTEP_LEAD_TICKS,
+    REALTIME_HEARTBEAT,
+)
 from etoc_agent.runtime.protocol import FINAL, READY, WAITING, Publish
-from etoc_agent.runtime.watch import AgentWatch, clock_fault, diagnose_stall
+from etoc_agent.runtime.watch import AgentWatch, backlog, clock_fault, diagnose_stall
 
 __all__ = ["START_MARGIN_S", "RunClock"]
 
@@ -59,6 +64,7 @@ class RunClock:
     def __post_init__(self) -> None:
         self.agents = {i: AgentWatch(last_heard=self.started) for i in self.ids}
         self._tick_started = self.started
+        self._tick_sent = self.started  # realtime: when the last tick message went out
 
     @property
     def lockstep(self) -> bool:
@@ -120,11 +126,12 @@ class RunClock:
         watch.waiting_for = []
         if self.lockstep:
             return self._follow_slowest(now)
-        skew = self.realtime_now(wall) - msg.clock_now
-        watch.skews.append(skew)
+        skew = watch.skew_estimator.add(self.realtime_now(wall) - msg.clock_now)
+        watch.skew.add(skew)
         for k, seen in zip(msg.tick, msg.clock_seen, strict=True):
-            watch.lags.append(seen + skew - (k + 1) * self.h)
-        problem = clock_fault(agent_id, watch, self.tolerance)
+            watch.lag.add(seen - (k + 1) * self.h)  # by the agent's own clock
+        common = backlog(a.skew_estimator.estimate for i, a in self.agents.items() if i != agent_id)
+        problem = clock_fault(agent_id, watch, self.tolerance, common)
         if problem is not None:
             return self._fault(f"{problem} (t = {self.sim_now:.3f} s)")
         return self._maybe_stop_realtime(now)
@@ -144,6 +151,7 @@ class RunClock:
         if self.lockstep:
             return out + self._grant(now)
         self.start_unix = wall + START_MARGIN_S
+        self._tick_sent = now
         return [*out, Publish("tick", False)]
 
     def _grant(self, now: float) -> list[Publish]:
@@ -219,7 +227,19 @@ class RunClock:
             stale = [i for i, a in self.agents.items() if a.acked_tick != self.n_ticks - 1]
             if stale and now - max(a.last_heard for a in self.agents.values()) > 1.0:
                 return self._fault(f"agents {stale} did not report the last tick")
-        return []
+        return self._heartbeat(now)
+
+    def _heartbeat(self, now: float) -> list[Publish]:
+        """Realtime: the tick message again (the start time, the tick the clock is at)
+        every ``REALTIME_HEARTBEAT * agent_timeout`` wall seconds. It is the agents'
+        proof that the supervisor lives (they give up after 6 x ``agent_timeout`` without
+        one), and it repeats the start for an agent that joins late."""
+        if self.lockstep or self.start_unix is None:
+            return []
+        if now - self._tick_sent < REALTIME_HEARTBEAT * self.agent_timeout:
+            return []
+        self._tick_sent = now
+        return [Publish("tick", False)]
 
     def _fault(self, detail: str) -> list[Publish]:
         return self._end(EXIT_FAULT, detail)

@@ -232,15 +232,19 @@ def test_a_skewed_agent_clock_is_named_by_the_supervisor_check():
     ]
     for (i, batch), wall in zip(wire.kinds("batch"), received, strict=True):
         skew = (wall - start) - batch.clock_now  # the supervisor's clock minus the agent's
-        watches[i].skews.append(skew)
+        watches[i].skew.add(watches[i].skew_estimator.add(skew))
         h = plan.params.h
-        watches[i].lags.extend(r.clock_seen + skew - (r.tick + 1) * h for r in batch.rows)
+        for r in batch.rows:
+            watches[i].lag.add(r.clock_seen - (r.tick + 1) * h)
     assert clock_fault(1, watches[1], 1.0) is None and clock_fault(3, watches[3], 1.0) is None
     assert "agent 2's clock drifts: +3.000 s" in clock_fault(2, watches[2], 1.0)
 
 
 def test_a_lagging_agent_is_named():
-    watch = AgentWatch(skews=[0.01], lags=[0.02, 2.5])
+    watch = AgentWatch()
+    watch.skew_estimator.add(0.01)
+    for lag in (0.02, 2.5):
+        watch.lag.add(lag)
     assert "agent 7 falls behind the clock" in clock_fault(7, watch, 1.0)
 
 

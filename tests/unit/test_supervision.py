@@ -3,6 +3,7 @@ faults named within the timeout, realtime clock checks, the end of a run."""
 
 from __future__ import annotations
 
+import itertools
 from types import SimpleNamespace
 
 import pytest
@@ -107,8 +108,12 @@ def test_realtime_names_a_drifting_clock_and_stops_after_the_last_tick():
     batch = SimpleNamespace(tick=[0, 1], latest_seq=[1, 1], clock_seen=[0.01, 0.02], clock_now=0.02)
     assert c.on_batch(1, batch, 1.0, 100.2 + 0.021) == []
     late = SimpleNamespace(tick=[0], latest_seq=[1], clock_seen=[0.01], clock_now=-2.97)
-    outs = c.on_batch(2, late, 1.0, 100.2 + 0.03)
-    assert outs[0].kind == "end" and "agent 2's clock drifts: +3.000 s" in outs[0].data[1]
+    assert c.on_batch(2, late, 1.0, 100.2 + 0.03) == []  # judged once all have reported
+    assert c.on_batch(3, batch, 1.0, 100.2 + 0.021) == []
+    late = SimpleNamespace(tick=[1], latest_seq=[1], clock_seen=[0.02], clock_now=-2.96)
+    outs = c.on_batch(2, late, 1.0, 100.2 + 0.04)
+    # +3 s less what agent 1's batch shows the supervisor's delivery delay to be (1 ms)
+    assert outs[0].kind == "end" and "agent 2's clock drifts: +2.999 s" in outs[0].data[1]
 
     c = _started("realtime", n_ticks=100)
     assert [o.data for o in c.on_clock_timer(1.0, 100.2 + 0.5)] == [pytest.approx(0.5)]
@@ -127,3 +132,39 @@ def test_agents_not_ready_in_time_are_named():
     c.on_report(1, _report(READY), 0.2, 100.0, True)
     outs = c.on_watchdog(31.0, 130.0, True)
     assert outs[0].data == (1, "agents [2, 3] not ready within the start-up timeout of 30 s")
+
+
+def test_realtime_repeats_the_tick_as_a_heartbeat_within_the_agents_patience():
+    """The agents stop after 6 x agent_timeout without a tick message: in realtime the
+    supervisor repeats it every agent_timeout / 2, and only in realtime."""
+    c = _started("realtime", n_ticks=100_000)
+    sent = []
+    for t in range(3, 400):
+        for a in c.agents.values():  # their batches keep coming
+            a.last_heard = t / 10
+        if "tick" in _kinds(c.on_watchdog(t / 10, 100.0, True)):
+            sent.append(t / 10)
+    assert sent[0] == pytest.approx(1.2)  # started at 0.2; agent_timeout 2 s
+    assert len(sent) >= 36 and all(1.0 <= b - a <= 1.1 + 1e-9 for a, b in itertools.pairwise(sent))
+    c = _started("lockstep")
+    assert all("tick" not in _kinds(c.on_watchdog(t / 10, 100.0, True)) for t in range(3, 100))
+
+
+def test_the_supervisors_own_backlog_is_not_an_agents_drift():
+    """Every batch reaching the supervisor 1.8 s late (it was busy) is no drift; one agent
+    1.8 s off while the others are on time is."""
+    c = _started("realtime", n_ticks=1000)
+    start = c.start_unix
+    for i in IDS:
+        first = SimpleNamespace(tick=[0], latest_seq=[1], clock_seen=[0.01], clock_now=0.01)
+        assert c.on_batch(i, first, 2.0, start + 0.01 + 1.8) == []
+    later = SimpleNamespace(tick=[1], latest_seq=[1], clock_seen=[0.02], clock_now=0.02)
+    for i in IDS:  # caught up: the next batches come without delay
+        assert c.on_batch(i, later, 3.0, start + 0.02 + 0.001) == []
+    assert max(a.skew_estimator.estimate for a in c.agents.values()) == pytest.approx(0.001)
+    c = _started("realtime", n_ticks=1000)
+    for i in IDS:
+        skewed = 1.8 if i == 3 else 0.0
+        first = SimpleNamespace(tick=[0], latest_seq=[1], clock_seen=[0.01], clock_now=0.01)
+        outs = c.on_batch(i, first, 2.0, start + 0.01 + 0.002 + skewed)
+    assert outs[0].kind == "end" and "agent 3's clock drifts: +1.800 s" in outs[0].data[1]

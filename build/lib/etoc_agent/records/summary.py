@@ -9,7 +9,7 @@ from etoc_agent.records.reader import Recording
 from etoc_msgs_schema import agent_topic_id
 from etoc_plant_sim.summary import agent_summary, min_interval, run_summary
 
-__all__ = ["inspect_summary", "traffic"]
+__all__ = ["inspect_summary", "realtime_line", "traffic"]
 
 
 def inspect_summary(rec: Recording) -> dict[str, Any]:
@@ -58,7 +58,23 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         "invalid_messages": totals.invalid_messages,
         "unexpected_publishers": result.get("unexpected_publishers", {}),
         "sum_v": {"initial": sums[0], "final": sums[1]},
+        # Realtime runs since the bounded lag/skew summaries; None for lockstep and older bags.
+        "realtime": result.get("realtime"),
     }
+
+
+def realtime_line(figures: dict[str, Any] | None) -> str | None:
+    """``etoc inspect``'s line for ``summary["realtime"]``: lag and skew in milliseconds."""
+    if not figures:
+        return None
+
+    def three(q: dict[str, float] | None) -> str:
+        if not q:
+            return "-"
+        return " ".join(f"{k} {q[k] * 1e3:.2f}" for k in ("p50", "p99", "max"))
+
+    lag, skew = three(figures.get("lag_s")), three(figures.get("skew_s"))
+    return f"realtime: lag_s (ms) {lag}; skew_s (ms) {skew}"
 
 
 def traffic(rec: Recording) -> dict[str, Any]:

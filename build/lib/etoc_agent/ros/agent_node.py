@@ -161,14 +161,16 @@ class AgentNode(Node):
             lambda: self._send(p.on_heartbeat(time.monotonic(), time.time())),
             clock=steady,
         )
-        if p.clock_mode == "realtime":
-            period = p.h / float(self.run["real_time_factor"])
-            self.create_timer(
-                period,
-                lambda: self._send(p.on_clock(time.monotonic(), time.time())),
-                clock=steady,
-            )
+        # Realtime ticks: the process loop (main) wakes at p.next_due() and calls on_due.
         self._send(p.start(time.monotonic()))
+
+    def next_due(self) -> float | None:
+        """Realtime: the Unix time this agent's next tick falls due (None: none to come)."""
+        return None if self.protocol is None else self.protocol.next_due()
+
+    def on_due(self, wall: float) -> None:
+        """Realtime: take every tick due by ``wall`` on this agent's own clock."""
+        self._send(self.protocol.on_clock(time.monotonic(), wall))
 
     def _on_local(self, kind: str, sender: int, msg) -> None:
         """A co-located in-neighbour's broadcast or acknowledgement (``LocalBus``)."""
@@ -196,6 +198,14 @@ class AgentNode(Node):
                 self._pubs["report"].publish(report_msg(i, data))
             else:
                 self.get_logger().warning(str(data))
+
+
+def _wait(nodes: list[AgentNode], longest: float = 0.5) -> float:
+    """How long the process may wait on DDS: until its next realtime tick falls due."""
+    dues = [d for n in nodes if (d := n.next_due()) is not None]
+    if not dues:
+        return longest
+    return min(longest, max(0.0, min(dues) - time.time()))
 
 
 def _agent_ids(text: str) -> list[int]:
@@ -226,11 +236,20 @@ def main(args: Sequence[str] | None = None) -> int:
             nodes.append(node)
             executor.add_node(node)
         while rclpy.ok() and not all(n.done for n in nodes):
-            executor.spin_once(timeout_sec=0.5)
+            executor.spin_once(timeout_sec=_wait(nodes))
             # Only callbacks post to the bus: empty it before waiting on DDS again. A
             # ring of co-located agents runs here until it needs a message from outside
             # (at most the supervisor's horizon); py-spy showed a spin_once per round
             # cost more than the deliveries themselves.
+            while bus.drain():
+                pass
+            # Realtime: one loop steps every agent of the process whose tick is due, at
+            # the absolute due times start + (k + 1) h / rtf (not a timer per node).
+            wall = time.time()
+            for node in nodes:
+                due = node.next_due()
+                if due is not None and due <= wall:
+                    node.on_due(wall)
             while bus.drain():
                 pass
         for node in nodes:

@@ -21,6 +21,7 @@ __all__ = [
     "HEARTBEAT_S",
     "LOCKSTEP_BATCH_TICKS",
     "LOCKSTEP_LEAD_TICKS",
+    "REALTIME_HEARTBEAT",
     "RUN_DEFAULTS",
     "SUPERVISOR_DEFAULTS",
     "SUPERVISOR_NODE",
@@ -88,6 +89,11 @@ BATCH_SIM_S = 1.0
 # acknowledgement went to one more reader); 16 leaves the horizon's half-lead of 32
 # ticks to spare.
 LOCKSTEP_BATCH_TICKS = 16
+# Realtime: the supervisor repeats its tick message (start time, current tick) every this
+# fraction of agent_timeout in wall seconds; the agents take it as the supervisor's
+# liveness (they stop after 6 x agent_timeout without any tick message). At the default
+# agent_timeout of 5 s that is 0.4 messages per second, far inside the traffic budget.
+REALTIME_HEARTBEAT = 0.5
 
 
 def main() -> int:

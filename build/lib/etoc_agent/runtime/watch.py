@@ -9,11 +9,15 @@ agent that is really gone.
 
 from __future__ import annotations
 
+import statistics
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["AgentWatch", "clock_fault", "diagnose_stall"]
+from etoc_agent.runtime.lag import Histogram, SkewEstimator, merge, quantiles
+
+__all__ = ["AgentWatch", "backlog", "clock_fault", "diagnose_stall", "realtime_figures"]
 
 
 @dataclass
@@ -25,21 +29,47 @@ class AgentWatch:
     state_seen: int = 0
     waiting_for: list[int] = field(default_factory=list)
     final: dict[str, Any] | None = None
-    lags: list[float] = field(default_factory=list)
-    skews: list[float] = field(default_factory=list)
+    # Realtime, bounded whatever the run's length (runtime/lag.py): each tick's lag by
+    # the agent's own clock, and the skew estimate after each batch.
+    lag: Histogram = field(default_factory=Histogram)
+    skew: Histogram = field(default_factory=Histogram)
+    skew_estimator: SkewEstimator = field(default_factory=SkewEstimator)
 
 
-def clock_fault(agent_id: int, watch: AgentWatch, tolerance: float) -> str | None:
-    """Realtime: name an agent whose clock drifts from the supervisor's, or that falls
-    behind it, by more than ``tolerance`` simulated seconds (latest measurements)."""
-    if watch.skews and abs(watch.skews[-1]) > tolerance:
+def backlog(others: Iterable[float | None]) -> float | None:
+    """What the supervisor's own delay adds to every agent's skew estimate: the median of
+    the other agents' estimates, when positive (delivery and backlog only add). A drift of
+    one agent stands out against it; the supervisor falling behind moves them all. None
+    until every other agent has an estimate (its first batch is in)."""
+    known = list(others)
+    if any(s is None for s in known):
+        return None
+    return max(0.0, statistics.median(known)) if known else 0.0
+
+
+def clock_fault(
+    agent_id: int, watch: AgentWatch, tolerance: float, common: float | None = 0.0
+) -> str | None:
+    """Realtime: name an agent whose clock drifts from the supervisor's (the skew
+    estimate less the ``common`` backlog), or whose latest tick lags its due time on its
+    own clock, by more than ``tolerance`` simulated seconds. With ``common`` unknown
+    (None: not every agent has reported yet) only a clock ahead of the supervisor's is
+    judged, which no delay can explain."""
+    skew = watch.skew_estimator.estimate
+    drift = None
+    if skew is not None and skew < -tolerance:  # ahead: no delay makes that
+        drift, also = skew, ""
+    elif skew is not None and common is not None and skew - common > tolerance:
+        drift = skew - common
+        also = f", less {common:.3f} s common to all agents" if common else ""
+    if drift is not None:
         return (
-            f"agent {agent_id}'s clock drifts: {watch.skews[-1]:+.3f} s from the supervisor's "
-            f"(tolerance {tolerance:g} s)"
+            f"agent {agent_id}'s clock drifts: {drift:+.3f} s from the supervisor's "
+            f"(estimated{also}; tolerance {tolerance:g} s)"
         )
-    if watch.lags and watch.lags[-1] > tolerance:
+    if watch.lag.count and watch.lag.last > tolerance:
         return (
-            f"agent {agent_id} falls behind the clock: its ticks lag by {watch.lags[-1]:.3f} s "
+            f"agent {agent_id} falls behind the clock: its ticks lag by {watch.lag.last:.3f} s "
             f"(tolerance {tolerance:g} s)"
         )
     return None
@@ -67,3 +97,17 @@ def diagnose_stall(
         )
         return f"tick {tick} stalled for {timeout:.1f} s: {waits} (a broadcast was lost)"
     return None
+
+
+def realtime_figures(agents: dict[int, AgentWatch]) -> dict[str, Any]:
+    """The result record's realtime fields: per agent ``lag_seconds`` and
+    ``clock_skew_seconds`` ({p50, p99, max, min, mean, count}), and the run's
+    ``realtime: {lag_s, skew_s}`` ({p50, p99, max}) over every agent and tick."""
+    return {
+        "lag_seconds": {str(i): s for i, a in agents.items() if (s := a.lag.summary())},
+        "clock_skew_seconds": {str(i): s for i, a in agents.items() if (s := a.skew.summary())},
+        "realtime": {
+            "lag_s": quantiles(merge(a.lag for a in agents.values())),
+            "skew_s": quantiles(merge(a.skew for a in agents.values())),
+        },
+    }

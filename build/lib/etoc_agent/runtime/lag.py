@@ -1,0 +1,135 @@
+"""Bounded summaries of the realtime clock readings (lag, skew); no ROS here.
+
+A run of any length keeps, per agent, one :class:`Histogram` per quantity: signed,
+log-spaced buckets (relative width ``GROWTH - 1``, 2 %), so memory is bounded by the
+number of distinct buckets the values fall in (at most a few hundred between a
+microsecond and a minute, whatever the number of ticks), and any quantile is read back
+within 2 % of the true value. The exact minimum, maximum, count and mean are kept
+beside it. :func:`merge` folds the agents' histograms into the run's.
+
+:class:`SkewEstimator` turns the supervisor's batch receipts into a clock offset that
+its own backlog does not inflate: delivery and backlog only ever add to ``receive time -
+agent clock``, so the minimum over a window of recent batches is the estimate closest to
+the true offset.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+__all__ = ["GROWTH", "SKEW_WINDOW", "Histogram", "SkewEstimator", "merge", "quantiles"]
+
+GROWTH = 1.02  # bucket edges grow by this factor: quantiles within 2 %
+FLOOR_S = 1e-6  # |x| below this counts as 0 (a microsecond: below any clock's resolution)
+SKEW_WINDOW = 8  # batches (one per simulated second in realtime) the skew minimum spans
+_LOG_GROWTH = math.log(GROWTH)
+
+
+def _bucket(x: float) -> int:
+    """0 for |x| < FLOOR_S; else +-(1 + the log-bucket of |x|), the sign of x."""
+    a = abs(x)
+    if a < FLOOR_S:
+        return 0
+    b = 1 + int(math.log(a / FLOOR_S) / _LOG_GROWTH)
+    return b if x > 0 else -b
+
+
+def _value(bucket: int) -> float:
+    """A bucket's representative value (its geometric middle)."""
+    if bucket == 0:
+        return 0.0
+    a = FLOOR_S * GROWTH ** (abs(bucket) - 0.5)
+    return a if bucket > 0 else -a
+
+
+@dataclass
+class Histogram:
+    """Signed values in log buckets, with exact count, sum, minimum and maximum."""
+
+    counts: dict[int, int] = field(default_factory=dict)
+    count: int = 0
+    total: float = 0.0
+    min: float = math.inf
+    max: float = -math.inf
+    last: float = math.nan
+
+    def add(self, x: float) -> None:
+        b = _bucket(x)
+        self.counts[b] = self.counts.get(b, 0) + 1
+        self.count += 1
+        self.total += x
+        self.last = x
+        if x < self.min:
+            self.min = x
+        if x > self.max:
+            self.max = x
+
+    def quantile(self, q: float) -> float | None:
+        """The ``q``-quantile (0..1) within the bucket width; the exact ends at 0 and 1."""
+        if not self.count:
+            return None
+        if q <= 0:
+            return self.min
+        if q >= 1:
+            return self.max
+        rank = q * (self.count - 1)
+        seen = 0
+        for b in sorted(self.counts):
+            seen += self.counts[b]
+            if seen > rank:
+                return min(max(_value(b), self.min), self.max)
+        return self.max
+
+    def summary(self) -> dict[str, float | int] | None:
+        """``{p50, p99, max, min, mean, count}`` (seconds), or None when empty."""
+        if not self.count:
+            return None
+        return {
+            "p50": self.quantile(0.5),
+            "p99": self.quantile(0.99),
+            "max": self.max,
+            "min": self.min,
+            "mean": self.total / self.count,
+            "count": self.count,
+        }
+
+
+def merge(histograms: Iterable[Histogram]) -> Histogram:
+    """One histogram of all the values of ``histograms`` (the run's, from the agents')."""
+    out = Histogram()
+    for h in histograms:
+        for b, c in h.counts.items():
+            out.counts[b] = out.counts.get(b, 0) + c
+        out.count += h.count
+        out.total += h.total
+        out.min = min(out.min, h.min)
+        out.max = max(out.max, h.max)
+    return out
+
+
+def quantiles(histogram: Histogram) -> dict[str, float] | None:
+    """The three figures the run's record quotes: ``{p50, p99, max}``."""
+    s = histogram.summary()
+    return None if s is None else {k: s[k] for k in ("p50", "p99", "max")}
+
+
+@dataclass
+class SkewEstimator:
+    """Min over the last ``window`` batches of (supervisor clock at receipt - agent clock)."""
+
+    window: int = SKEW_WINDOW
+    _recent: deque = field(default_factory=deque)
+
+    def add(self, offset: float) -> float:
+        """One batch's ``receive - agent clock``; returns the current estimate."""
+        self._recent.append(offset)
+        if len(self._recent) > self.window:
+            self._recent.popleft()
+        return min(self._recent)
+
+    @property
+    def estimate(self) -> float | None:
+        return min(self._recent) if self._recent else None

@@ -1,0 +1,60 @@
+"""The bounded lag/skew summaries: quantiles within the bucket width, bounded memory."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from etoc_agent.runtime.lag import FLOOR_S, GROWTH, Histogram, SkewEstimator, merge, quantiles
+
+
+def test_quantiles_are_within_the_bucket_width_and_the_ends_exact():
+    rng = random.Random(7)
+    values = [rng.lognormvariate(-6, 1.5) * rng.choice((1, 1, 1, -1)) for _ in range(20_000)]
+    h = Histogram()
+    for x in values:
+        h.add(x)
+    ordered = sorted(values)
+    for q in (0.1, 0.5, 0.9, 0.99):
+        true = ordered[round(q * (len(ordered) - 1))]
+        assert h.quantile(q) == pytest.approx(true, rel=GROWTH - 1 + 1e-3, abs=2e-6)
+    s = h.summary()
+    assert s["max"] == max(values) and s["min"] == min(values) and s["count"] == len(values)
+    assert s["mean"] == pytest.approx(sum(values) / len(values))
+
+
+def test_memory_does_not_grow_with_the_number_of_ticks():
+    """Buckets between 1 us and 50 ms: at most log(5e4) / log(1.02) + 2 of them, whatever
+    the count (a list per tick held 200 000 here)."""
+    h = Histogram()
+    rng = random.Random(1)
+    for _ in range(200_000):
+        h.add(rng.uniform(0, 0.05))
+    assert h.count == 200_000
+    assert len(h.counts) <= math.log(0.05 / FLOOR_S) / math.log(GROWTH) + 2
+
+
+def test_merge_and_empty():
+    a, b = Histogram(), Histogram()
+    for x in (0.001, 0.002):
+        a.add(x)
+    b.add(0.5)
+    m = merge([a, b, Histogram()])
+    assert m.count == 3 and m.max == 0.5 and m.min == 0.001
+    assert quantiles(m)["max"] == 0.5
+    assert Histogram().summary() is None and quantiles(Histogram()) is None
+
+
+def test_skew_is_the_minimum_over_the_window():
+    s = SkewEstimator(window=3)
+    assert s.estimate is None
+    assert [s.add(x) for x in (1.8, 0.9, 0.002, 0.5, 0.6, 0.7)] == [
+        1.8,
+        0.9,
+        0.002,
+        0.002,
+        0.002,
+        0.5,
+    ]
