@@ -15,6 +15,8 @@ what a sleep and wake-up costs a thread on this machine.
                                [--one-process 4] [--record-acks 4,64]
                                [--realtime-seconds 10] [--barrier-ticks 3000]
                                [--out FILE] [--smoke]
+    python bench/deployment.py --realtime-only --realtime 16,64,128 [--repeat 3]
+                               [--realtime-seconds 10]   # bench/results/realtime.json
 """
 
 from __future__ import annotations
@@ -194,9 +196,16 @@ def barrier_floor(
 
 
 def _launch(
-    n: int, ticks: int, per_process: int, workdir: Path, *options: str
+    n: int,
+    ticks: int,
+    per_process: int,
+    workdir: Path,
+    *options: str,
+    agent_timeout: str = "30",
+    may_fail: bool = False,
 ) -> tuple[Path, float, float]:
-    """Run launch.sh on a random scenario; (out dir, start Unix time, total wall seconds)."""
+    """Run launch.sh on a random scenario; (out dir, start Unix time, total wall seconds).
+    ``may_fail``: a run that ends in a fault is a result (realtime: ``ended``), not an error."""
     scenario = workdir / f"bench_n{n}.yaml"
     scenario.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=ticks * H)))
     out = workdir / f"run_n{n}_k{per_process}{'_'.join(('', *options)).replace('-', '')}"
@@ -211,7 +220,7 @@ def _launch(
             "--agents-per-process",
             str(per_process),
             "--agent-timeout",
-            "30",
+            agent_timeout,
             "--startup-timeout",
             "600",
             *options,
@@ -219,7 +228,7 @@ def _launch(
         capture_output=True,
         text=True,
     )
-    if proc.returncode != 0:
+    if proc.returncode != 0 and not (may_fail and (out / "bag").exists()):
         raise RuntimeError(f"N={n}: launch.sh exited {proc.returncode}: {proc.stderr[-2000:]}")
     return out, began_unix, time.perf_counter() - began
 
@@ -236,16 +245,28 @@ def _peaks(out: Path) -> tuple[list[float], float | None]:
 
 
 def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
-    """A realtime run: traffic that is not events, per simulated second, and the clocks."""
+    """A realtime run at the default agent_timeout: how it ended, the traffic that is not
+    events per simulated second, each tick's lag on its agent's own clock and the skew
+    estimates (the result record's bounded summaries), and the CPU per agent-tick."""
     ticks = round(seconds / H)
-    out, _, total = _launch(n, ticks, per_process, workdir, "--clock", "realtime")
+    load_before = os.getloadavg()[0]
+    out, _, total = _launch(
+        n, ticks, per_process, workdir, "--clock", "realtime", agent_timeout="5", may_fail=True
+    )
     rec = read_bag(out / "bag")
-    result = rec.result
+    result = rec.result or {}
 
     def worst(key: str) -> float | None:
         spreads = (result.get(key) or {}).values()
         return max((max(abs(s["max"]), abs(s["min"])) for s in spreads), default=None)
 
+    figures = result.get("realtime") or {}
+    agent_cpu = sum(
+        float(m[-1])
+        for log in (out / "logs").glob("agent_*.log")
+        if (m := TICKING_CPU.findall(log.read_text()))
+    )
+    done = int(result.get("ticks_completed") or 0)
     return {
         "agents": n,
         "agents_per_process": per_process,
@@ -256,6 +277,20 @@ def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
         "traffic": traffic(rec),
         "max_abs_clock_skew_s": worst("clock_skew_seconds"),
         "max_abs_lag_s": worst("lag_seconds"),
+        # How the run ended ("normal" | "fault" | ...) and why.
+        "ended": result.get("ended", "cut short"),
+        "detail": result.get("detail"),
+        "ticks_completed": done,
+        # Over every agent and tick (etoc_agent/runtime/lag.py: within 2 %; max exact).
+        "lag_s": figures.get("lag_s"),
+        "skew_s": figures.get("skew_s"),
+        # The agent processes' CPU seconds while ticking, per agent and tick; and the
+        # supervisor's per agent-tick.
+        "cpu_s_per_agent_tick": agent_cpu / (n * done) if done else None,
+        "supervisor_cpu_s_per_agent_tick": (
+            result.get("supervisor_cpu_s_ticking", 0.0) / (n * done) if done else None
+        ),
+        "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
     }
 
 
@@ -308,6 +343,23 @@ def per_process(n: int) -> int:
     return 1 if n <= 4 else 4 if n <= 16 else 8 if n <= 64 else 16
 
 
+def realtime_only(args: argparse.Namespace) -> int:
+    """``--realtime-only``: the realtime rows alone (bench/results/realtime.json)."""
+    os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
+    sizes = [int(s) for s in args.realtime.split(",") if s]
+    with tempfile.TemporaryDirectory(prefix="etoc-bench-") as tmp:
+        rows = [
+            {**realtime(n, args.realtime_seconds, per_process(n), Path(tmp)), "repeat": r}
+            for n in sizes
+            for r in range(args.repeat)
+        ]
+    out = args.out
+    if out == ROOT / "bench" / "results" / "deployment.json":
+        out = ROOT / "bench" / "results" / "realtime.json"
+    write_json({"benchmark": "realtime", **machine(), "realtime": rows}, out, indent=2)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--sizes", default="4,16,64,128")
@@ -330,7 +382,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "deployment.json")
     parser.add_argument("--smoke", action="store_true", help="N = 4, 50 ticks: CI keeps it working")
+    parser.add_argument(
+        "--realtime-only",
+        action="store_true",
+        help="only the --realtime runs (no lockstep, round trip or barrier), --repeat times each",
+    )
+    parser.add_argument("--repeat", type=int, default=1, help="with --realtime-only")
     args = parser.parse_args(argv)
+    if args.realtime_only:
+        return realtime_only(args)
     sizes = [4] if args.smoke else [int(s) for s in args.sizes.split(",")]
     ticks = 50 if args.smoke else args.ticks
     os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
