@@ -16,7 +16,8 @@ what a sleep and wake-up costs a thread on this machine.
                                [--realtime-seconds 10] [--barrier-ticks 3000]
                                [--out FILE] [--smoke]
     python bench/deployment.py --realtime-only --realtime 16,64,128 [--repeat 3]
-                               [--realtime-seconds 10]   # bench/results/realtime.json
+                               [--realtime-seconds 10] [--soak-seconds 600]
+                               # -> bench/results/realtime.json
 """
 
 from __future__ import annotations
@@ -209,6 +210,11 @@ def _launch(
     scenario = workdir / f"bench_n{n}.yaml"
     scenario.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=ticks * H)))
     out = workdir / f"run_n{n}_k{per_process}{'_'.join(('', *options)).replace('-', '')}"
+    base = out.name
+    for repeat in range(2, 1000):  # a repeated run gets a folder of its own
+        if not out.exists():
+            break
+        out = out.with_name(f"{base}_{repeat}")
     began, began_unix = time.perf_counter(), time.time()
     proc = subprocess.run(
         [
@@ -343,6 +349,97 @@ def per_process(n: int) -> int:
     return 1 if n <= 4 else 4 if n <= 16 else 8 if n <= 64 else 16
 
 
+def _rss_mib(pid: int) -> float | None:
+    try:
+        with open(f"/proc/{pid}/statm") as statm:
+            return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except OSError:
+        return None
+
+
+def _window_lags(rec, h: float, begin: float, end: float) -> dict[str, float] | None:
+    """p50/p99/max lag of the ticks due in [begin, end) simulated seconds, every agent."""
+    lags = []
+    for topic, msgs in rec.messages.items():
+        if not topic.endswith("/trajectory"):
+            continue
+        for m in msgs:
+            for k, seen in zip(m.tick, m.clock_seen, strict=True):
+                if begin <= (k + 1) * h < end:
+                    lags.append(seen - (k + 1) * h)
+    if not lags:
+        return None
+    lags.sort()
+    return {
+        "p50": lags[len(lags) // 2],
+        "p99": lags[min(len(lags) - 1, round(0.99 * (len(lags) - 1)))],
+        "max": lags[-1],
+        "count": len(lags),
+    }
+
+
+def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
+    """A long realtime run (default agent_timeout): RSS of every process and the lag in
+    the first and the last ``window`` simulated seconds; the issue allows 10 % growth."""
+    ticks = round(seconds / H)
+    scenario = workdir / f"soak_n{n}.yaml"
+    scenario.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=ticks * H)))
+    out = workdir / f"soak_n{n}"
+    load_before = os.getloadavg()[0]
+    proc = subprocess.Popen(
+        ["bash", str(ROOT / "scripts" / "launch.sh"), str(scenario), "--out", str(out),
+         "--agents-per-process", str(per_process(n)), "--clock", "realtime",
+         "--startup-timeout", "600"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    samples: list[tuple[float, dict[int, float]]] = []
+    began = None
+    log = out / "logs" / "supervisor.log"
+    while proc.poll() is None:
+        time.sleep(5.0)  # a measurement interval, not synchronisation
+        if began is None and log.exists() and "agents ready" in log.read_text():
+            began = time.monotonic()
+        if began is not None and (out / "pids").exists():
+            pids = [int(x) for x in (out / "pids").read_text().split()]
+            rss = {pid: r for pid in pids if (r := _rss_mib(pid)) is not None}
+            if len(rss) == len(pids):
+                samples.append((time.monotonic() - began, rss))
+    proc.communicate()
+    rec = read_bag(out / "bag")
+    result = rec.result or {}
+    early = [s for t, s in samples if t >= window]  # after the first minute's warm-up
+    first, last = (early[0], early[-1]) if early else (None, None)
+
+    def total(s: dict[int, float] | None) -> float | None:
+        return None if s is None else sum(s.values())
+
+    rss = {"start_mib": total(first), "end_mib": total(last)}
+    if first and last:
+        rss["growth"] = total(last) / total(first) - 1
+        rss["max_process_growth"] = max(last[p] / first[p] - 1 for p in first if p in last)
+    lag_start = _window_lags(rec, H, 0.0, window)
+    lag_end = _window_lags(rec, H, seconds - window, seconds + H)
+    growth = None
+    if lag_start and lag_end:
+        growth = {k: lag_end[k] / lag_start[k] - 1 for k in ("p50", "p99", "max")}
+    return {
+        "agents": n,
+        "agents_per_process": per_process(n),
+        "simulated_s": seconds,
+        "h_s": H,
+        "ended": result.get("ended", "cut short"),
+        "detail": result.get("detail"),
+        "lag_s": (result.get("realtime") or {}).get("lag_s"),
+        "rss_all_processes": rss,
+        "rss_samples": len(samples),
+        "lag_first_window_s": lag_start,
+        "lag_last_window_s": lag_end,
+        "lag_growth": growth,
+        "window_s": window,
+        "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
+    }
+
+
 def realtime_only(args: argparse.Namespace) -> int:
     """``--realtime-only``: the realtime rows alone (bench/results/realtime.json)."""
     os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
@@ -353,10 +450,12 @@ def realtime_only(args: argparse.Namespace) -> int:
             for n in sizes
             for r in range(args.repeat)
         ]
+        soaks = [soak(16, args.soak_seconds, Path(tmp))] if args.soak_seconds else []
     out = args.out
     if out == ROOT / "bench" / "results" / "deployment.json":
         out = ROOT / "bench" / "results" / "realtime.json"
-    write_json({"benchmark": "realtime", **machine(), "realtime": rows}, out, indent=2)
+    doc = {"benchmark": "realtime", **machine(), "realtime": rows, "soak": soaks}
+    write_json(doc, out, indent=2)
     return 0
 
 
@@ -388,6 +487,12 @@ def main(argv: list[str] | None = None) -> int:
         help="only the --realtime runs (no lockstep, round trip or barrier), --repeat times each",
     )
     parser.add_argument("--repeat", type=int, default=1, help="with --realtime-only")
+    parser.add_argument(
+        "--soak-seconds",
+        type=float,
+        default=0.0,
+        help="with --realtime-only: also a realtime run of N = 16 this long (600: the issue's)",
+    )
     args = parser.parse_args(argv)
     if args.realtime_only:
         return realtime_only(args)

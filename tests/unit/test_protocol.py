@@ -260,3 +260,22 @@ def test_no_agent_runs_past_the_granted_horizon():
     for i, a in agents.items():
         wire.send(i, a.on_tick(wire.tick(40), 0.0, 0.0))
     assert all(a.step.tick == 41 for a in agents.values())
+
+
+def test_realtime_agents_wake_at_the_announced_due_times_whenever_they_came_up():
+    """t = 0 is the announced start, not when the agent's plan or tick came: the next due
+    time is start + (k + 1) h / rtf on the agent's own clock (skewed agents included)."""
+    plan, agents, wire = _realtime("skew:2:-3")
+    h, start = plan.params.h, 1000.0
+    assert all(a.next_due() is None for a in agents.values())  # no start announced yet
+    for i, a in agents.items():  # agent 3 hears of the start late: no matter
+        wire.send(
+            i, a.on_tick(wire.tick(0, start_unix=start), 0.0, start + (0.3 if i == 3 else -0.1))
+        )
+    assert agents[1].next_due() == pytest.approx(start + h)
+    assert agents[2].next_due() == pytest.approx(start + h + 3.0)  # its clock runs 3 s behind
+    assert agents[3].step.tick == 30 and agents[3].next_due() == pytest.approx(start + 0.31)
+    wire.send(1, agents[1].on_clock(0.0, start + 0.5049))
+    assert agents[1].step.tick == 50 and agents[1].next_due() == pytest.approx(start + 0.51)
+    wire.send(1, agents[1].on_clock(0.0, start + 100.0))
+    assert agents[1].next_due() is None  # the last tick is taken
