@@ -6,9 +6,12 @@
 #   scripts/launch.sh SCENARIO [--out DIR] [--clock lockstep|realtime] [--duration T]
 #                     [--h H] [--domain-id N] [--agents-per-process K]
 #                     [--real-time-factor F] [--agent-timeout S] [--startup-timeout S]
-#                     [--clock-tolerance S] [--fault SPEC] [--record-acks]
+#                     [--clock-tolerance S] [--fault SPEC] [--record-acks] [--respawn]
 #                     [--netns WHO=NAMESPACE]...
 #
+# --respawn (realtime only) restarts an agent process that dies, up to 3 times per process
+# and run, as incarnation 1, 2, 3; it resumes from its checkpoint in OUT/checkpoints
+# (docs/realtime.md). The pid file OUT/pids stays current.
 # --netns starts the supervisor (WHO = supervisor) or agents (WHO = 1,2,...) inside an
 # existing network namespace (as root), as stand-ins for separate hosts; DDS then runs over
 # UDP only (FASTDDS_BUILTIN_TRANSPORTS=UDPv4) with discovery range SUBNET unless set.
@@ -16,18 +19,19 @@
 # recorded in the bag, and never read from a scenario file.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() { sed -n '6,10p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
+usage() { sed -n '6,14p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
 die() { echo "launch.sh: error: $*" >&2; exit 2; }
 
 [ $# -ge 1 ] || usage
 scenario="$1"; shift
 [ -f "$scenario" ] || die "$scenario: no such scenario file"
 # Defaults are the nodes' own (etoc_agent/runtime/contracts.py): an option not given is not passed.
-out="" clock=lockstep domain="" per_process=1 fault=""
+out="" clock=lockstep domain="" per_process=1 fault="" respawn=0
 run_params=() supervisor_params=()
 declare -A netns_of=()
 while [ $# -gt 0 ]; do
   if [ "$1" = --record-acks ]; then supervisor_params+=(-p "record_acks:=true"); shift; continue; fi
+  if [ "$1" = --respawn ]; then respawn=1; supervisor_params+=(-p "respawn:=true"); shift; continue; fi
   [ $# -ge 2 ] || die "$1: needs a value"
   case "$1" in
     --out) out="$2" ;;
@@ -51,6 +55,9 @@ while [ $# -gt 0 ]; do
   shift 2
 done
 case "$clock" in lockstep|realtime) ;; *) die "--clock: expected lockstep or realtime, got $clock" ;; esac
+if [ "$respawn" = 1 ] && [ "$clock" != realtime ]; then
+  die "--respawn: needs --clock realtime (a lockstep run ends naming a dead agent; docs/realtime.md)"
+fi
 
 if [ ${#netns_of[@]} -gt 0 ]; then
   [ "$per_process" = 1 ] || die "--netns: needs one agent per process (--agents-per-process 1)"
@@ -91,6 +98,11 @@ fi
 export ROS_DOMAIN_ID="$domain"
 
 params=("${run_params[@]}")
+agent_params=()
+if [ "$clock" = realtime ]; then
+  mkdir -p "$out/checkpoints"
+  agent_params+=(-p "checkpoint_dir:=$out/checkpoints")
+fi
 if [ -n "$fault" ]; then
   [[ "$fault" != *"'"* ]] || die "--fault: no quotes allowed, got $fault"
   params+=(-p "fault:='$fault'")
@@ -138,16 +150,53 @@ pids+=("$supervisor")
 # grouping them needs only their ids.
 mapfile -t groups < <(python -m etoc_agent.cli.launch_plan "$scenario" "$per_process") || exit 2
 [ ${#groups[@]} -gt 0 ] || exit 2
+start_agents() {  # start_agents GROUP INCARNATION: one agent process; its pid in $!
+  local extra=("${agent_params[@]}")
+  [ "$2" -gt 0 ] && extra+=(-p "incarnation:=$2")
+  local all=("${params[@]}" "${extra[@]}")
+  $(in_netns "$1") etoc-agent --agent-ids "$1" ${all[@]+--ros-args "${all[@]}"} \
+    >>"$out/logs/agent_${1//,/_}.log" 2>&1 &
+}
 for group in "${groups[@]}"; do
-  $(in_netns "$group") etoc-agent --agent-ids "$group" ${params[@]+--ros-args "${params[@]}"} \
-    >"$out/logs/agent_${group//,/_}.log" 2>&1 &
+  start_agents "$group" 0
   pids+=("$!")
 done
 echo "launch.sh: ${#groups[@]} agent processes and the supervisor on ROS_DOMAIN_ID=$domain ($clock); logs in $out/logs" >&2
-echo "$supervisor ${pids[*]:1}" >"$out/pids"
+write_pids() { echo "$supervisor ${pids[*]:1}" >"$out/pids.tmp" && mv "$out/pids.tmp" "$out/pids"; }
+write_pids
 
 status=0
-if [ -n "$progress" ]; then
+if [ "$respawn" = 1 ]; then
+  # Wait for any child; restart a dead agent process (exit status not 0) while the
+  # supervisor runs, at most 3 times each; the supervisor's own end ends the loop.
+  declare -A restarts=()
+  supervisor_done=0
+  while [ "$supervisor_done" = 0 ]; do
+    live=()
+    for pid in "${pids[@]}"; do [ -n "$pid" ] && live+=("$pid"); done
+    ended="" code=0
+    wait -n -p ended "${live[@]}" || code=$?
+    [ -n "$ended" ] || continue
+    if [ "$ended" = "$supervisor" ]; then status=$code; supervisor_done=1; break; fi
+    for idx in "${!pids[@]}"; do
+      [ "${pids[$idx]}" = "$ended" ] || continue
+      pids[idx]=""
+      group="${groups[$((idx - 1))]}"
+      n="${restarts[$idx]:-0}"
+      if [ "$code" != 0 ] && [ "$n" -lt 3 ] && kill -0 "$supervisor" 2>/dev/null; then
+        restarts[$idx]=$((n + 1))
+        echo "launch.sh: agent process [$group] died (status $code); restart $((n + 1)) of 3" >&2
+        echo "launch.sh: restart $((n + 1)) (incarnation $((n + 1))) after status $code" \
+          >>"$out/logs/agent_${group//,/_}.log"
+        start_agents "$group" $((n + 1))
+        pids[idx]=$!
+      elif [ "$code" != 0 ]; then
+        echo "launch.sh: agent process [$group] died (status $code); no restart left" >&2
+      fi
+      write_pids
+    done
+  done
+elif [ -n "$progress" ]; then
   # Display only (not synchronisation): redraw the line while the supervisor runs.
   while kill -0 "$supervisor" 2>/dev/null; do
     [ -f "$progress" ] && printf '\r\033[K%s' "$(cat "$progress" 2>/dev/null)" >&2
@@ -155,7 +204,7 @@ if [ -n "$progress" ]; then
   done
   [ -f "$progress" ] && printf '\r\033[K%s\n' "$(cat "$progress" 2>/dev/null)" >&2
 fi
-wait "$supervisor" || status=$?
+[ "$respawn" = 1 ] || wait "$supervisor" || status=$?
 grep -h "etoc-supervisor: error" "$out/logs/supervisor.log" >&2 || true
 if [ "$status" -gt 128 ] && [ "$status" -ne 130 ]; then
   # Killed (SIGKILL, OOM, a crash): its bag has no summary. 130 is its own Ctrl-C exit.

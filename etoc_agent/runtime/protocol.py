@@ -40,7 +40,7 @@ from etoc_agent.runtime.contracts import (
 )
 from etoc_agent.runtime.faults import Fault
 from etoc_agent.runtime.inbox import Inbox, LinkCounters
-from etoc_plant_sim.step import AgentStep, StepOutput
+from etoc_plant_sim.step import AgentStep, StepOutput, threshold
 
 __all__ = ["FINAL", "READY", "WAITING", "AgentProtocol", "Batch", "Publish", "Report", "Row"]
 
@@ -103,6 +103,8 @@ class AgentProtocol:
     failed: str | None = None
     comm_events: int = 0
     control_events: int = 0
+    incarnation: int = 0  # 0 at the first start, one more per respawn (launch.sh --respawn)
+    checkpointing: bool = False  # realtime: a checkpoint with every batch (checkpoint.py)
     _rows: list[Row] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -142,6 +144,9 @@ class AgentProtocol:
         self._last_flush = self.now
         self._realtime: _Realtime | None = None
         self._last_out: StepOutput | None = None
+        self._fresh_join = False  # respawned without a checkpoint: join at the current tick
+        self._hold_flush = False  # realtime: a catch-up in progress flushes once at its end
+        self._flush_due = False
 
     @property
     def frozen(self) -> bool:
@@ -158,9 +163,45 @@ class AgentProtocol:
         self.now = self._last_heard = self._last_flush = now
         return self._events(self.step.start()) + self._maybe_ready()
 
+    def resume(self, now: float, checkpoint: dict[str, Any] | None) -> list[Publish]:
+        """Realtime, a respawned agent (``incarnation`` > 0), instead of :meth:`start`:
+        from ``checkpoint`` (``checkpoint.read``) if there is one, else from the initial
+        state, joining at the current tick once the start time is known. It broadcasts
+        its generator state at once (a new incarnation: receivers take it as news) and
+        reports READY, whose stamp is the checkpoint's time (0: none) for the recorder."""
+        from etoc_agent.runtime.checkpoint import restore
+
+        self.now = self._last_heard = self._last_flush = now
+        self._ready_sent = True  # the run is under way: no start handshake
+        s = self.step
+        if checkpoint is None:
+            out = self._events(s.start())
+            self._fresh_join = True
+            for link in self.inbox.links.values():
+                link.rebase = True
+        else:
+            s.start()
+            restore(self, checkpoint)
+            # What the neighbours hold of it may be newer than the checkpoint: broadcast.
+            s._zt, s._vt = s.z, s.v
+            s.seq += 1
+            t, p = s.tick * self.h, s.params
+            comm = threshold(p.c0_comm, p.c1_comm, p.gamma_comm, t)
+            control = threshold(p.c0, p.c1, p.gamma, t)
+            out = self._events(s._output(t, (True, False), (0.0, comm, 0.0, control)))
+        return [*out, Publish("report", self._report(READY))]
+
     def on_state(self, sender: int, msg: Any, now: float) -> list[Publish]:
         self.now = now
-        why = self.inbox.offer(sender, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v)
+        why = self.inbox.offer(
+            sender,
+            msg.agent_id,
+            msg.seq,
+            msg.tick,
+            msg.z,
+            msg.v,
+            getattr(msg, "incarnation", 0),
+        )
         out = [Publish("dropped", f"dropped a state message on agent {sender}'s topic: {why}")]
         out = out if why is not None else []
         if not self._ready_sent:
@@ -199,17 +240,26 @@ class AgentProtocol:
         if self._realtime is None or self.done or self._stop is not None:
             return []
         out: list[Publish] = []
+        if self._fresh_join:  # no checkpoint: skip what was missed, from the initial state
+            self._fresh_join = False
+            self.step.tick = min(self.n_ticks, max(0, int(self.clock(wall) / self.h + 1e-9)))
+        self._hold_flush = True
         while self.step.tick < self.n_ticks and not self.frozen:
             clock = self.clock(wall)
             if (self.step.tick + 1) * self.h > clock + 1e-9:
                 break
             k = self.step.tick
             values = {j: self.inbox.latest(j, k) for j in self.neighbours}
+            if any(math.isnan(zv[0]) for zv in values.values()):
+                break  # respawned: a neighbour's broadcast is still on its way (latched)
             out += self._advance(k, values, clock, wall)
             for j in self.neighbours:
                 self.inbox.prune(j, k)
-        if self._rows and self.step.tick >= self.n_ticks:
-            out += self._flush(wall)  # the last tick: no need to wait for the batch period
+        self._hold_flush = False
+        if self._rows and (self._flush_due or self.step.tick >= self.n_ticks):
+            # Once per call: a catch-up after a respawn ends in one batch whose last tick
+            # is on time; at the last tick there is no need to wait for the batch period.
+            out += self._flush(wall)
         return out
 
     def next_due(self) -> float | None:
@@ -329,7 +379,10 @@ class AgentProtocol:
             len(self._rows) >= self.batch_ticks
             or (k + 1 + self._flush_phase) % self.batch_ticks == 0
         ):
-            events += self._flush(wall)
+            if self._hold_flush:
+                self._flush_due = True
+            else:
+                events += self._flush(wall)
         return events
 
     def _events(self, out: StepOutput) -> list[Publish]:
@@ -345,11 +398,17 @@ class AgentProtocol:
 
     def _flush(self, wall: float) -> list[Publish]:
         self._last_flush = self.now
+        self._flush_due = False
         if not self._rows:
             return []
         rows, self._rows = tuple(self._rows), []
         clock = self.clock(wall)
-        return [Publish("batch", Batch(rows, rows[-1].out.t if math.isnan(clock) else clock))]
+        out = [Publish("batch", Batch(rows, rows[-1].out.t if math.isnan(clock) else clock))]
+        if self.checkpointing and self.clock_mode == "realtime":
+            from etoc_agent.runtime.checkpoint import capture
+
+            out.append(Publish("checkpoint", capture(self)))
+        return out
 
     def _report(self, code: int, waiting_for: tuple[int, ...] = ()) -> Report:
         return Report(

@@ -6,6 +6,8 @@ Each test runs on a ROS domain of its own and reads back the bag the run recorde
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 
@@ -13,7 +15,17 @@ import pytest
 
 from etoc_agent.records.reader import read_bag
 from etoc_agent.records.summary import inspect_summary
-from tests.support.deploy import FAST, launch
+from tests.support.deploy import (
+    FAST,
+    PAPER,
+    alive,
+    launch,
+    pids,
+    start,
+    still_running,
+    wait_mid_run,
+)
+from tests.support.rosenv import wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -54,3 +66,92 @@ def test_a_realtime_run_longer_than_the_agents_patience_ends_normally(tmp_path):
         capture_output=True, text=True, check=True,
     ).stdout  # fmt: skip
     assert "realtime: lag_s (ms) p50 " in text and "; skew_s (ms) p50 " in text
+
+
+def _kill_agent_mid_run(out, proc, agent_index: int, drop_checkpoint: bool) -> int:
+    """SIGKILL the agent process ``agent_index`` (launch.sh's pid order) once the run is
+    30 simulated seconds in; with ``drop_checkpoint`` its checkpoint goes first (the
+    process is stopped meanwhile, so it cannot write another). Returns the killed pid."""
+    wait_mid_run(out, ticks=30, timeout=120, proc=proc)
+    pid = pids(out)[agent_index]
+    if drop_checkpoint:
+        os.kill(pid, signal.SIGSTOP)
+        (out / "checkpoints" / f"agent_{agent_index}.json").unlink()
+    os.kill(pid, signal.SIGKILL)
+    wait_until(lambda: pids(out)[agent_index] != pid, 30, lambda: still_running(proc))
+    assert alive(pids(out)[agent_index])  # the pid file names the restarted process
+    return pid
+
+
+RESPAWN_RUN = ("--clock", "realtime", "--respawn", "--duration", "90", "--real-time-factor", "3")
+
+
+def test_a_killed_agent_is_respawned_resumes_from_its_checkpoint_and_the_team_reaches_y_star(
+    tmp_path,
+):
+    out = tmp_path / "respawn"
+    proc = start(PAPER, out, *RESPAWN_RUN)
+    try:
+        _kill_agent_mid_run(out, proc, 2, drop_checkpoint=False)
+        stdout, stderr = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stdout + stderr
+    assert "agent process [2] died (status 137); restart 1 of 3" in stderr
+    rec = read_bag(out / "bag")
+    summary = inspect_summary(rec)
+    assert summary["ended"] == "normal" and summary["max_abs_error"] < 1e-3, summary
+    (restart,) = rec.result["restarts"]
+    assert restart["agent"] == 2 and restart["incarnation"] == 1
+    assert restart["checkpoint_tick"] is not None and restart["outage_ticks"] > 0
+    # Its checkpoint is at most a batch (1 simulated second) older than its last report.
+    assert 0 <= restart["last_tick_before"] + 1 - restart["checkpoint_tick"] <= 100
+    # (incarnation, seq): no false gap or invalid message. The links from and to agent 2
+    # are accounted: its broadcasts in both incarnations, and its in-links' counters
+    # carried across by the checkpoint (the latched replay of what it had is not counted
+    # twice). Realtime does not promise delivery: other links on a loaded host may lose.
+    twos = [link for link in rec.result["links"] if 2 in (link["from"], link["to"])]
+    assert twos and all(link["accounted"] for link in twos), rec.result["links"]
+    assert summary["invalid_messages"] == 0
+    text = subprocess.run(
+        [sys.executable, "-m", "etoc_agent.cli.main", "inspect", str(out / "bag")],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    assert "agent 2 restarted (incarnation 1)" in text and "from its checkpoint at tick" in text
+
+
+def test_an_agent_respawned_without_a_checkpoint_rejoins_from_its_initial_state(tmp_path):
+    """No checkpoint: the agent starts again from its initial plant and generator state at
+    the current tick. The optimum does not depend on sum v, so the team still converges
+    to y*, later than with a checkpoint (measured: see docs/realtime.md)."""
+    out = tmp_path / "fresh"
+    proc = start(PAPER, out, *RESPAWN_RUN)
+    try:
+        _kill_agent_mid_run(out, proc, 2, drop_checkpoint=True)
+        stdout, stderr = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stdout + stderr
+    rec = read_bag(out / "bag")
+    summary = inspect_summary(rec)
+    (restart,) = rec.result["restarts"]
+    assert restart["agent"] == 2 and restart["checkpoint_tick"] is None
+    logs = (out / "logs" / "agent_2.log").read_text()
+    assert "no checkpoint at" in logs and "rejoining from the initial state" in logs
+    assert summary["ended"] == "normal" and summary["max_abs_error"] < NO_CHECKPOINT_TOL, summary
+    # The counters of the links into agent 2 died with it; its own broadcasts, in both
+    # incarnations, are accounted (no false gap or invalid from its new sequence numbers).
+    from_two = [link for link in rec.result["links"] if link["from"] == 2]
+    assert from_two and all(link["accounted"] for link in from_two), rec.result["links"]
+    assert summary["invalid_messages"] == 0
+
+
+NO_CHECKPOINT_TOL = 1e-3  # measured 1.2e-4 twice (docs/realtime.md)
+
+
+def test_respawn_is_refused_in_lockstep_in_one_line(tmp_path):
+    status, output = launch(PAPER, tmp_path / "x", "--respawn")
+    assert status == 2 and "launch.sh: error: --respawn: needs --clock realtime" in output
+    assert not (tmp_path / "x" / "bag").exists()

@@ -9,7 +9,10 @@ and the reports all build or read them here, so each field has one spelling.
 
 from __future__ import annotations
 
+import copy
+import json
 import os
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +35,7 @@ __all__ = [
     "cut_short_result",
     "link_report",
     "link_totals",
+    "render_bag_info",
     "write_bag_info",
 ]
 
@@ -236,5 +240,63 @@ def write_bag_info(directory: Path, info: dict[str, Any]) -> None:
     """Replace ``metadata.yaml`` atomically (temp file, rename). Not fsynced: a killed
     process cannot tear a rename, and after a power loss ``etoc recover`` writes it anew."""
     tmp = directory / f".{METADATA_YAML}.tmp"
-    tmp.write_text(yaml.dump(info, Dumper=_DUMPER, sort_keys=False))
+    tmp.write_text(render_bag_info(info))
     os.replace(tmp, directory / METADATA_YAML)
+
+
+_SLOT = "ETOCSLOT{}X"  # a plain YAML scalar, dumped unquoted like the integer it stands for
+_SLOT_RE = re.compile(r"ETOCSLOT(\d+)X")
+_template: list[Any] = [None, None, None]  # key, pieces, what keeps the key's ids alive
+
+
+def render_bag_info(info: dict[str, Any]) -> str:
+    """``metadata.yaml``'s text: what ``yaml.dump`` gives, from a template while only the
+    counts and times change. The recorder rewrites it every sync, and dumping 5 topics
+    per agent through PyYAML's representer was half the supervisor's CPU at N = 64
+    (py-spy); the template is filled by a join instead."""
+    body = info["rosbag2_bagfile_information"]
+    topics = body["topics_with_message_count"]
+    qos = [t["topic_metadata"]["offered_qos_profiles"] for t in topics]
+    key = (
+        tuple(
+            (m["name"], m["type"], m["type_description_hash"], id(q))
+            for t, q in zip(topics, qos, strict=True)
+            for m in (t["topic_metadata"],)
+        ),
+        json.dumps({k: v for k, v in body.items() if k not in _NUMERIC}, default=str),
+        tuple(f["path"] for f in body["files"]),
+    )
+    values = _numbers(body)
+    if _template[0] != key:
+        slotted = copy.deepcopy(info)
+        _numbers(slotted["rosbag2_bagfile_information"], slots=True)
+        text = yaml.dump(slotted, Dumper=_DUMPER, sort_keys=False)
+        pieces = _SLOT_RE.split(text)  # text, slot index, text, ...
+        _template[:] = [key, pieces, qos]
+    pieces = _template[1]
+    out = pieces[:]
+    for k in range(1, len(out), 2):
+        out[k] = str(values[int(out[k])])
+    return "".join(out)
+
+
+_NUMERIC = ("duration", "starting_time", "message_count", "topics_with_message_count", "files")
+
+
+def _numbers(body: dict[str, Any], slots: bool = False) -> list[int]:
+    """The integers of ``body`` that change between syncs, in a fixed order; with
+    ``slots``, each is replaced in place by its slot name."""
+    places: list[tuple[dict[str, Any], str]] = [
+        (body["duration"], "nanoseconds"),
+        (body["starting_time"], "nanoseconds_since_epoch"),
+        (body, "message_count"),
+    ]
+    places += [(t, "message_count") for t in body["topics_with_message_count"]]
+    for f in body["files"]:
+        places += [(f["starting_time"], "nanoseconds_since_epoch"), (f["duration"], "nanoseconds")]
+        places.append((f, "message_count"))
+    values = [d[k] for d, k in places]
+    if slots:
+        for n, (d, k) in enumerate(places):
+            d[k] = _SLOT.format(n)
+    return values

@@ -152,6 +152,7 @@ class SupervisorNode(Node):
         self._cpu_at_start: float | None = None
         self._ready_unix: float | None = None
         self._last_graph_check = 0.0
+        self._graph_turn = 0  # where the next graph check starts in the list of topics
         self._last_progress = 0.0
         self.fault = parse_fault(str(run["fault"]), set(self.ids))
         # The supervisor validates what it records with the same checks as the agents.
@@ -345,8 +346,12 @@ class SupervisorNode(Node):
                 self._check_publishers()
         self._do(self.clock.on_watchdog(now, time.time(), self._matched()))
 
-    def _check_publishers(self) -> None:
-        """Report any publisher on an /etoc topic that the scenario does not account for."""
+    def _check_publishers(self, every_topic: bool = False) -> None:
+        """Report any publisher on an /etoc topic that the scenario does not account for.
+
+        At most ``GRAPH_CHECK_TOPICS`` topics per call, in turn (all of them when
+        ``every_topic``, at the end): py-spy showed asking for every topic's publishers
+        each second was half the supervisor's CPU at N = 128 (640 topics)."""
         mine = {SUPERVISOR_NODE}
         expected = {TICK_TOPIC: mine, STATUS_TOPIC: mine, PLAN_TOPIC: mine}
         for i in self.ids:
@@ -354,9 +359,13 @@ class SupervisorNode(Node):
                 expected[topic] = {agent_node_name(i)}
             for topic in (trajectory_topic(i), ack_topic(i)):
                 expected[topic] = {agent_node_name(i)}
-        for topic, _ in self.get_topic_names_and_types():
-            if not topic.startswith(TOPIC_PREFIX + "/"):
-                continue
+        topics = sorted(t for t, _ in self.get_topic_names_and_types())
+        topics = [t for t in topics if t.startswith(TOPIC_PREFIX + "/")]
+        if not every_topic and len(topics) > GRAPH_CHECK_TOPICS:
+            first = self._graph_turn % len(topics)
+            self._graph_turn = first + GRAPH_CHECK_TOPICS
+            topics = (topics + topics)[first : first + GRAPH_CHECK_TOPICS]
+        for topic in topics:
             owners = {p.node_name for p in self.get_publishers_info_by_topic(topic)}
             strangers = sorted(owners - expected.get(topic, set())) if owners else []
             new = [n for n in strangers if n not in self.intruders.get(topic, [])]
@@ -381,7 +390,7 @@ class SupervisorNode(Node):
             return
         if self.context.ok():
             # A last look: a short lockstep run can end between two watchdog checks.
-            self._check_publishers()
+            self._check_publishers(every_topic=True)
         self.exit_code, self.detail = code, detail
         if self.clock.stopping_since is None:
             self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(True))
@@ -428,6 +437,9 @@ class SupervisorNode(Node):
         self.bag.finish()
 
 
+# Topics whose publishers one graph check (once a second) looks at: all of them up to
+# N = 12 (5 per agent and 3 of the supervisor's), each within 10 s at N = 128.
+GRAPH_CHECK_TOPICS = 64
 _CLOCK = struct.Struct("<iI")  # builtin_interfaces/Time after the CDR header
 _CDR_HEADER = cdr.ENCAPSULATION_CDR_LE + b"\x00\x00"
 

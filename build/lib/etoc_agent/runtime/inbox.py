@@ -28,6 +28,13 @@ class LinkCounters:
     injected: int = 0  # dropped on purpose by a fault
     last_seq: int = 0
     reasons: dict[str, int] = field(default_factory=dict)
+    # The sender's incarnation (a respawned sender counts on from 1 more): messages are
+    # ordered by (incarnation, seq), so its new sequence numbers are no gap or repeat.
+    incarnation: int = 0
+    restarts: int = 0  # new incarnations of the sender seen on this link
+    # A receiver resumed from a checkpoint: what it had taken in by then, (incarnation,
+    # seq). The latched history replays those; they are neither counted nor invalid.
+    replay_upto: tuple[int, int] | None = None
 
 
 class Inbox:
@@ -47,12 +54,33 @@ class Inbox:
         if fault is not None and fault.kind == "delay":
             self._delay = {fault.sender: fault.delay_ticks}
 
-    def offer(self, topic_sender: int, agent_id: int, seq: int, tick: int, z: float, v: float):
+    def offer(
+        self,
+        topic_sender: int,
+        agent_id: int,
+        seq: int,
+        tick: int,
+        z: float,
+        v: float,
+        incarnation: int = 0,
+    ):
         """Take in one message from ``topic_sender``'s topic; returns why it was dropped."""
         link = self.links[topic_sender]
         reason = None
+        if link.replay_upto is not None and agent_id == topic_sender:
+            if (incarnation, seq) <= link.replay_upto:
+                return None  # taken in before this receiver's checkpoint: already counted
+            link.replay_upto = None
+        if agent_id == topic_sender and incarnation > link.incarnation:
+            # A respawned sender: its sequence numbers count on from its own checkpoint.
+            link.incarnation = incarnation
+            link.restarts += 1
+            link.last_seq = seq - 1
+            self._values[topic_sender].clear()
         if agent_id != topic_sender:
             reason = f"agent id {agent_id} on agent {topic_sender}'s topic"
+        elif incarnation < link.incarnation:
+            reason = f"incarnation {incarnation} after {link.incarnation}"
         elif seq <= link.last_seq:
             reason = f"sequence number {seq} after {link.last_seq}"
         elif not (math.isfinite(z) and math.isfinite(v)):
@@ -95,6 +123,17 @@ class Inbox:
     def latest(self, j: int, k: int) -> tuple[float, float]:
         """Realtime mode: whatever has arrived from ``j`` (and is due, under a delay)."""
         return self.value(j, self.links[j].last_seq, k) or (math.nan, math.nan)
+
+    def newest(self, j: int) -> tuple[int, float, float] | None:
+        """``(tick, z, v)`` of the newest broadcast of ``j`` taken in (a checkpoint's)."""
+        values = self._values[j]
+        return values[max(values)] if values else None
+
+    def put(self, j: int, seq: int, tick: int, z: float, v: float) -> None:
+        """A broadcast of ``j`` restored from a checkpoint (already counted)."""
+        self._values[j][seq] = (tick, z, v)
+        link = self.links[j]
+        link.replay_upto = (link.incarnation, link.last_seq)
 
     def has_first(self) -> bool:
         return all(1 in self._values[j] for j in self._values)

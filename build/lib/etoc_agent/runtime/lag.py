@@ -20,11 +20,13 @@ from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-__all__ = ["GROWTH", "SKEW_WINDOW", "Histogram", "SkewEstimator", "merge", "quantiles"]
+__all__ = ["FLOOR_S", "GROWTH", "SKEW_WINDOW", "Histogram", "SkewEstimator", "merge", "quantiles"]
 
 GROWTH = 1.02  # bucket edges grow by this factor: quantiles within 2 %
 FLOOR_S = 1e-6  # |x| below this counts as 0 (a microsecond: below any clock's resolution)
-SKEW_WINDOW = 8  # batches (one per simulated second in realtime) the skew minimum spans
+SKEW_WINDOW = 30  # batches (one per simulated second in realtime) the skew minimum spans:
+# one batch in 30 s that came through without delay is enough (a loaded 2-core host
+# delayed every batch of one process by over 1 s for 8 s running at N = 128)
 _LOG_GROWTH = math.log(GROWTH)
 
 
@@ -122,14 +124,12 @@ class SkewEstimator:
 
     window: int = SKEW_WINDOW
     _recent: deque = field(default_factory=deque)
+    estimate: float | None = None  # kept, not recomputed: every batch reads all agents'
 
     def add(self, offset: float) -> float:
         """One batch's ``receive - agent clock``; returns the current estimate."""
         self._recent.append(offset)
         if len(self._recent) > self.window:
             self._recent.popleft()
-        return min(self._recent)
-
-    @property
-    def estimate(self) -> float | None:
-        return min(self._recent) if self._recent else None
+        self.estimate = min(self._recent)
+        return self.estimate
