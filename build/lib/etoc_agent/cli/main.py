@@ -195,7 +195,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 @_command("inspect")
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from etoc_agent.records.reader import read_bag
-    from etoc_agent.records.summary import inspect_summary, realtime_line
+    from etoc_agent.records.summary import inspect_summary, realtime_line, restart_lines
 
     rec = read_bag(args.bag)
     summary = inspect_summary(rec)
@@ -254,6 +254,8 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         )
     line = realtime_line(summary["realtime"])
     if line:
+        print(line)
+    for line in restart_lines(summary["restarts"]):
         print(line)
     print("messages per topic:")
     for topic, count in summary["topics"].items():

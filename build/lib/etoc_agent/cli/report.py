@@ -22,6 +22,7 @@ from matplotlib.lines import Line2D
 from etoc_agent.atomic import atomic_dir
 from etoc_agent.records.frames import RunData, read, write_csv_files
 from etoc_agent.records.model import link_totals
+from etoc_agent.records.summary import restart_lines
 from etoc_plant_sim.audit import audit
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.metrics import TOLERANCES, baseline_count, interval_stats, time_to_tolerance
@@ -307,6 +308,8 @@ def fault_numbers(run: RunData) -> dict[str, Any]:
         "unexpected_publishers": result.get("unexpected_publishers") or {},
         "held_links": held,
         "y_star": run.y_star,
+        # launch.sh --respawn: the agents' restarts (outage, checkpoint); older bags: none.
+        "restarts": result.get("restarts") or [],
     }
 
 
@@ -350,6 +353,7 @@ def _fault_lines(f: dict[str, Any]) -> list[str]:
             )
     if f["unexpected_publishers"]:
         lines.append(f"- unexpected publishers: {f['unexpected_publishers']}")
+    lines += [f"- {line}" for line in restart_lines(f.get("restarts") or [])]
     return lines
 
 

@@ -9,7 +9,7 @@ from etoc_agent.records.reader import Recording
 from etoc_msgs_schema import agent_topic_id
 from etoc_plant_sim.summary import agent_summary, min_interval, run_summary
 
-__all__ = ["inspect_summary", "realtime_line", "traffic"]
+__all__ = ["inspect_summary", "realtime_line", "restart_lines", "traffic"]
 
 
 def inspect_summary(rec: Recording) -> dict[str, Any]:
@@ -60,7 +60,23 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         "sum_v": {"initial": sums[0], "final": sums[1]},
         # Realtime runs since the bounded lag/skew summaries; None for lockstep and older bags.
         "realtime": result.get("realtime"),
+        # launch.sh --respawn: one record per agent restart (older bags: none).
+        "restarts": result.get("restarts", []),
     }
+
+
+def restart_lines(restarts: list[dict[str, Any]]) -> list[str]:
+    """``etoc inspect`` / ``etoc report``: one line per agent restart."""
+    lines = []
+    for r in restarts:
+        ckpt = r.get("checkpoint_tick")
+        source = f"its checkpoint at tick {ckpt}" if ckpt is not None else "no checkpoint"
+        lines.append(
+            f"agent {r['agent']} restarted (incarnation {r['incarnation']}) at t = "
+            f"{r.get('t', 0):.2f} s: out {r.get('outage_ticks', '?')} ticks, resumed from "
+            f"{source} (rejoined at tick {r.get('resumed_at_tick', '?')})"
+        )
+    return lines
 
 
 def realtime_line(figures: dict[str, Any] | None) -> str | None:

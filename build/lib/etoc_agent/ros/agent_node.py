@@ -36,6 +36,9 @@ from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_msg
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
 from etoc_agent.ros.params import declare
 from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
+from etoc_agent.runtime.checkpoint import checkpoint_path
+from etoc_agent.runtime.checkpoint import read as read_checkpoint
+from etoc_agent.runtime.checkpoint import write as write_checkpoint
 from etoc_agent.runtime.contracts import (
     AGENT_DEFAULTS,
     EXIT_BAD_INPUT,
@@ -110,6 +113,7 @@ class AgentNode(Node):
         except EtocError as exc:
             self.error = f"{self.get_name()}: {exc}"
             return
+        checkpoints = str(self.run["checkpoint_dir"])
         self.protocol = AgentProtocol(
             step,
             plan.params.n_ticks,
@@ -117,8 +121,11 @@ class AgentNode(Node):
             float(self.run["agent_timeout"]),
             fault,
             now=time.monotonic(),
+            incarnation=int(self.run["incarnation"]),
+            checkpointing=bool(checkpoints) and self.run["clock_mode"] == "realtime",
         )
         p = self.protocol
+        self._checkpoint = checkpoint_path(checkpoints, self.agent_id) if checkpoints else None
         if p.mine is not None:
             self.get_logger().warning(f"FAULT INJECTION: {p.mine.describe()}")
         i = self.agent_id
@@ -162,7 +169,17 @@ class AgentNode(Node):
             clock=steady,
         )
         # Realtime ticks: the process loop (main) wakes at p.next_due() and calls on_due.
-        self._send(p.start(time.monotonic()))
+        if p.incarnation > 0 and p.clock_mode == "realtime":
+            data, why = (None, "no checkpoint folder given")
+            if self._checkpoint is not None:
+                data, why = read_checkpoint(
+                    self._checkpoint, self.agent_id, plan.params.n_ticks, plan.params.h
+                )
+            how = f"resuming from {why}" if data else f"{why}: rejoining from the initial state"
+            self.get_logger().warning(f"agent {i}: restarted (incarnation {p.incarnation}); {how}")
+            self._send(p.resume(time.monotonic(), data))
+        else:
+            self._send(p.start(time.monotonic()))
 
     def next_due(self) -> float | None:
         """Realtime: the Unix time this agent's next tick falls due (None: none to come)."""
@@ -179,10 +196,15 @@ class AgentNode(Node):
 
     def _send(self, publishes: list[Publish]) -> None:
         i = self.agent_id
+        incarnation = self.protocol.incarnation if self.protocol is not None else 0
         for out in publishes:
             kind, data = out.kind, out.data
+            if kind == "checkpoint":
+                write_checkpoint(self._checkpoint, data)
+                continue
             if kind == "state":
                 msg = state_msg(i, data)
+                msg.incarnation = incarnation
                 self._pubs["state"].publish(msg)
                 if self._local_out:
                     self.bus.post("state", i, msg, self._local_out)
@@ -193,9 +215,13 @@ class AgentNode(Node):
                 if self._local_out:
                     self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
             elif kind == "batch":
-                self._pubs["batch"].publish(trajectory_msg(i, data))
+                msg = trajectory_msg(i, data)
+                msg.incarnation = incarnation
+                self._pubs["batch"].publish(msg)
             elif kind == "report":
-                self._pubs["report"].publish(report_msg(i, data))
+                msg = report_msg(i, data)
+                msg.incarnation = incarnation
+                self._pubs["report"].publish(msg)
             else:
                 self.get_logger().warning(str(data))
 

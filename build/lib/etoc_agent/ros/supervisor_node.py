@@ -48,6 +48,7 @@ from etoc_agent.ros.qos import ACK_QOS, CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
 from etoc_agent.runtime.contracts import (
     EXIT_BAD_INPUT,
     EXIT_INTERRUPTED,
+    RESPAWN_GRACE_S,
     RUN_DEFAULTS,
     SUPERVISOR_DEFAULTS,
     SUPERVISOR_NODE,
@@ -144,6 +145,7 @@ class SupervisorNode(Node):
             tolerance=float(run["clock_tolerance"]) * self.rtf,  # simulated seconds
             rtf=self.rtf,
             started=self._started_wall,
+            respawn_grace=RESPAWN_GRACE_S if run["respawn"] else 0.0,
         )
         self.agents = self.clock.agents
         self.exit_code: int | None = None
@@ -243,7 +245,9 @@ class SupervisorNode(Node):
 
     def _on_state(self, agent_id: int):
         def handle(msg: StateBroadcast) -> None:
-            why = self.checks.offer(agent_id, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v)
+            why = self.checks.offer(
+                agent_id, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v, msg.incarnation
+            )
             if why is not None:
                 self._invalid(state_topic(agent_id), why)
                 return
@@ -414,9 +418,15 @@ class SupervisorNode(Node):
                 "end": rss_mib(),
             },
         }
+        sent = {i: a.latest_seq for i, a in self.agents.items()}
+        # A respawned agent's sequence numbers count on from its checkpoint's: what it
+        # sent is what the recorder took in from it (every incarnation).
+        for i in {r["agent"] for r in self.clock.restarts}:
+            link = self.checks.links[i]
+            sent[i] = link.received + link.gaps
         result["links"] = link_report(
             {i: tuple(self.plan.agent(i).in_weights) for i in self.ids},
-            {i: a.latest_seq for i, a in self.agents.items()},
+            sent,
             {i: a.final for i, a in self.agents.items()},
         )
         result["invalid_messages"] = dict(self.invalid)
@@ -427,6 +437,7 @@ class SupervisorNode(Node):
         result["fault"] = self.fault.describe() if self.fault else None
         if self.clock_mode == "realtime":
             result.update(realtime_figures(self.agents))
+            result["restarts"] = self.clock.restarts
         self._progress(time.monotonic(), final=True)
         self.bag.add_metadata(RESULT_METADATA, result)
         self.result = result

@@ -22,6 +22,8 @@ __all__ = [
     "LOCKSTEP_BATCH_TICKS",
     "LOCKSTEP_LEAD_TICKS",
     "REALTIME_HEARTBEAT",
+    "RESPAWN_GRACE_S",
+    "RESPAWN_LIMIT",
     "RUN_DEFAULTS",
     "SUPERVISOR_DEFAULTS",
     "SUPERVISOR_NODE",
@@ -68,8 +70,18 @@ SUPERVISOR_DEFAULTS: dict[str, object] = {
     "clock_tolerance": 1.0,
     # A file the supervisor rewrites with one progress line (launch.sh, on a terminal).
     "progress_file": "",
+    # Realtime, launch.sh --respawn: a silent agent may be restarting, so it is named
+    # only after agent_timeout + RESPAWN_GRACE_S.
+    "respawn": False,
 }
-AGENT_DEFAULTS: dict[str, object] = {"agent_id": 0}
+AGENT_DEFAULTS: dict[str, object] = {
+    "agent_id": 0,
+    # Realtime: the folder of the agents' checkpoints (launch.sh: the run's
+    # checkpoints/), written with every batch and read by a respawned agent; "" = none.
+    "checkpoint_dir": "",
+    # 0 at the first start; launch.sh --respawn gives a restarted process one more.
+    "incarnation": 0,
+}
 
 # A lockstep tick waiting this long for a neighbour sends a WAITING report.
 HEARTBEAT_S = 0.25
@@ -94,6 +106,11 @@ LOCKSTEP_BATCH_TICKS = 16
 # liveness (they stop after 6 x agent_timeout without any tick message). At the default
 # agent_timeout of 5 s that is 0.4 messages per second, far inside the traffic budget.
 REALTIME_HEARTBEAT = 0.5
+# launch.sh --respawn: restarts per agent process and run before its death is a fault,
+# and how much longer than agent_timeout the supervisor waits for a restarting agent
+# (a Python process with rclpy takes seconds to start on a busy host).
+RESPAWN_LIMIT = 3
+RESPAWN_GRACE_S = 30.0
 
 
 def main() -> int:

@@ -35,6 +35,9 @@ class LinkCounters:
     # A receiver resumed from a checkpoint: what it had taken in by then, (incarnation,
     # seq). The latched history replays those; they are neither counted nor invalid.
     replay_upto: tuple[int, int] | None = None
+    # A receiver respawned without a checkpoint: its counts died with it, so the first
+    # broadcast it takes in is the new baseline (no gap counted for what came before).
+    rebase: bool = False
 
 
 class Inbox:
@@ -90,7 +93,10 @@ class Inbox:
             kind = reason.split(" ", 1)[0]
             link.reasons[kind] = link.reasons.get(kind, 0) + 1
             return reason
-        link.gaps += seq - link.last_seq - 1
+        if link.rebase:
+            link.rebase = False
+        else:
+            link.gaps += seq - link.last_seq - 1
         link.last_seq = seq
         dropping = self._drop is not None and self._drop[0] == topic_sender and seq > 1
         if dropping and self._drop[2].random() < self._drop[1]:
@@ -113,6 +119,8 @@ class Inbox:
             return None
         delay = self._delay.get(j, 0)
         values = self._values[j]
+        if not values:  # respawned without a checkpoint: nothing taken in yet
+            return None
         for seq in range(upto_seq, 0, -1):
             got = values.get(seq)
             if got is not None and got[0] <= k - delay:

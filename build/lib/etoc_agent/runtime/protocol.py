@@ -177,6 +177,8 @@ class AgentProtocol:
         if checkpoint is None:
             out = self._events(s.start())
             self._fresh_join = True
+            for link in self.inbox.links.values():
+                link.rebase = True
         else:
             s.start()
             restore(self, checkpoint)

@@ -60,6 +60,10 @@ class RunClock:
     running_since: float | None = None
     stopping_since: float | None = None
     ended: bool = False
+    # Realtime, launch.sh --respawn: extra seconds a silent agent has to come back.
+    respawn_grace: float = 0.0
+    # One record per agent restart: agent, incarnation, ticks out, checkpoint resumed from.
+    restarts: list[dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.agents = {i: AgentWatch(last_heard=self.started) for i in self.ids}
@@ -102,6 +106,12 @@ class RunClock:
                 a.final is not None for a in self.agents.values()
             ):
                 return self._end(EXIT_OK, "run completed")
+        elif msg.tick == READY and getattr(msg, "incarnation", 0) > 0 and self.tick >= 0:
+            # A respawned agent: its READY's stamp is its checkpoint's time (0: none).
+            stamp = msg.stamp.sec + msg.stamp.nanosec * 1e-9
+            self._restart(agent_id, int(msg.incarnation))["checkpoint_tick"] = (
+                round(stamp / self.h) if stamp > 0 else None
+            )
         elif msg.tick == READY:
             watch.waiting_for = []
             watch.ready = True
@@ -117,6 +127,16 @@ class RunClock:
         if not len(msg.tick) or self.ended or self.tick < 0:
             return []
         first, last = int(msg.tick[0]), int(msg.tick[-1])
+        restarted = getattr(msg, "incarnation", 0) > watch.incarnation
+        if restarted and not self.lockstep:
+            # A respawned agent's first batch: it resumes at its checkpoint's tick (or
+            # joins at the current one) and catches up; outage = the ticks it was gone.
+            due = int(msg.clock_seen[0] / self.h + 1e-9) - 1
+            record = self._restart(agent_id, int(msg.incarnation))
+            record.update(last_tick_before=watch.acked_tick, resumed_at_tick=first)
+            record["outage_ticks"] = max(0, due - watch.acked_tick)
+            watch.incarnation = int(msg.incarnation)
+            watch.acked_tick = first - 1
         if first != watch.acked_tick + 1 or last - first + 1 != len(msg.tick):
             return self._fault(
                 f"agent {agent_id} reported ticks {first}..{last} after tick {watch.acked_tick}"
@@ -128,13 +148,23 @@ class RunClock:
             return self._follow_slowest(now)
         skew = watch.skew_estimator.add(self.realtime_now(wall) - msg.clock_now)
         watch.skew.add(skew)
-        for k, seen in zip(msg.tick, msg.clock_seen, strict=True):
-            watch.lag.add(seen - (k + 1) * self.h)  # by the agent's own clock
+        if not restarted:  # a catch-up's lags are the outage, recorded as such
+            for k, seen in zip(msg.tick, msg.clock_seen, strict=True):
+                watch.lag.add(seen - (k + 1) * self.h)  # by the agent's own clock
         common = backlog(a.skew_estimator.estimate for i, a in self.agents.items() if i != agent_id)
         problem = clock_fault(agent_id, watch, self.tolerance, common)
         if problem is not None:
             return self._fault(f"{problem} (t = {self.sim_now:.3f} s)")
         return self._maybe_stop_realtime(now)
+
+    def _restart(self, agent_id: int, incarnation: int) -> dict[str, Any]:
+        """The record of agent ``agent_id``'s restart as ``incarnation`` (made once)."""
+        for record in self.restarts:
+            if record["agent"] == agent_id and record["incarnation"] == incarnation:
+                return record
+        record = {"agent": agent_id, "incarnation": incarnation, "t": self.sim_now}
+        self.restarts.append(record)
+        return record
 
     # -- the clock -----------------------------------------------------------------------
     def try_start(self, now: float, wall: float, matched: bool) -> list[Publish]:
@@ -219,7 +249,12 @@ class RunClock:
                 return self._fault(f"agents {late} sent no final report after the stop tick")
             return []
         stall = diagnose_stall(
-            self.agents, self.tick, now, self.agent_timeout, self.lockstep, self._tick_started
+            self.agents,
+            self.tick,
+            now,
+            self.agent_timeout + (0.0 if self.lockstep else self.respawn_grace),
+            self.lockstep,
+            self._tick_started,
         )
         if stall is not None:
             return self._fault(f"{stall} (tick {self.tick}, t = {self.tick * self.h:.3f} s)")

@@ -34,6 +34,7 @@ class AgentWatch:
     lag: Histogram = field(default_factory=Histogram)
     skew: Histogram = field(default_factory=Histogram)
     skew_estimator: SkewEstimator = field(default_factory=SkewEstimator)
+    incarnation: int = 0  # of its latest batch (a respawned agent counts on from 1 more)
 
 
 def backlog(others: Iterable[float | None]) -> float | None:
