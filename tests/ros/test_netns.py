@@ -132,3 +132,23 @@ def test_realtime_traffic_across_hosts_stays_within_the_budget(lan, tmp_path: Pa
     # Every agent's clock was checked against the supervisor's, across the bridge.
     assert set(rec.result["clock_skew_seconds"]) == {"1", "2", "3", "4"}
     assert all(abs(s["max"]) < 1.0 for s in rec.result["clock_skew_seconds"].values())
+
+
+def test_a_realtime_run_across_hosts_outlasts_the_agents_patience(lan, tmp_path: Path):
+    """Longer than 6 x agent_timeout across the bridge: the supervisor's realtime
+    heartbeat reaches every host, and the run ends normally."""
+    timeout, duration = 1.0, 8.0
+    out = tmp_path / "run"
+    proc = start(
+        PAPER, out, "--clock", "realtime", "--duration", str(duration),
+        "--agent-timeout", str(timeout), *netns_options(lan),
+    )  # fmt: skip
+    try:
+        status, output = finish(proc, timeout=120)
+    finally:
+        stop(proc)
+    assert duration > 6 * timeout
+    assert status == 0, output
+    rec = read_bag(out / "bag")
+    assert rec.result["ended"] == "normal" and rec.result["ticks_completed"] == 800
+    assert set(rec.result["realtime"]) == {"lag_s", "skew_s"}
