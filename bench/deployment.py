@@ -23,6 +23,7 @@ what a sleep and wake-up costs a thread on this machine.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -444,7 +445,13 @@ def realtime_only(args: argparse.Namespace) -> int:
     """``--realtime-only``: the realtime rows alone (bench/results/realtime.json)."""
     os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
     sizes = [int(s) for s in args.realtime.split(",") if s]
-    with tempfile.TemporaryDirectory(prefix="etoc-bench-") as tmp:
+    if args.keep is not None:
+        args.keep.mkdir(parents=True, exist_ok=True)
+    with (
+        contextlib.nullcontext(str(args.keep))
+        if args.keep is not None
+        else tempfile.TemporaryDirectory(prefix="etoc-bench-")
+    ) as tmp:
         rows = [
             {**realtime(n, args.realtime_seconds, per_process(n), Path(tmp)), "repeat": r}
             for n in sizes
@@ -487,6 +494,9 @@ def main(argv: list[str] | None = None) -> int:
         help="only the --realtime runs (no lockstep, round trip or barrier), --repeat times each",
     )
     parser.add_argument("--repeat", type=int, default=1, help="with --realtime-only")
+    parser.add_argument(
+        "--keep", type=Path, help="with --realtime-only: run in this folder and keep the runs"
+    )
     parser.add_argument(
         "--soak-seconds",
         type=float,

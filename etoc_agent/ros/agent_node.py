@@ -261,14 +261,17 @@ def main(args: Sequence[str] | None = None) -> int:
             node = AgentNode(agent_id, bus)
             nodes.append(node)
             executor.add_node(node)
+        realtime = nodes[0].run["clock_mode"] == "realtime"  # lockstep: no due times
         while rclpy.ok() and not all(n.done for n in nodes):
-            executor.spin_once(timeout_sec=_wait(nodes))
+            executor.spin_once(timeout_sec=_wait(nodes) if realtime else 0.5)
             # Only callbacks post to the bus: empty it before waiting on DDS again. A
             # ring of co-located agents runs here until it needs a message from outside
             # (at most the supervisor's horizon); py-spy showed a spin_once per round
             # cost more than the deliveries themselves.
             while bus.drain():
                 pass
+            if not realtime:
+                continue
             # Realtime: one loop steps every agent of the process whose tick is due, at
             # the absolute due times start + (k + 1) h / rtf (not a timer per node).
             wall = time.time()

@@ -129,9 +129,9 @@ class AgentProtocol:
         self.batch_wall = self.agent_timeout / 4
         # Realtime: each agent flushes on ticks of its own phase, so the agents' batches
         # (and the supervisor's work on them) spread over the batch period instead of
-        # all falling on the same tick. Lockstep keeps phase 0: its batches pace the horizon.
+        # all falling on the same tick. Lockstep has none: its batches pace the horizon.
         self._flush_phase = (
-            0 if self.clock_mode == "lockstep" else (self.id * 37) % self.batch_ticks
+            None if self.clock_mode == "lockstep" else (self.id * 37) % self.batch_ticks
         )
         self.silence_timeout = self.agent_timeout * 6
         self._horizon = -1  # lockstep: the last tick the supervisor has granted
@@ -375,9 +375,9 @@ class AgentProtocol:
             self.control_events,
         )
         self._rows.append(row)
-        if (
-            len(self._rows) >= self.batch_ticks
-            or (k + 1 + self._flush_phase) % self.batch_ticks == 0
+        phase = self._flush_phase  # realtime only: lockstep batches as before
+        if len(self._rows) >= self.batch_ticks or (
+            phase is not None and (k + 1 + phase) % self.batch_ticks == 0
         ):
             if self._hold_flush:
                 self._flush_due = True
