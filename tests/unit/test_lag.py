@@ -58,3 +58,13 @@ def test_skew_is_the_minimum_over_the_window():
         0.002,
         0.5,
     ]
+
+
+def test_older_bags_and_lockstep_runs_print_no_realtime_line():
+    from etoc_agent.records.summary import realtime_line, restart_lines
+
+    assert realtime_line(None) is None and restart_lines([]) == []
+    line = realtime_line({"lag_s": {"p50": 0.001, "p99": 0.002, "max": 0.01}, "skew_s": None})
+    assert line == "realtime: lag_s (ms) p50 1.00 p99 2.00 max 10.00; skew_s (ms) -"
+    (text,) = restart_lines([{"agent": 2, "incarnation": 1, "t": 7.2, "checkpoint_tick": None}])
+    assert "agent 2 restarted (incarnation 1)" in text and "no checkpoint" in text
