@@ -155,3 +155,25 @@ def test_respawn_is_refused_in_lockstep_in_one_line(tmp_path):
     status, output = launch(PAPER, tmp_path / "x", "--respawn")
     assert status == 2 and "launch.sh: error: --respawn: needs --clock realtime" in output
     assert not (tmp_path / "x" / "bag").exists()
+
+
+def test_after_three_restarts_a_dead_agent_ends_the_run_naming_it(tmp_path):
+    out = tmp_path / "limit"
+    proc = start(FAST, out, "--clock", "realtime", "--respawn", "--agent-timeout", "1",
+                 "--duration", "600")  # fmt: skip
+    try:
+        wait_mid_run(out, ticks=2, timeout=120, proc=proc)
+        for _ in range(3):  # each death is followed by a restart with a new pid
+            pid = pids(out)[2]
+            os.kill(pid, signal.SIGKILL)
+            wait_until(lambda pid=pid: pids(out)[2] != pid, 30, lambda: still_running(proc))
+        os.kill(pids(out)[2], signal.SIGKILL)  # the fourth: no restart left
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, stdout + stderr
+    assert "restart 3 of 3" in stderr and "died (status 137); no restart left" in stderr
+    assert "etoc-supervisor: error: agent 2 stopped answering" in stderr
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["ended"] == "fault" and "agent 2" in summary["detail"]
