@@ -15,7 +15,9 @@ tick messages grant a horizon, the last tick an agent may take, which it moves o
 slowest agent completes ticks (``LOCKSTEP_LEAD_TICKS``).
 
 Realtime: a tick-0 message announces the wall time of t = 0 and the real-time factor;
-the agent then steps on its own clock at period h with whatever broadcasts have arrived.
+the agent then takes tick k at the absolute due time start + (k + 1) h / rtf on its own
+clock (:meth:`AgentProtocol.next_due`) with whatever broadcasts have arrived. A
+respawned agent resumes from its checkpoint instead (:meth:`AgentProtocol.resume`).
 
 Either way the per-tick reports are collected into batches (:class:`Batch`), published
 every ``LOCKSTEP_BATCH_TICKS`` ticks in lockstep (and whenever the agent reaches the
