@@ -342,6 +342,54 @@ def _codec(doc: dict, before: dict | None) -> list[str]:
         out.append("")
         out.append(f"{line}, against a {tick['tick_cost_us']:.0f} us tick.")
     out.append("")
+
+
+def _realtime_table(doc: dict) -> list[str]:
+    """``realtime.json``: lag and skew over every agent and tick, how each run ended, the
+    CPU per agent-tick and the load average (issue 16's targets)."""
+
+    def ms(q: dict | None, key: str) -> str:
+        return "-" if not q else f"{q[key] * 1e3:.1f}"
+
+    out = [
+        "### Realtime (`realtime.json`)",
+        "",
+        "h = 10 ms, real-time factor 1, default agent_timeout; lag of each tick on its agent's "
+        "own clock, skew estimate per batch (ms); CPU per agent-tick of the agent processes "
+        "and of the supervisor (us); the 1-minute load average of the host before / after "
+        "(2 cores, shared).",
+        "",
+        "| N | per process | s | ended | lag p50 | lag p99 | lag max | skew p99 | skew max | "
+        "CPU agents | CPU supervisor | load |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in doc.get("realtime", []):
+        lag, skew, load = r.get("lag_s"), r.get("skew_s"), r["load_average_1min"]
+        cpu, sup = r.get("cpu_s_per_agent_tick"), r.get("supervisor_cpu_s_per_agent_tick")
+        out.append(
+            f"| {r['agents']} | {r['agents_per_process']} | {r['simulated_s']:g} | "
+            f"{r['ended']} | {ms(lag, 'p50')} | {ms(lag, 'p99')} | {ms(lag, 'max')} | "
+            f"{ms(skew, 'p99')} | {ms(skew, 'max')} | {_fmt(cpu and cpu * 1e6, 0)} | "
+            f"{_fmt(sup and sup * 1e6, 0)} | {load['before']:.1f} / {load['after']:.1f} |"
+        )
+    out.append("")
+    for soak in doc.get("soak", []):
+        rss, first, last = (
+            soak["rss_all_processes"],
+            soak["lag_first_window_s"],
+            soak["lag_last_window_s"],
+        )
+        out += [
+            f"Soak: N = {soak['agents']}, {soak['simulated_s']:g} s, ended {soak['ended']}; RSS "
+            f"of all processes {_fmt(rss.get('start_mib'), 1)} -> {_fmt(rss.get('end_mib'), 1)} "
+            f"MiB (largest growth of one process "
+            f"{_fmt(100 * rss['max_process_growth'] if 'max_process_growth' in rss else None, 1)}"
+            f" %); lag p99 in the first / last {soak['window_s']:g} s "
+            f"{ms(first, 'p99')} / {ms(last, 'p99')} ms, max {ms(first, 'max')} / "
+            f"{ms(last, 'max')} ms; load {soak['load_average_1min']['before']:.1f} / "
+            f"{soak['load_average_1min']['after']:.1f}.",
+            "",
+        ]
     return out
 
 
@@ -361,6 +409,8 @@ def render(results: Path) -> str:
     lines += _throughput(thr) if thr else ["*twin_throughput.json missing.*", ""]
     codec = _load(results, "codec")
     lines += _codec(codec, _load(results, "codec_handwritten")) if codec else []
+    rt = _load(results, "realtime")
+    lines += _realtime_table(rt) if rt else []
     return "\n".join(lines)
 
 

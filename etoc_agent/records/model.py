@@ -9,7 +9,9 @@ and the reports all build or read them here, so each field has one spelling.
 
 from __future__ import annotations
 
-import statistics
+import copy
+import json
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,14 +31,13 @@ __all__ = [
     "ResultRecord",
     "RunEnding",
     "RunRecord",
-    "Spread",
     "TopicCount",
     "bag_info",
     "custom_data",
     "cut_short_result",
     "link_report",
     "link_totals",
-    "spread",
+    "render_bag_info",
     "suspicions",
     "write_bag_info",
 ]
@@ -77,21 +78,13 @@ class Link(TypedDict):
     accounted: bool
 
 
-class Spread(TypedDict):
-    """Mean, extremes and count of a series (realtime lags and clock skews, seconds)."""
-
-    mean: float
-    max: float
-    min: float
-    count: int
-
-
 class ResultRecord(TypedDict, total=False):
     """``etoc.result``: written when the run ends (or by ``etoc recover`` when it did not).
 
     The supervisor's record (:meth:`RunEnding.record`) has every key but ``recovered``;
-    ``lag_seconds`` and ``clock_skew_seconds`` only in realtime. ``etoc recover``'s
-    (:func:`cut_short_result`) has the first five, the three tables and ``recovered``.
+    ``lag_seconds``, ``clock_skew_seconds``, ``realtime`` and ``restarts`` only in
+    realtime. ``etoc recover``'s (:func:`cut_short_result`) has the first five, the three
+    tables and ``recovered``.
     """
 
     ended: str  # "normal" | "suspect" | "fault" | "interrupted" | "cut short"
@@ -111,19 +104,14 @@ class ResultRecord(TypedDict, total=False):
     fault: str | None  # the injected fault, described
     authenticated: bool  # every message tagged and checked (absent: recorded before that)
     rejected_messages: dict[str, dict[str, Any]]  # per topic: count, reasons, publishers
-    lag_seconds: dict[str, Spread]  # realtime: per agent, its ticks behind the clock
-    clock_skew_seconds: dict[str, Spread]  # realtime: per agent, its clock's offset
     recovered: dict[str, Any]
-
-
-def spread(values: Iterable[float]) -> Spread:
-    values = list(values)
-    return {
-        "mean": statistics.fmean(values),
-        "max": max(values),
-        "min": min(values),
-        "count": len(values),
-    }
+    # Realtime only (older bags lack them): per agent {p50, p99, max, min, mean, count} of
+    # each tick's lag on the agent's own clock and of the skew estimate after each batch,
+    # and the run's {p50, p99, max} over every agent (etoc_agent/runtime/lag.py).
+    lag_seconds: dict[str, dict[str, float]]
+    clock_skew_seconds: dict[str, dict[str, float]]
+    realtime: dict[str, dict[str, float] | None]
+    restarts: list[dict[str, Any]]  # realtime, launch.sh --respawn: one per agent restart
 
 
 @dataclass(frozen=True)
@@ -149,8 +137,10 @@ class RunEnding:
     gaps_seen_by_recorder: Mapping[str, int]
     unexpected_publishers: Mapping[str, list[str]]
     fault: str | None
-    lags: Mapping[int, list[float]] | None = None  # realtime only
-    skews: Mapping[int, list[float]] | None = None  # realtime only
+    # Realtime only: the bounded lag and skew figures (runtime/watch.realtime_figures),
+    # and one record per agent restart (launch.sh --respawn).
+    realtime: Mapping[str, Any] | None = None
+    restarts: list[dict[str, Any]] | None = None
     authenticated: bool = False
     rejected_messages: Mapping[str, dict[str, Any]] = field(default_factory=dict)
     # The exit status of a completed run that is not clean (the runtime's EXIT_SUSPECT).
@@ -182,10 +172,9 @@ class RunEnding:
         if self.code == 0 and doubts:
             result["ended"], result["exit_code"] = "suspect", self.suspect_code
             result["detail"] = f"{self.detail}, but not clean: " + "; ".join(doubts)
-        if self.lags is not None:
-            result["lag_seconds"] = {str(i): spread(v) for i, v in self.lags.items() if v}
-        if self.skews is not None:
-            result["clock_skew_seconds"] = {str(i): spread(v) for i, v in self.skews.items() if v}
+        if self.realtime is not None:
+            result.update(self.realtime)  # type: ignore[typeddict-item]
+            result["restarts"] = list(self.restarts or [])
         return result
 
 
@@ -356,6 +345,64 @@ _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml: 4x faster (2
 
 
 def write_bag_info(directory: Path, info: dict[str, Any]) -> None:
-    """Replace ``metadata.yaml`` atomically; after a power loss ``etoc recover`` writes it
-    anew."""
-    write_atomic(directory / METADATA_YAML, yaml.dump(info, Dumper=_DUMPER, sort_keys=False))
+    """Replace ``metadata.yaml`` atomically (temp file, rename). Not fsynced: a killed
+    process cannot tear a rename, and after a power loss ``etoc recover`` writes it anew."""
+    write_atomic(directory / METADATA_YAML, render_bag_info(info))
+
+
+_SLOT = "ETOCSLOT{}X"  # a plain YAML scalar, dumped unquoted like the integer it stands for
+_SLOT_RE = re.compile(r"ETOCSLOT(\d+)X")
+_template: list[Any] = [None, None, None]  # key, pieces, what keeps the key's ids alive
+
+
+def render_bag_info(info: dict[str, Any]) -> str:
+    """``metadata.yaml``'s text: what ``yaml.dump`` gives, from a template while only the
+    counts and times change. The recorder rewrites it every sync, and dumping 5 topics
+    per agent through PyYAML's representer was half the supervisor's CPU at N = 64
+    (py-spy); the template is filled by a join instead."""
+    body = info["rosbag2_bagfile_information"]
+    topics = body["topics_with_message_count"]
+    qos = [t["topic_metadata"]["offered_qos_profiles"] for t in topics]
+    key = (
+        tuple(
+            (m["name"], m["type"], m["type_description_hash"], id(q))
+            for t, q in zip(topics, qos, strict=True)
+            for m in (t["topic_metadata"],)
+        ),
+        json.dumps({k: v for k, v in body.items() if k not in _NUMERIC}, default=str),
+        tuple(f["path"] for f in body["files"]),
+    )
+    values = _numbers(body)
+    if _template[0] != key:
+        slotted = copy.deepcopy(info)
+        _numbers(slotted["rosbag2_bagfile_information"], slots=True)
+        text = yaml.dump(slotted, Dumper=_DUMPER, sort_keys=False)
+        pieces = _SLOT_RE.split(text)  # text, slot index, text, ...
+        _template[:] = [key, pieces, qos]
+    pieces = _template[1]
+    out = pieces[:]
+    for k in range(1, len(out), 2):
+        out[k] = str(values[int(out[k])])
+    return "".join(out)
+
+
+_NUMERIC = ("duration", "starting_time", "message_count", "topics_with_message_count", "files")
+
+
+def _numbers(body: dict[str, Any], slots: bool = False) -> list[int]:
+    """The integers of ``body`` that change between syncs, in a fixed order; with
+    ``slots``, each is replaced in place by its slot name."""
+    places: list[tuple[dict[str, Any], str]] = [
+        (body["duration"], "nanoseconds"),
+        (body["starting_time"], "nanoseconds_since_epoch"),
+        (body, "message_count"),
+    ]
+    places += [(t, "message_count") for t in body["topics_with_message_count"]]
+    for f in body["files"]:
+        places += [(f["starting_time"], "nanoseconds_since_epoch"), (f["duration"], "nanoseconds")]
+        places.append((f, "message_count"))
+    values = [d[k] for d, k in places]
+    if slots:
+        for n, (d, k) in enumerate(places):
+            d[k] = _SLOT.format(n)
+    return values

@@ -23,7 +23,7 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
-from typing import assert_never
+from typing import Any, assert_never
 
 import rclpy
 from etoc_msgs.msg import Ack, ControlUpdate, Plan, StateBroadcast, Telemetry, Tick, Trajectory
@@ -38,6 +38,9 @@ from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_byt
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
 from etoc_agent.ros.params import declare
 from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_READER_QOS, TICK_QOS
+from etoc_agent.runtime.checkpoint import checkpoint_path
+from etoc_agent.runtime.checkpoint import read as read_checkpoint
+from etoc_agent.runtime.checkpoint import write as write_checkpoint
 from etoc_agent.runtime.contracts import (
     AGENT_DEFAULTS,
     EXIT_BAD_INPUT,
@@ -128,12 +131,12 @@ class AgentNode(Node):
             self.protocol.inbox.reject(sender, "unauthenticated")
 
     def _on_plan(self, data: bytes, msg) -> None:
-        if self.protocol is not None:
-            return
+        # Every plan is checked, also after ours came: a forged one is named whenever it
+        # arrives (the order of latched samples from several writers is DDS's to choose).
         if self.auth.on and msg.run_id != self.run["run_id"]:
             self._reject(PLAN_TOPIC, SUPERVISOR_ID, f"run id {msg.run_id!r}: not this run's")
             return
-        if not self._authentic(PLAN_TOPIC, data, SUPERVISOR_ID, msg):
+        if not self._authentic(PLAN_TOPIC, data, SUPERVISOR_ID, msg) or self.protocol is not None:
             return
         try:
             plan = RunPlan.from_json(msg.plan, PLAN_TOPIC)
@@ -142,6 +145,7 @@ class AgentNode(Node):
         except EtocError as exc:
             self.error = f"{self.get_name()}: {exc}"
             return
+        checkpoints = str(self.run["checkpoint_dir"])
         self.protocol = AgentProtocol(
             step,
             plan.params.n_ticks,
@@ -149,8 +153,11 @@ class AgentNode(Node):
             float(self.run["agent_timeout"]),
             fault,
             now=time.monotonic(),
+            incarnation=int(self.run["incarnation"]),
+            checkpointing=bool(checkpoints) and self.run["clock_mode"] == "realtime",
         )
         p = self.protocol
+        self._checkpoint = checkpoint_path(checkpoints, self.agent_id) if checkpoints else None
         if p.mine is not None:
             self.get_logger().warning(f"FAULT INJECTION: {p.mine.describe()}")
         i = self.agent_id
@@ -197,14 +204,28 @@ class AgentNode(Node):
             lambda: self._send(p.on_heartbeat(time.monotonic(), time.time())),
             clock=steady,
         )
-        if p.clock_mode == "realtime":
-            period = p.h / float(self.run["real_time_factor"])
-            self.create_timer(
-                period,
-                lambda: self._send(p.on_clock(time.monotonic(), time.time())),
-                clock=steady,
-            )
-        self._send(p.start(time.monotonic()))
+        # Realtime ticks: the process loop (main) wakes at p.next_due() and calls on_due.
+        if p.incarnation > 0 and p.clock_mode == "realtime":
+            saved: dict[str, Any] | None = None
+            why = "no checkpoint folder given"
+            if self._checkpoint is not None:
+                saved, why = read_checkpoint(
+                    self._checkpoint, self.agent_id, plan.params.n_ticks, plan.params.h
+                )
+            how = f"resuming from {why}" if saved else f"{why}: rejoining from the initial state"
+            self.get_logger().warning(f"agent {i}: restarted (incarnation {p.incarnation}); {how}")
+            self._send(p.resume(time.monotonic(), saved))
+        else:
+            self._send(p.start(time.monotonic()))
+
+    def next_due(self) -> float | None:
+        """Realtime: the Unix time this agent's next tick falls due (None: none to come)."""
+        return None if self.protocol is None else self.protocol.next_due()
+
+    def on_due(self, wall: float) -> None:
+        """Realtime: take every tick due by ``wall`` on this agent's own clock."""
+        assert self.protocol is not None
+        self._send(self.protocol.on_clock(time.monotonic(), wall))
 
     def _on_state(self, j: int, data: bytes) -> None:
         msg = self._decode_state(data)
@@ -225,26 +246,34 @@ class AgentNode(Node):
 
     def _send(self, publishes: list[Publish]) -> None:
         i = self.agent_id
+        incarnation = self.protocol.incarnation if self.protocol is not None else 0
         for out in publishes:
             kind, data = out.kind, out.data
+            if kind == "checkpoint":
+                assert self._checkpoint is not None  # the protocol checkpoints only then
+                write_checkpoint(self._checkpoint, data)
+                continue
             if kind == "state":
-                raw = state_bytes(i, data)
+                raw = state_bytes(i, data, incarnation)
                 self._pubs["state"].publish(self.auth.seal(i, state_topic(i), raw, self._out))
                 if self._local_out:
                     self.bus.post("state", i, self._decode_state(raw), self._local_out)
             elif kind == "control":
                 msg = control_msg(i, data[0], data[1])
+                msg.incarnation = incarnation
                 self._pubs["control"].publish(self._to_supervisor(control_topic(i), msg))
             elif kind == "ack":
-                raw = ack_bytes(i, *data)
+                raw = ack_bytes(i, data[0], data[1], incarnation)
                 self._pubs["ack"].publish(self.auth.seal(i, ack_topic(i), raw, self._ack_out))
                 if self._local_out:
                     self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
             elif kind == "batch":
                 msg = trajectory_msg(i, data)
+                msg.incarnation = incarnation
                 self._pubs["batch"].publish(self._to_supervisor(trajectory_topic(i), msg))
             elif kind == "report":
                 msg = report_msg(i, data)
+                msg.incarnation = incarnation
                 self._pubs["report"].publish(self._to_supervisor(telemetry_topic(i), msg))
             elif kind == "dropped":
                 self.get_logger().warning(str(data))
@@ -253,6 +282,14 @@ class AgentNode(Node):
 
     def _to_supervisor(self, topic: str, msg) -> bytes:
         return self.auth.seal(self.agent_id, topic, msg, (SUPERVISOR_ID,))
+
+
+def _wait(nodes: list[AgentNode], longest: float = 0.5) -> float:
+    """How long the process may wait on DDS: until its next realtime tick falls due."""
+    dues = [d for n in nodes if (d := n.next_due()) is not None]
+    if not dues:
+        return longest
+    return min(longest, max(0.0, min(dues) - time.time()))
 
 
 def _agent_ids(text: str) -> list[int]:
@@ -282,12 +319,24 @@ def main(args: Sequence[str] | None = None) -> int:
             node = AgentNode(agent_id, bus)
             nodes.append(node)
             executor.add_node(node)
+        realtime = nodes[0].run["clock_mode"] == "realtime"  # lockstep: no due times
         while rclpy.ok() and not all(n.done for n in nodes):
-            executor.spin_once(timeout_sec=0.5)
+            executor.spin_once(timeout_sec=_wait(nodes) if realtime else 0.5)
             # Only callbacks post to the bus: empty it before waiting on DDS again. A
             # ring of co-located agents runs here until it needs a message from outside
             # (at most the supervisor's horizon); py-spy showed a spin_once per round
             # cost more than the deliveries themselves.
+            while bus.drain():
+                pass
+            if not realtime:
+                continue
+            # Realtime: one loop steps every agent of the process whose tick is due, at
+            # the absolute due times start + (k + 1) h / rtf (not a timer per node).
+            wall = time.time()
+            for node in nodes:
+                due = node.next_due()
+                if due is not None and due <= wall:
+                    node.on_due(wall)
             while bus.drain():
                 pass
         for node in nodes:

@@ -66,6 +66,7 @@ from etoc_agent.runtime.contracts import (
     EXIT_BAD_INPUT,
     EXIT_INTERRUPTED,
     EXIT_SUSPECT,
+    RESPAWN_GRACE_S,
     RUN_DEFAULTS,
     SUPERVISOR_DEFAULTS,
     SUPERVISOR_NODE,
@@ -75,6 +76,7 @@ from etoc_agent.runtime.faults import parse_fault
 from etoc_agent.runtime.inbox import Inbox
 from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.supervision import ClockTo, Order, RunClock, RunEnd, Running, SendTick
+from etoc_agent.runtime.watch import realtime_figures
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
     PLAN_TOPIC,
@@ -173,6 +175,7 @@ class SupervisorNode(Node):
             tolerance=float(run["clock_tolerance"]) * self.rtf,  # simulated seconds
             rtf=self.rtf,
             started=self._started_wall,
+            respawn_grace=RESPAWN_GRACE_S if run["respawn"] else 0.0,
         )
         self.agents = self.clock.agents
         self.exit_code: int | None = None
@@ -181,6 +184,7 @@ class SupervisorNode(Node):
         self._cpu_at_start: float | None = None
         self._ready_unix: float | None = None
         self._last_graph_check = 0.0
+        self._graph_turn = 0  # where the next graph check starts in the list of topics
         self._last_progress = 0.0
         self.fault = parse_fault(str(run["fault"]), set(self.ids))
         # The supervisor validates what it records with the same checks as the agents.
@@ -323,7 +327,9 @@ class SupervisorNode(Node):
         broadcast passes its tag but not these, and is recorded apart too."""
 
         def check(msg: StateBroadcast) -> str | None:
-            return self.checks.offer(agent_id, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v)
+            return self.checks.offer(
+                agent_id, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v, msg.incarnation
+            )
 
         return check
 
@@ -427,8 +433,12 @@ class SupervisorNode(Node):
                 self._check_publishers()
         self._do(self.clock.on_watchdog(now, time.time(), self._matched()))
 
-    def _check_publishers(self) -> None:
-        """Report any publisher on an /etoc topic that the scenario does not account for."""
+    def _check_publishers(self, every_topic: bool = False) -> None:
+        """Report any publisher on an /etoc topic that the scenario does not account for.
+
+        At most ``GRAPH_CHECK_TOPICS`` topics per call, in turn (all of them when
+        ``every_topic``, at the end): py-spy showed asking for every topic's publishers
+        each second was half the supervisor's CPU at N = 128 (640 topics)."""
         mine = {SUPERVISOR_NODE}
         expected = {TICK_TOPIC: mine, STATUS_TOPIC: mine, PLAN_TOPIC: mine}
         for i in self.ids:
@@ -436,9 +446,13 @@ class SupervisorNode(Node):
                 expected[topic] = {agent_node_name(i)}
             for topic in (trajectory_topic(i), ack_topic(i)):
                 expected[topic] = {agent_node_name(i)}
-        for topic, _ in self.get_topic_names_and_types():
-            if not topic.startswith(TOPIC_PREFIX + "/"):
-                continue
+        topics = sorted(t for t, _ in self.get_topic_names_and_types())
+        topics = [t for t in topics if t.startswith(TOPIC_PREFIX + "/")]
+        if not every_topic and len(topics) > GRAPH_CHECK_TOPICS:
+            first = self._graph_turn % len(topics)
+            self._graph_turn = first + GRAPH_CHECK_TOPICS
+            topics = (topics + topics)[first : first + GRAPH_CHECK_TOPICS]
+        for topic in topics:
             owners = {p.node_name for p in self.get_publishers_info_by_topic(topic)}
             strangers = sorted(owners - expected.get(topic, set())) if owners else []
             new = [n for n in strangers if n not in self.intruders.get(topic, [])]
@@ -460,7 +474,7 @@ class SupervisorNode(Node):
             return
         if self.context.ok():
             # A last look: a short lockstep run can end between two watchdog checks.
-            self._check_publishers()
+            self._check_publishers(every_topic=True)
         self.exit_code, self.detail = code, detail
         if self.clock.stopping_since is None:
             self._publish(self._tick_pub, TICK_TOPIC, self._tick_msg(True))
@@ -481,7 +495,7 @@ class SupervisorNode(Node):
             rss_mib_running=self._rss_at_start,
             rss_mib_end=rss_mib(),
             in_neighbours={i: tuple(self.plan.agent(i).in_weights) for i in self.ids},
-            sent={i: a.latest_seq for i, a in self.agents.items()},
+            sent=self._sent(),
             finals={i: a.final for i, a in self.agents.items()},
             invalid_messages=self.invalid,
             gaps_seen_by_recorder={
@@ -489,8 +503,8 @@ class SupervisorNode(Node):
             },
             unexpected_publishers=self.intruders,
             fault=self.fault.describe() if self.fault else None,
-            lags={i: a.lags for i, a in self.agents.items()} if realtime else None,
-            skews={i: a.skews for i, a in self.agents.items()} if realtime else None,
+            realtime=realtime_figures(self.agents) if realtime else None,
+            restarts=self.clock.restarts,
             authenticated=self.auth.on,
             rejected_messages=self.rejected,
             suspect_code=EXIT_SUSPECT,
@@ -502,10 +516,24 @@ class SupervisorNode(Node):
         self.bag.add_metadata(RESULT_METADATA, result)
         self.result = result
 
+    def _sent(self) -> dict[int, int]:
+        """Broadcasts per agent. A respawned agent's sequence numbers count on from its
+        checkpoint's: what it sent is what the recorder took in from it (every incarnation)."""
+        sent = {i: a.latest_seq for i, a in self.agents.items()}
+        for i in {r["agent"] for r in self.clock.restarts}:
+            link = self.checks.links[i]
+            sent[i] = link.received + link.gaps
+        return sent
+
     def close(self, code: int | None = None, detail: str = "") -> None:
         if code is not None:
             self._finish(code, detail)
         self.bag.finish()
+
+
+# Topics whose publishers one graph check (once a second) looks at: all of them up to
+# N = 12 (5 per agent and 3 of the supervisor's), each within 10 s at N = 128.
+GRAPH_CHECK_TOPICS = 64
 
 
 def _type_name(cls: type) -> str:

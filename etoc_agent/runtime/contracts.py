@@ -22,6 +22,9 @@ __all__ = [
     "HEARTBEAT_S",
     "LOCKSTEP_BATCH_TICKS",
     "LOCKSTEP_LEAD_TICKS",
+    "REALTIME_HEARTBEAT",
+    "RESPAWN_GRACE_S",
+    "RESPAWN_LIMIT",
     "RUN_DEFAULTS",
     "SUPERVISOR_DEFAULTS",
     "SUPERVISOR_NODE",
@@ -77,8 +80,18 @@ SUPERVISOR_DEFAULTS: dict[str, object] = {
     "clock_tolerance": 1.0,
     # A file the supervisor rewrites with one progress line (launch.sh, on a terminal).
     "progress_file": "",
+    # Realtime, launch.sh --respawn: a silent agent may be restarting, so it is named
+    # only after agent_timeout + RESPAWN_GRACE_S.
+    "respawn": False,
 }
-AGENT_DEFAULTS: dict[str, object] = {"agent_id": 0}
+AGENT_DEFAULTS: dict[str, object] = {
+    "agent_id": 0,
+    # Realtime: the folder of the agents' checkpoints (launch.sh: the run's
+    # checkpoints/), written with every batch and read by a respawned agent; "" = none.
+    "checkpoint_dir": "",
+    # 0 at the first start; launch.sh --respawn gives a restarted process one more.
+    "incarnation": 0,
+}
 
 # A lockstep tick waiting this long for a neighbour sends a WAITING report.
 HEARTBEAT_S = 0.25
@@ -98,6 +111,16 @@ BATCH_SIM_S = 1.0
 # acknowledgement went to one more reader); 16 leaves the horizon's half-lead of 32
 # ticks to spare.
 LOCKSTEP_BATCH_TICKS = 16
+# Realtime: the supervisor repeats its tick message (start time, current tick) every this
+# fraction of agent_timeout in wall seconds; the agents take it as the supervisor's
+# liveness (they stop after 6 x agent_timeout without any tick message). At the default
+# agent_timeout of 5 s that is 0.4 messages per second, far inside the traffic budget.
+REALTIME_HEARTBEAT = 0.5
+# launch.sh --respawn: restarts per agent process and run before its death is a fault,
+# and how much longer than agent_timeout the supervisor waits for a restarting agent
+# (a Python process with rclpy takes seconds to start on a busy host).
+RESPAWN_LIMIT = 3
+RESPAWN_GRACE_S = 30.0
 
 
 def main() -> int:

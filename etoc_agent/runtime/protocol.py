@@ -15,7 +15,9 @@ tick messages grant a horizon, the last tick an agent may take, which it moves o
 slowest agent completes ticks (``LOCKSTEP_LEAD_TICKS``).
 
 Realtime: a tick-0 message announces the wall time of t = 0 and the real-time factor;
-the agent then steps on its own clock at period h with whatever broadcasts have arrived.
+the agent then takes tick k at the absolute due time start + (k + 1) h / rtf on its own
+clock (:meth:`AgentProtocol.next_due`) with whatever broadcasts have arrived. A
+respawned agent resumes from its checkpoint instead (:meth:`AgentProtocol.resume`).
 
 Either way the per-tick reports are collected into batches (:class:`Batch`), published
 every ``LOCKSTEP_BATCH_TICKS`` ticks in lockstep (and whenever the agent reaches the
@@ -40,7 +42,7 @@ from etoc_agent.runtime.contracts import (
 )
 from etoc_agent.runtime.faults import Fault
 from etoc_agent.runtime.inbox import Inbox, LinkCounters
-from etoc_plant_sim.step import AgentStep, StepOutput
+from etoc_plant_sim.step import AgentStep, StepOutput, threshold
 
 __all__ = [
     "FINAL",
@@ -89,9 +91,10 @@ class Report:
 
 # What an agent publishes, and what ``data`` then is: "state" a StepOutput (a broadcast),
 # "control" (control events so far, StepOutput), "ack" (tick, seq), "report" a Report,
-# "batch" a Batch, "dropped" a line naming an invalid message (logged, not published).
+# "batch" a Batch, "checkpoint" what a respawned agent resumes from (written to a file,
+# not published), "dropped" a line naming an invalid message (logged, not published).
 # A closed set: the agent node matches every kind, so a new one fails the type check.
-PublishKind = Literal["state", "control", "ack", "report", "batch", "dropped"]
+PublishKind = Literal["state", "control", "ack", "report", "batch", "checkpoint", "dropped"]
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,8 @@ class AgentProtocol:
     failed: str | None = None
     comm_events: int = 0
     control_events: int = 0
+    incarnation: int = 0  # 0 at the first start, one more per respawn (launch.sh --respawn)
+    checkpointing: bool = False  # realtime: a checkpoint with every batch (checkpoint.py)
     _rows: list[Row] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -142,6 +147,12 @@ class AgentProtocol:
             else max(1, round(BATCH_SIM_S / self.h))
         )
         self.batch_wall = self.agent_timeout / 4
+        # Realtime: each agent flushes on ticks of its own phase, so the agents' batches
+        # (and the supervisor's work on them) spread over the batch period instead of
+        # all falling on the same tick. Lockstep has none: its batches pace the horizon.
+        self._flush_phase = (
+            None if self.clock_mode == "lockstep" else (self.id * 37) % self.batch_ticks
+        )
         self.silence_timeout = self.agent_timeout * 6
         self._horizon = -1  # lockstep: the last tick the supervisor has granted
         self._acks: dict[int, dict[int, int]] = {j: {} for j in self.neighbours}
@@ -153,6 +164,9 @@ class AgentProtocol:
         self._last_flush = self.now
         self._realtime: _Realtime | None = None
         self._last_out: StepOutput | None = None
+        self._fresh_join = False  # respawned without a checkpoint: join at the current tick
+        self._hold_flush = False  # realtime: a catch-up in progress flushes once at its end
+        self._flush_due = False
 
     @property
     def frozen(self) -> bool:
@@ -169,9 +183,45 @@ class AgentProtocol:
         self.now = self._last_heard = self._last_flush = now
         return self._events(self.step.start()) + self._maybe_ready()
 
+    def resume(self, now: float, checkpoint: dict[str, Any] | None) -> list[Publish]:
+        """Realtime, a respawned agent (``incarnation`` > 0), instead of :meth:`start`:
+        from ``checkpoint`` (``checkpoint.read``) if there is one, else from the initial
+        state, joining at the current tick once the start time is known. It broadcasts
+        its generator state at once (a new incarnation: receivers take it as news) and
+        reports READY, whose stamp is the checkpoint's time (0: none) for the recorder."""
+        from etoc_agent.runtime.checkpoint import restore
+
+        self.now = self._last_heard = self._last_flush = now
+        self._ready_sent = True  # the run is under way: no start handshake
+        s = self.step
+        if checkpoint is None:
+            out = self._events(s.start())
+            self._fresh_join = True
+            for link in self.inbox.links.values():
+                link.rebase = True
+        else:
+            s.start()
+            restore(self, checkpoint)
+            # What the neighbours hold of it may be newer than the checkpoint: broadcast.
+            s._zt, s._vt = s.z, s.v
+            s.seq += 1
+            t, p = s.tick * self.h, s.params
+            comm = threshold(p.c0_comm, p.c1_comm, p.gamma_comm, t)
+            control = threshold(p.c0, p.c1, p.gamma, t)
+            out = self._events(s._output(t, (True, False), (0.0, comm, 0.0, control)))
+        return [*out, Publish("report", self._report(READY))]
+
     def on_state(self, sender: int, msg: Any, now: float) -> list[Publish]:
         self.now = now
-        why = self.inbox.offer(sender, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v)
+        why = self.inbox.offer(
+            sender,
+            msg.agent_id,
+            msg.seq,
+            msg.tick,
+            msg.z,
+            msg.v,
+            getattr(msg, "incarnation", 0),
+        )
         out = [Publish("dropped", f"dropped a state message on agent {sender}'s topic: {why}")]
         out = out if why is not None else []
         if not self._ready_sent:
@@ -210,18 +260,38 @@ class AgentProtocol:
         if self._realtime is None or self.done or self._stop is not None:
             return []
         out: list[Publish] = []
+        if self._fresh_join:  # no checkpoint: skip what was missed, from the initial state
+            self._fresh_join = False
+            self.step.tick = min(self.n_ticks, max(0, int(self.clock(wall) / self.h + 1e-9)))
+        self._hold_flush = True
         while self.step.tick < self.n_ticks and not self.frozen:
             clock = self.clock(wall)
             if (self.step.tick + 1) * self.h > clock + 1e-9:
                 break
             k = self.step.tick
             values = {j: self.inbox.latest(j, k) for j in self.neighbours}
+            if any(math.isnan(zv[0]) for zv in values.values()):
+                break  # respawned: a neighbour's broadcast is still on its way (latched)
             out += self._advance(k, values, clock, wall)
             for j in self.neighbours:
                 self.inbox.prune(j, k)
-        if self._rows and self.step.tick >= self.n_ticks:
-            out += self._flush(wall)  # the last tick: no need to wait for the batch period
+        self._hold_flush = False
+        if self._rows and (self._flush_due or self.step.tick >= self.n_ticks):
+            # Once per call: a catch-up after a respawn ends in one batch whose last tick
+            # is on time; at the last tick there is no need to wait for the batch period.
+            out += self._flush(wall)
         return out
+
+    def next_due(self) -> float | None:
+        """Realtime: the Unix time at which this agent's next tick falls due on its own
+        clock, ``start + ((k + 1) h - offset) / rtf``; None when no tick is to come. The
+        process wakes at these absolute times (no free-running timer: no phase offset)."""
+        rt = self._realtime
+        if rt is None or self.done or self._stop is not None or self.step.tick >= self.n_ticks:
+            return None
+        if self.frozen:
+            return None
+        return rt.start_unix + ((self.step.tick + 1) * self.h - self.clock_offset) / rt.rtf
 
     def on_heartbeat(self, now: float, wall: float) -> list[Publish]:
         """Every HEARTBEAT_S wall seconds: WAITING reports, the FINAL deadline, liveness."""
@@ -325,8 +395,14 @@ class AgentProtocol:
             self.control_events,
         )
         self._rows.append(row)
-        if len(self._rows) >= self.batch_ticks:
-            events += self._flush(wall)
+        phase = self._flush_phase  # realtime only: lockstep batches as before
+        if len(self._rows) >= self.batch_ticks or (
+            phase is not None and (k + 1 + phase) % self.batch_ticks == 0
+        ):
+            if self._hold_flush:
+                self._flush_due = True
+            else:
+                events += self._flush(wall)
         return events
 
     def _events(self, out: StepOutput) -> list[Publish]:
@@ -342,11 +418,17 @@ class AgentProtocol:
 
     def _flush(self, wall: float) -> list[Publish]:
         self._last_flush = self.now
+        self._flush_due = False
         if not self._rows:
             return []
         rows, self._rows = tuple(self._rows), []
         clock = self.clock(wall)
-        return [Publish("batch", Batch(rows, rows[-1].out.t if math.isnan(clock) else clock))]
+        out = [Publish("batch", Batch(rows, rows[-1].out.t if math.isnan(clock) else clock))]
+        if self.checkpointing and self.clock_mode == "realtime":
+            from etoc_agent.runtime.checkpoint import capture
+
+            out.append(Publish("checkpoint", capture(self)))
+        return out
 
     def _report(self, code: int, waiting_for: tuple[int, ...] = ()) -> Report:
         assert self._last_out is not None, "a report before the first step"

@@ -10,6 +10,7 @@ import typing
 import pytest
 
 from etoc_agent.records.model import ResultRecord, RunEnding
+from etoc_agent.runtime.watch import AgentWatch, realtime_figures
 
 LOCKSTEP_KEYS = [
     "ended",
@@ -55,8 +56,8 @@ def _ending(code: int = 0, interrupted: bool = False, realtime: bool = False) ->
         gaps_seen_by_recorder={},
         unexpected_publishers={},
         fault=None,
-        lags={1: [0.01, 0.03], 2: []} if realtime else None,
-        skews={1: [0.002], 2: [0.001, 0.003]} if realtime else None,
+        realtime=_figures() if realtime else None,
+        restarts=[{"agent": 2, "incarnation": 1, "t": 0.5}] if realtime else None,
     )
 
 
@@ -74,13 +75,30 @@ def test_a_lockstep_record_has_every_key_in_order():
     json.dumps(record)  # the bag stores it as JSON
 
 
-def test_a_realtime_record_adds_the_spreads_of_agents_that_have_them():
+def _figures() -> dict:
+    """The bounded realtime figures of two agents, as the supervisor's watch makes them."""
+    agents = {1: AgentWatch(), 2: AgentWatch()}
+    for lag in (0.01, 0.03):
+        agents[1].lag.add(lag)
+    for skew in (0.001, 0.003):
+        agents[2].skew.add(skew)
+    return realtime_figures(agents)
+
+
+def test_a_realtime_record_adds_the_figures_and_the_restarts():
     record = _ending(realtime=True).record()
-    assert list(record) == [*LOCKSTEP_KEYS, "lag_seconds", "clock_skew_seconds"]
-    assert record["lag_seconds"] == {
-        "1": {"mean": pytest.approx(0.02), "max": 0.03, "min": 0.01, "count": 2}
-    }
-    assert set(record["clock_skew_seconds"]) == {"1", "2"}
+    assert list(record) == [
+        *LOCKSTEP_KEYS,
+        "lag_seconds",
+        "clock_skew_seconds",
+        "realtime",
+        "restarts",
+    ]
+    assert set(record["lag_seconds"]) == {"1"} and set(record["clock_skew_seconds"]) == {"2"}
+    assert record["lag_seconds"]["1"]["max"] == 0.03 and record["lag_seconds"]["1"]["count"] == 2
+    assert record["realtime"]["lag_s"]["max"] == 0.03
+    assert record["restarts"] == [{"agent": 2, "incarnation": 1, "t": 0.5}]
+    json.dumps(record)
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,179 @@
+"""Realtime runs that hold, started through scripts/launch.sh: real processes, real DDS.
+
+Each test runs on a ROS domain of its own and reads back the bag the run recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from etoc_agent.records.inspect import inspect_summary
+from etoc_agent.records.reader import read_bag
+from tests.support.deploy import (
+    FAST,
+    PAPER,
+    alive,
+    launch,
+    pids,
+    start,
+    still_running,
+    wait_mid_run,
+)
+from tests.support.rosenv import wait_until
+
+pytestmark = pytest.mark.ros
+
+
+def test_a_realtime_run_longer_than_the_agents_patience_ends_normally(tmp_path):
+    """The agents give up after 6 x agent_timeout without a tick message; the
+    supervisor's realtime heartbeat keeps a run of 8 s at agent_timeout 1 s going (before
+    it, every such run ended in 'stopped answering' at about 6 s)."""
+    out = tmp_path / "long"
+    timeout, duration = 1.0, 8.0
+    assert duration > 6 * timeout
+    status, output = launch(
+        FAST, out, "--clock", "realtime", "--agent-timeout", str(timeout),
+        "--duration", str(duration),
+    )  # fmt: skip
+    assert status == 0, output
+    rec = read_bag(out / "bag")
+    summary = inspect_summary(rec)
+    assert summary["ended"] == "normal" and summary["detail"] == "run completed", summary
+    assert rec.result["ticks_completed"] == round(duration / 0.01)
+    logs = "".join(p.read_text() for p in (out / "logs").glob("agent_*.log"))
+    assert "no tick from the supervisor" not in logs
+    # The heartbeat: a tick message at least every agent_timeout / 2 of the run (+ start, stop).
+    assert summary["topics"]["/etoc/tick"] >= duration / (timeout / 2)
+    # Bounded lag / skew summaries, in the record and in etoc inspect (JSON and text).
+    figures = rec.result["realtime"]
+    assert set(figures) == {"lag_s", "skew_s"}
+    for q in figures.values():
+        assert set(q) == {"p50", "p99", "max"} and q["p50"] <= q["p99"] <= q["max"]
+    assert rec.result["lag_seconds"]["1"]["count"] == round(duration / 0.01)
+    shown = subprocess.run(
+        [sys.executable, "-m", "etoc_agent.cli.main", "inspect", "--json", str(out / "bag")],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    assert json.loads(shown.stdout)["realtime"] == figures
+    text = subprocess.run(
+        [sys.executable, "-m", "etoc_agent.cli.main", "inspect", str(out / "bag")],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    assert "realtime: lag_s (ms) p50 " in text and "; skew_s (ms) p50 " in text
+
+
+def _kill_agent_mid_run(out, proc, agent_index: int, drop_checkpoint: bool) -> int:
+    """SIGKILL the agent process ``agent_index`` (launch.sh's pid order) once the run is
+    30 simulated seconds in; with ``drop_checkpoint`` its checkpoint goes first (the
+    process is stopped meanwhile, so it cannot write another). Returns the killed pid."""
+    wait_mid_run(out, ticks=30, timeout=120, proc=proc)
+    pid = pids(out)[agent_index]
+    if drop_checkpoint:
+        os.kill(pid, signal.SIGSTOP)
+        (out / "checkpoints" / f"agent_{agent_index}.json").unlink()
+    os.kill(pid, signal.SIGKILL)
+    wait_until(lambda: pids(out)[agent_index] != pid, 30, lambda: still_running(proc))
+    assert alive(pids(out)[agent_index])  # the pid file names the restarted process
+    return pid
+
+
+RESPAWN_RUN = ("--clock", "realtime", "--respawn", "--duration", "90", "--real-time-factor", "3")
+
+
+def test_a_killed_agent_is_respawned_resumes_from_its_checkpoint_and_the_team_reaches_y_star(
+    tmp_path,
+):
+    out = tmp_path / "respawn"
+    proc = start(PAPER, out, *RESPAWN_RUN)
+    try:
+        _kill_agent_mid_run(out, proc, 2, drop_checkpoint=False)
+        stdout, stderr = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stdout + stderr
+    assert "agent process [2] died (status 137); restart 1 of 3" in stderr
+    rec = read_bag(out / "bag")
+    summary = inspect_summary(rec)
+    assert summary["ended"] == "normal" and summary["max_abs_error"] < 1e-3, summary
+    (restart,) = rec.result["restarts"]
+    assert restart["agent"] == 2 and restart["incarnation"] == 1
+    assert restart["checkpoint_tick"] is not None and restart["outage_ticks"] > 0
+    # Its checkpoint is at most a batch (1 simulated second) older than its last report.
+    assert 0 <= restart["last_tick_before"] + 1 - restart["checkpoint_tick"] <= 100
+    # (incarnation, seq): no false gap or invalid message. The links from and to agent 2
+    # are accounted: its broadcasts in both incarnations, and its in-links' counters
+    # carried across by the checkpoint (the latched replay of what it had is not counted
+    # twice). Realtime does not promise delivery: other links on a loaded host may lose.
+    twos = [link for link in rec.result["links"] if 2 in (link["from"], link["to"])]
+    assert twos and all(link["accounted"] for link in twos), rec.result["links"]
+    assert summary["invalid_messages"] == 0
+    text = subprocess.run(
+        [sys.executable, "-m", "etoc_agent.cli.main", "inspect", str(out / "bag")],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    assert "agent 2 restarted (incarnation 1)" in text and "from its checkpoint at tick" in text
+
+
+def test_an_agent_respawned_without_a_checkpoint_rejoins_from_its_initial_state(tmp_path):
+    """No checkpoint: the agent starts again from its initial plant and generator state at
+    the current tick. The optimum does not depend on sum v, so the team still converges
+    to y*, later than with a checkpoint (measured: see docs/realtime.md)."""
+    out = tmp_path / "fresh"
+    proc = start(PAPER, out, *RESPAWN_RUN)
+    try:
+        _kill_agent_mid_run(out, proc, 2, drop_checkpoint=True)
+        stdout, stderr = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stdout + stderr
+    rec = read_bag(out / "bag")
+    summary = inspect_summary(rec)
+    (restart,) = rec.result["restarts"]
+    assert restart["agent"] == 2 and restart["checkpoint_tick"] is None
+    logs = (out / "logs" / "agent_2.log").read_text()
+    assert "no checkpoint at" in logs and "rejoining from the initial state" in logs
+    assert summary["ended"] == "normal" and summary["max_abs_error"] < NO_CHECKPOINT_TOL, summary
+    # The counters of the links into agent 2 died with it; its own broadcasts, in both
+    # incarnations, are accounted (no false gap or invalid from its new sequence numbers).
+    from_two = [link for link in rec.result["links"] if link["from"] == 2]
+    assert from_two and all(link["accounted"] for link in from_two), rec.result["links"]
+    assert summary["invalid_messages"] == 0
+
+
+NO_CHECKPOINT_TOL = 1e-3  # measured 1.2e-4 twice (docs/realtime.md)
+
+
+def test_respawn_is_refused_in_lockstep_in_one_line(tmp_path):
+    status, output = launch(PAPER, tmp_path / "x", "--respawn")
+    assert status == 2 and "launch.sh: error: --respawn: needs --clock realtime" in output
+    assert not (tmp_path / "x" / "bag").exists()
+
+
+def test_after_three_restarts_a_dead_agent_ends_the_run_naming_it(tmp_path):
+    out = tmp_path / "limit"
+    proc = start(FAST, out, "--clock", "realtime", "--respawn", "--agent-timeout", "1",
+                 "--duration", "600")  # fmt: skip
+    try:
+        wait_mid_run(out, ticks=2, timeout=120, proc=proc)
+        for _ in range(3):  # each death is followed by a restart with a new pid
+            pid = pids(out)[2]
+            os.kill(pid, signal.SIGKILL)
+            wait_until(lambda pid=pid: pids(out)[2] != pid, 30, lambda: still_running(proc))
+        os.kill(pids(out)[2], signal.SIGKILL)  # the fourth: no restart left
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, stdout + stderr
+    assert "restart 3 of 3" in stderr and "died (status 137); no restart left" in stderr
+    assert "etoc-supervisor: error: agent 2 stopped answering" in stderr
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["ended"] == "fault" and "agent 2" in summary["detail"]
