@@ -15,7 +15,14 @@ import yaml
 
 from etoc_agent.cli.main import main
 from etoc_plant_sim.scenario import load_scenario, read_scenario_data
-from etoc_plant_sim.tune import CONTROL_WEIGHT, TUNABLE, search_space, tune
+from etoc_plant_sim.tune import (
+    CONTROL_WEIGHT,
+    STEADY_FACTOR,
+    STEADY_WEIGHT_S,
+    TUNABLE,
+    search_space,
+    tune,
+)
 from tests.support.deploy import ROOT
 
 FAST = ROOT / "tests" / "data" / "fast_consensus.yaml"
@@ -46,7 +53,9 @@ def test_same_seed_same_result_whatever_the_workers(capsys):
     b = _tune_json(capsys, "--budget", "30", "--seed", "3", "--workers", "2")
     c = _tune_json(capsys, "--budget", "30", "--seed", "4", "--workers", "2")
     assert a["best"] == b["best"]
-    assert a["best"]["params"] != c["best"]["params"]
+    assert a["trials"] == b["trials"]  # every trial, in order: the batch shape is the search's
+    # another seed, another search (both start at the file's own parameters)
+    assert [t["params"] for t in a["trials"]] != [t["params"] for t in c["trials"]]
 
 
 def test_free_keeps_the_others_fixed():
@@ -211,7 +220,11 @@ def test_objective_matches_simulate_csvs(tmp_path, capsys):
     bc, ctl, t = _settled_counts(tmp_path / "run", 0.1)
     assert (bc, ctl) == (best["broadcasts"], best["control_updates"])
     assert t == pytest.approx(best["t_settle"])
-    assert best["score"] == pytest.approx(bc + CONTROL_WEIGHT * ctl)
+    assert best["objective_to_settle"] == pytest.approx(bc + CONTROL_WEIGHT * ctl)
+    steady = best["steady_broadcasts_per_s"] + CONTROL_WEIGHT * best["steady_control_updates_per_s"]
+    assert best["score"] == pytest.approx(bc + CONTROL_WEIGHT * ctl + STEADY_WEIGHT_S * steady)
+    # run on to 5 x the fast evaluator's settling time, which is within a tick or two of this
+    assert best["steady_horizon"] >= max(6.0, 0.98 * STEADY_FACTOR * best["t_settle"])
     # a trial that does not settle is infeasible and ranks after every one that does
     base = doc["baseline"]
     assert base["settled_runs"] == base["runs"] == 1 and base["score"] < 1e9
@@ -246,3 +259,72 @@ def test_the_tuned_paper_example_meets_the_demo_promise(root):
     assert res.max_abs_error < 1e-3
     for i in res.agent_ids:
         assert res.comm_counts[i] <= 0.1 * ticks and res.control_counts[i] <= 0.1 * ticks
+
+
+def test_fast_evaluator_agrees_with_the_reference_twin():
+    """Not bit-identical (RK4 for the z ODE), but close: counts within a few per cent."""
+    from etoc_plant_sim.batch import run_batch
+    from etoc_plant_sim.tune import _fast_trials, evaluate
+
+    sc = load_scenario(ROOT / "scenarios" / "paper_example_tuned.yaml").with_params(duration=30)
+    own = {n: getattr(sc.params, n) for n in (*TUNABLE, "c0", "c0_comm")}
+    trials = [own, {**own, "beta": 2 * own["beta"]}, {**own, "c1_comm": own["c1_comm"] / 2}]
+    fast = _fast_trials(run_batch([sc], trials, 1e-3, 3000), trials, 1, 1e-3)
+    for params, f in zip(trials, fast, strict=True):
+        ref = evaluate([sc], params, 1e-3)
+        assert ref.feasible and f.feasible
+        assert abs(f.broadcasts - ref.broadcasts) <= 0.05 * ref.broadcasts
+        assert abs(f.t_settle - ref.t_settle) <= 1.0
+
+
+def test_time_limit_stops_the_search_early(capsys):
+    doc = _tune_json(capsys, "--budget", "10000", "--time-limit", "3")
+    assert doc["stopped_by_time"] and 0 < doc["evaluations"] < 10000
+    assert doc["best"]["evaluator"] == "reference"
+
+
+def test_max_control_ratio_caps_the_control_updates(capsys):
+    doc = _tune_json(capsys, "--budget", "24", "--max-control-ratio", "1")
+    cap = doc["control_cap"]
+    assert cap == doc["baseline"]["control_updates"]
+    assert doc["best"]["control_updates"] <= cap
+
+
+def test_pareto_front_is_not_dominated_and_is_plotted(tmp_path, capsys):
+    doc = _tune_json(capsys, "--budget", "24", "--pareto", "--plot", str(tmp_path))
+    front = doc["pareto"]
+    assert front and (tmp_path / "trials.png").stat().st_size > 0
+    ok = [t for t in doc["trials"] if t["settled_runs"] == t["runs"]]
+    for p in front:
+        assert not any(
+            t["broadcasts"] <= p["broadcasts"]
+            and t["control_updates"] <= p["control_updates"]
+            and (t["broadcasts"], t["control_updates"]) != (p["broadcasts"], p["control_updates"])
+            for t in ok
+        )
+
+
+def test_header_reports_unseen_initial_conditions(tmp_path, capsys):
+    out = tmp_path / "t.yaml"
+    assert main(["tune", str(FAST), *SMALL, "--budget", "12", "--out", str(out)]) == 0
+    capsys.readouterr()
+    head = out.read_text()
+    assert "initial conditions the tuning never saw (seeds 20001..20005)" in head
+    assert "Figures below are the reference twin's" in head
+
+
+def test_a_small_budget_improves_a_generated_scenario(tmp_path, capsys):
+    """Fewer evaluations than one batch still move off the start: >= 25 % fewer broadcasts."""
+    from etoc_plant_sim.generate import random_scenario_dict
+
+    params = {"beta": 7.0, "c1": 1.0, "gamma": 0.3, "c1_comm": 0.5, "gamma_comm": 0.4}
+    data = random_scenario_dict(5, seed=101, h=0.01, duration=40.0, orders=(1, 4), params=params)
+    path = tmp_path / "generated.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    assert (
+        main(["tune", str(path), "--tol", "1e-3", "--horizon", "40", "--budget", "20", "--json"])
+        == 0
+    )
+    doc = json.loads(capsys.readouterr()[0])
+    assert doc["baseline"]["settled_runs"] == 1
+    assert doc["best"]["broadcasts"] <= 0.75 * doc["baseline"]["broadcasts"]

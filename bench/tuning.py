@@ -1,0 +1,228 @@
+"""How fast and how well ``etoc tune`` tunes: the paper example, and generated scenarios.
+
+1. ``paper``: ``etoc tune scenarios/paper_example.yaml --tol 1e-3 --horizon 30 --seeds 5
+   --budget 480`` as a subprocess: wall time, CPU time of the process tree, the load
+   average while it ran (the machine is shared), the reference twin's objective
+   (broadcasts + 0.1 x control updates to settling) beside today's file's 112.6, and
+   whether the reference re-ranked the fast evaluator's winner.
+2. ``generated``: 5-agent scenarios of ``etoc_plant_sim/generate.py`` (orders 1-4,
+   h = 5 ms, 40 s, tol 1e-3, one initial condition), each with
+   - the scenario's own parameters (reference twin),
+   - a crude 324-point grid (three levels each of alpha, beta, c~1, gamma~ and two each of
+     c1, gamma, around the own values), through the fast evaluator, its best four checked
+     by the reference twin exactly as the tuner checks its own,
+   - ``etoc tune --budget 40 --seeds 1`` and ``--budget 100 --seeds 1``.
+   Broadcasts to settling of each (reference twin), and wall times.
+
+    python bench/tuning.py [--out bench/results/tuning.json] [--smoke] [--only paper|generated]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from results_io import machine, write_json
+
+from etoc_plant_sim.batch import run_batch
+from etoc_plant_sim.generate import random_scenario_dict
+from etoc_plant_sim.scenario import scenario_from_dict
+from etoc_plant_sim.tune import (
+    C0_PER_TOL,
+    CONTROL_WEIGHT,
+    TUNABLE,
+    _fast_trials,
+    evaluate,
+    rounded,
+    steady_until,
+)
+
+__all__ = ["main"]
+
+ROOT = Path(__file__).resolve().parent.parent
+
+TODAY_FILE_OBJECTIVE = 100 + CONTROL_WEIGHT * 126  # scenarios/paper_example_tuned.yaml as it was
+GRID_LEVELS = {  # multiples of the scenario's own value
+    "alpha": (1 / 3, 1.0, 3.0),
+    "beta": (1 / 3, 1.0, 3.0),
+    "c1_comm": (0.1, 0.3, 1.0),
+    "gamma_comm": (0.5, 1.0, 2.0),
+    "c1": (0.3, 1.0),
+    "gamma": (0.5, 1.0),
+}
+GENERATED_SEEDS = (101, 102)  # where the grid finds 0.51x and 0.46x of the own broadcasts
+# The scenarios' own parameters: sane (they settle by 40 s) but not tuned.
+GENERATED_PARAMS = {"beta": 7.0, "c1": 1.0, "gamma": 0.3, "c1_comm": 0.5, "gamma_comm": 0.4}
+
+
+def _etoc_tune(args: list[str]) -> tuple[dict, float, float, float]:
+    """Run ``etoc tune ... --json``; (its JSON, wall s, CPU s of the tree, load average)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-m", "etoc_agent.cli.main", "tune", *args, "--json"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        check=True,
+    )
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return json.loads(proc.stdout), wall, cpu, os.getloadavg()[0]
+
+
+def _summary(doc: dict) -> dict:
+    best = doc["best"]
+    return {
+        "broadcasts": best["broadcasts"],
+        "control_updates": best["control_updates"],
+        "t_settle": best["t_settle"],
+        "objective_to_settle": best["objective_to_settle"],
+        "score": best["score"],
+        "steady_broadcasts_per_s": best["steady_broadcasts_per_s"],
+        "steady_control_updates_per_s": best["steady_control_updates_per_s"],
+        "steady_horizon": best["steady_horizon"],
+        "params": best["params"],
+        "evaluations": doc["evaluations"],
+        "reranked": doc["reranked"],
+        "fast_rank_of_chosen": doc["fast_rank_of_chosen"],
+        "reference_checks": doc["reference_checks"],
+        "search_seconds": doc["search_seconds"],
+        "unseen": None
+        if doc["unseen"] is None
+        else {k: doc["unseen"][k] for k in ("broadcasts", "control_updates", "settled_runs")},
+    }
+
+
+def paper(smoke: bool) -> dict:
+    budget = "24" if smoke else "480"
+    args = ["scenarios/paper_example.yaml", "--tol", "1e-3", "--horizon", "30"]
+    args += ["--seeds", "5", "--budget", budget]
+    doc, wall, cpu, load = _etoc_tune(args)
+    row = {
+        "command": "etoc tune " + " ".join(args),
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "load_average_1min_after": load,
+        "target_wall_s": 60.0,
+        "today_file_objective": TODAY_FILE_OBJECTIVE,
+        **_summary(doc),
+    }
+    print(
+        f"paper: {wall:.1f} s wall, {cpu:.1f} s CPU, objective to settle "
+        f"{row['objective_to_settle']:.1f} (today's file {TODAY_FILE_OBJECTIVE:.1f}), "
+        f"reranked {row['reranked']}"
+    )
+    return row
+
+
+def _generated(seed: int, smoke: bool) -> dict:
+    duration = 4.0 if smoke else 40.0
+    data = random_scenario_dict(
+        5, seed=seed, h=0.005, duration=duration, orders=(1, 4), params=GENERATED_PARAMS
+    )
+    tol = 1e-3 if not smoke else 1e-1
+    sc = scenario_from_dict(data, f"generated-{seed}")
+    own = {n: float(getattr(sc.params, n)) for n in (*TUNABLE, "c0", "c0_comm")}
+    t0 = time.perf_counter()
+    base = evaluate([sc], own, tol)
+    floor = {n: max(own[n], C0_PER_TOL * tol) for n in ("c0", "c0_comm")}
+    names = list(GRID_LEVELS)
+    grid = [
+        {**own, **{n: own[n] * f for n, f in zip(names, combo, strict=True)}, **floor}
+        for combo in itertools.product(*(GRID_LEVELS[n] for n in names))
+    ]
+    if smoke:
+        grid = grid[:24]
+    n_ticks = round(duration / sc.params.h)
+    trials = []
+    for i in range(0, len(grid), 12):
+        chunk = grid[i : i + 12]
+        trials.extend(_fast_trials(run_batch([sc], chunk, tol, n_ticks), chunk, 1, tol))
+    ranked = sorted((t for t in trials if t.feasible), key=lambda t: t.score)[:4]
+    checked = [
+        evaluate([sc], rounded(t.params), tol, steady_until(t.t_settle, duration)) for t in ranked
+    ]
+    grid_best = min(checked, key=lambda t: t.score) if checked else None
+    grid_wall = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"generated_{seed}.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        runs = {}
+        for budget in ("40", "100"):
+            doc, wall, cpu, load = _etoc_tune(
+                [
+                    str(path),
+                    "--tol",
+                    str(tol),
+                    "--horizon",
+                    str(duration),
+                    "--seeds",
+                    "1",
+                    "--budget",
+                    budget,
+                ]
+            )
+            runs[budget] = {"wall_s": wall, "cpu_s": cpu, "load": load, **_summary(doc)}
+    row = {
+        "seed": seed,
+        "agents": 5,
+        "orders": [1, 4],
+        "h": 0.005,
+        "duration": duration,
+        "tol": tol,
+        "own": {"broadcasts": base.broadcasts, "control_updates": base.control_updates},
+        "grid": {
+            "points": len(grid),
+            "wall_s": grid_wall,
+            "broadcasts": None if grid_best is None else grid_best.broadcasts,
+            "control_updates": None if grid_best is None else grid_best.control_updates,
+            "score": None if grid_best is None else grid_best.score,
+        },
+        "tune_budget_40": runs["40"],
+        "tune_budget_100": runs["100"],
+    }
+    b0 = base.broadcasts
+    gb = row["grid"]["broadcasts"]
+    print(
+        f"generated {seed}: own {b0}, grid {gb} ({gb / b0 if b0 and gb else float('nan'):.2f}x), "
+        f"budget 40 {runs['40']['broadcasts']}, budget 100 {runs['100']['broadcasts']}"
+    )
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and write the JSON file."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "tuning.json")
+    ap.add_argument("--smoke", action="store_true", help="tiny budgets, for CI")
+    ap.add_argument("--only", choices=("paper", "generated"))
+    args = ap.parse_args(argv)
+    doc = {"benchmark": "tuning", "smoke": args.smoke, **machine()}
+    if args.out.exists():  # keep the other part when only one is rerun
+        old = json.loads(args.out.read_text())
+        doc.update({k: old[k] for k in ("paper", "generated") if k in old})
+    if args.only in (None, "paper"):
+        doc["paper"] = paper(args.smoke)
+    if args.only in (None, "generated"):
+        seeds = GENERATED_SEEDS[:1] if args.smoke else GENERATED_SEEDS
+        doc["generated"] = [_generated(s, args.smoke) for s in seeds]
+    write_json(doc, args.out, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
