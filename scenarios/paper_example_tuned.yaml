@@ -4,11 +4,16 @@
 # Objective: the median over 5 initial conditions (the scenario's own, then seeds 10001..10004 drawn
 #   from initial.range) of the broadcasts, summed over agents, up to the tick from
 #   which max_i |y_i - y*| <= 0.001 holds until t = 30 s;
-#   plus 0.1 x the control updates counted the same way. A parameter set
-#   with a run that has not settled by then is infeasible.
-# Search: scipy differential_evolution, seed 0, 480 evaluations, free alpha,beta,c1,gamma,c1_comm,gamma_comm
+#   plus 0.1 x the control updates counted the same way; plus 2 s x the same
+#   sum per second after settling, run to max(T, 5 x t_settle), which
+#   must stay within the tolerance. A parameter set with a run that has not settled
+#   is infeasible.
+#   c0 = c0_comm = max(own, 0.1 x tol): Corollary 1 b, an error band.
+# Search: local from the source's params + global Halton, seed 0, 480 fast evaluations, free alpha,beta,c1,gamma,c1_comm,gamma_comm;
+#   the reference twin agreed with the fast evaluator on the winner. Figures below are the reference twin's.
 # Before (the source's params): does not settle in 5 of 5 initial conditions (worst final error 0.0757)
-# After (these params, as written): 100 broadcasts, 126 control updates, settled at 18.31 s
+# After (these params, as written): 77 broadcasts, 143 control updates, settled at 20.4 s; steady state 1.39 broadcasts and 3.87 control updates per s up to 106.05 s
+# On 5 initial conditions the tuning never saw (seeds 20001..20005): 85 broadcasts, 144 control updates, settled at 21.42 s, within tol until 102 s
 name: paper_example_tuned
 agents:
 - id: 1
@@ -42,14 +47,14 @@ agents:
 graph:
   edges: [1 -> 2, 3 -> 1, 2 -> 3, 3 -> 4, 4 -> 3]
 params:
-  alpha: 0.67
-  beta: 2.97
-  c0: 0
-  c1: 3.25
-  gamma: 0.495
-  c0_comm: 0
-  c1_comm: 1.22
-  gamma_comm: 0.43
+  alpha: 0.522
+  beta: 2.26
+  c0: 0.0001
+  c1: 1.23
+  gamma: 0.295
+  c0_comm: 0.0001
+  c1_comm: 2.35
+  gamma_comm: 0.391
   h: 0.01
   duration: 30
   modes: {communication: event, control: event}

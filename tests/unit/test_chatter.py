@@ -70,3 +70,15 @@ def test_generated_scenarios_stay_calm_and_within_tolerance_for_600_s(seed):
     assert settled["tick"] is not None and settled["t"] < 100.0
     _, err = max_error_series(res)
     assert err[settled["tick"] :].max() <= TOL
+
+
+def test_the_tuned_demo_file_stays_calm_and_within_tolerance_for_600_s():
+    sc = load_scenario(TUNED)
+    assert sc.params.c0 > 0 and sc.params.c0_comm > 0  # the tuner's tol / 10
+    res = run_twin(sc, duration=600.0, sample_every=1, record_events=True)
+    worst = window_shares(res)
+    assert worst["comm"] <= MAX_SHARE and worst["control"] <= MAX_SHARE, worst
+    settled = events_to_tolerance(res, TOL)
+    assert settled["tick"] is not None
+    _, err = max_error_series(res)
+    assert err[settled["tick"] :].max() <= TOL

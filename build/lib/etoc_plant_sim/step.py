@@ -30,14 +30,17 @@ if TYPE_CHECKING:
     from .scenario import AgentSpec, Params
 
 __all__ = [
+    "NOISE_FLOOR",
     "Z_ATOL",
     "Z_RTOL",
     "AgentStep",
     "StepOutput",
     "comm_error",
+    "comm_scale",
     "control_error",
     "control_law",
     "fires",
+    "floored",
     "generator_update",
     "in_neighbour_list",
     "integrate_z",
@@ -47,6 +50,12 @@ __all__ = [
 
 Z_RTOL = 1e-10  # tolerance of the scalar z ODE over each tick (local, per DP5 step)
 Z_ATOL = 1e-10
+# Departure from the paper (docs/tuning.md): no trigger threshold falls below
+# NOISE_FLOOR * (1 + |scale|), scale the size of the value the trigger watches (|z|, |v| or
+# |u|). With c0 = 0 the paper's thresholds c1 exp(-gamma t) reach the z solver's local
+# tolerance (1e-10) and then rounding (1e-16), and from there on numerical noise fires
+# events. Ten times the z solver's tolerance keeps every event a change of the state.
+NOISE_FLOOR = 10 * max(Z_RTOL, Z_ATOL)
 
 # Dormand-Prince 5(4) tableau.
 _A21 = 1 / 5
@@ -121,6 +130,20 @@ def integrate_z(
 def threshold(c0: float, c1: float, gamma: float, t: float) -> float:
     """Trigger threshold ``c0 + c1 exp(-gamma t)`` at the tick time ``t``."""
     return c0 + c1 * math.exp(-gamma * t)
+
+
+def floored(thr, scale):
+    """``max(thr, NOISE_FLOOR (1 + scale))``: the threshold in effect (floats or arrays).
+
+    ``scale`` is ``|z| + |v|`` for the communication trigger and ``|u_new|`` for the
+    control trigger, so the floor is relative for large states and absolute near zero.
+    """
+    return np.maximum(thr, NOISE_FLOOR * (1.0 + scale))
+
+
+def comm_scale(z, v):
+    """Size of the state the communication trigger watches: ``|z| + |v|``."""
+    return abs(z) + abs(v)
 
 
 def comm_error(z, v, zt, vt):
@@ -269,9 +292,14 @@ class AgentStep:
             (True, True),
             (
                 0.0,
-                threshold(p.c0_comm, p.c1_comm, p.gamma_comm, 0.0),
+                float(
+                    floored(
+                        threshold(p.c0_comm, p.c1_comm, p.gamma_comm, 0.0),
+                        comm_scale(self.z, self.v),
+                    )
+                ),
                 0.0,
-                threshold(p.c0, p.c1, p.gamma, 0.0),
+                float(floored(threshold(p.c0, p.c1, p.gamma, 0.0), abs(self.u))),
             ),
         )
 
@@ -303,15 +331,17 @@ class AgentStep:
         self.tick = k + 1
         t = self.tick * p.h
         comm_err = float(comm_error(self.z, self.v, zt, vt))
-        comm_thr = threshold(p.c0_comm, p.c1_comm, p.gamma_comm, t)
-        broadcast = fires(comm_err, comm_thr, self._comm_periodic)
+        comm_thr = float(
+            floored(threshold(p.c0_comm, p.c1_comm, p.gamma_comm, t), comm_scale(self.z, self.v))
+        )
+        broadcast = bool(fires(comm_err, comm_thr, self._comm_periodic))
         if broadcast:
             self._zt, self._vt = self.z, self.v
             self.seq += 1
         u_new = float(control_law(self._k1, self.x, self._k2, self.z))
         ctrl_err = control_error(self.u, u_new)
-        ctrl_thr = threshold(p.c0, p.c1, p.gamma, t)
-        control = fires(ctrl_err, ctrl_thr, self._control_periodic)
+        ctrl_thr = float(floored(threshold(p.c0, p.c1, p.gamma, t), abs(u_new)))
+        control = bool(fires(ctrl_err, ctrl_thr, self._control_periodic))
         if control:
             self.u = u_new
         return self._output(t, (broadcast, control), (comm_err, comm_thr, ctrl_err, ctrl_thr))

@@ -37,9 +37,11 @@ from .step import (
     AgentStep,
     StepOutput,
     comm_error,
+    comm_scale,
     control_error,
     control_law,
     fires,
+    floored,
     generator_update,
     in_neighbour_list,
     integrate_z,
@@ -346,11 +348,11 @@ def run_twin_vectorised(
             z_next = np.array(z_out)
         z, v = z_next, v_next
         t = (k + 1) * hh
-        comm_thr = threshold(p.c0_comm, p.c1_comm, p.gamma_comm, t)
+        comm_thr = floored(threshold(p.c0_comm, p.c1_comm, p.gamma_comm, t), comm_scale(z, v))
         broadcast = fires(comm_error(z, v, held[0], held[1]), comm_thr, comm_periodic)
         held = np.where(broadcast, (z, v), held)
         u_new = control_law(k1, x, k2, z)
-        ctrl_thr = threshold(p.c0, p.c1, p.gamma, t)
+        ctrl_thr = floored(threshold(p.c0, p.c1, p.gamma, t), abs(u_new))
         control = fires(control_error(u, u_new), ctrl_thr, ctrl_periodic)
         u = np.where(control, u_new, u)
         rec.record(k + 1, broadcast, control, state)

@@ -23,7 +23,7 @@ import yaml
 from etoc_agent.cli import tune_cmd
 from etoc_agent.records.twin_folder import write_twin_folder
 from etoc_plant_sim.audit import audit
-from etoc_plant_sim.errors import EtocError
+from etoc_plant_sim.errors import EtocError, ScenarioError
 from etoc_plant_sim.scenario import Scenario, load_scenario
 from etoc_plant_sim.twin import run_twin
 
@@ -115,6 +115,10 @@ def build_parser() -> argparse.ArgumentParser:
     aud.add_argument("scenario", help="scenario YAML file")
     aud.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     tune_cmd.add_parser(sub)
+    sub.add_parser("schema", help="print the JSON Schema of the scenario format")
+    new = sub.add_parser("new", help="write a commented N-agent starter scenario")
+    new.add_argument("n", help="number of agents (2 to 16)")
+    new.add_argument("--out", type=Path, help="write here (default: stdout); never overwrites")
     return parser
 
 
@@ -383,6 +387,38 @@ def _cmd_audit(args: argparse.Namespace) -> int:
         print(f"{'holds' if c.holds else 'FAILS':>5}  {c.name}: {c.detail}")
     failing = report.failing()
     print(f"{len(report.conditions) - len(failing)} hold, {len(failing)} fail")
+    return 0
+
+
+@_command("schema")
+def _cmd_schema(args: argparse.Namespace) -> int:
+    from etoc_plant_sim.schema import SCENARIO_SCHEMA
+
+    print(json.dumps(SCENARIO_SCHEMA, indent=2))
+    return 0
+
+
+@_command("new")
+def _cmd_new(args: argparse.Namespace) -> int:
+    from etoc_plant_sim.template import MAX_TEMPLATE_AGENTS, starter_scenario
+
+    try:
+        n = int(args.n)
+    except ValueError:
+        n = -1
+    if not 2 <= n <= MAX_TEMPLATE_AGENTS:
+        raise ScenarioError(
+            f"etoc new: N: expected an integer 2..{MAX_TEMPLATE_AGENTS}, got {args.n!r}"
+        )
+    text = starter_scenario(n)
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    if args.out.exists():
+        raise ScenarioError(f"etoc new: --out {args.out}: exists; not overwritten")
+    with tune_cmd._atomic_file(args.out) as tmp:  # whole or not at all
+        tmp.write_text(text, encoding="utf-8")
+    print(f"wrote {args.out}")
     return 0
 
 

@@ -28,21 +28,24 @@ from etoc_plant_sim.scenario import (
     with_initial_draw,
 )
 from etoc_plant_sim.tune import (
+    C0_PER_TOL,
     CONTROL_WEIGHT,
     DEFAULT_BOUNDS,
     DRAW_SEED_BASE,
+    FINALISTS,
+    STEADY_FACTOR,
+    STEADY_WEIGHT_S,
     TUNABLE,
+    UNSEEN_RUNS,
+    UNSEEN_SEED_BASE,
     Trial,
     TuneError,
     TuneResult,
-    evaluate,
     search_space,
     tune,
 )
 
 __all__ = ["add_parser", "run"]
-
-SIGNIFICANT = 3  # digits of the tuned parameters written to the scenario
 
 
 def add_parser(sub: Any) -> None:
@@ -51,7 +54,11 @@ def add_parser(sub: Any) -> None:
     tun = sub.add_parser(
         "tune",
         help="search trigger parameters for the fewest broadcasts to a tolerance",
-        description=f"Differential evolution over log-uniform bounds: {bounds}.",
+        description=(
+            "A local search from the scenario's own parameters plus global Halton points, "
+            f"in batches through a fast batched evaluator, over log-uniform bounds: {bounds}. "
+            "The best few are checked by the reference twin, whose figures are written."
+        ),
     )
     tun.add_argument("scenario", help="scenario YAML file")
     tun.add_argument("--tol", required=True, help="tolerance on max_i |y_i - y*|")
@@ -65,6 +72,15 @@ def add_parser(sub: Any) -> None:
     tun.add_argument("--out", type=Path, help="write the tuned scenario YAML here")
     tun.add_argument("--plot", type=Path, metavar="DIR", help="write trials.png into DIR")
     tun.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    tun.add_argument("--time-limit", metavar="S", help="stop searching after about S seconds")
+    tun.add_argument(
+        "--max-control-ratio",
+        metavar="R",
+        help="control updates to settling at most R x those of the scenario's own params",
+    )
+    tun.add_argument(
+        "--pareto", action="store_true", help="show the broadcasts / control updates front"
+    )
 
 
 def _number(text: str, option: str, integer: bool = False) -> float:
@@ -95,6 +111,15 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
     if opts["seed"] < 0:
         raise TuneError(f"--seed: expected an integer >= 0, got {opts['seed']}")
     opts["free"] = tuple(n.strip() for n in args.free.split(",") if n.strip())
+    for name in ("time_limit", "max_control_ratio"):
+        text = getattr(args, name)
+        opts[name] = None
+        if text is not None:
+            flag = "--" + name.replace("_", "-")
+            value = _number(text, flag)
+            if not (math.isfinite(value) and value > 0):
+                raise TuneError(f"{flag}: expected a number > 0, got {text!r}")
+            opts[name] = value
     return opts
 
 
@@ -105,10 +130,6 @@ def initial_conditions(data: dict, source: str, k: int, horizon: float) -> list[
     for j in range(1, k):
         runs.append(scenario_from_dict(with_initial_draw(data, DRAW_SEED_BASE + j), source))
     return [sc.with_params(duration=horizon) for sc in runs]
-
-
-def _rounded(params: dict[str, float]) -> dict[str, float]:
-    return {n: float(f"{v:.{SIGNIFICANT}g}") for n, v in params.items()}
 
 
 def _progress_bar(total: int) -> tuple[Callable[[int], None] | None, Callable[[], None]]:
@@ -163,11 +184,35 @@ def _describe(t: Trial) -> str:
     )
 
 
+def _describe_unseen(t: Trial | None) -> str:
+    if t is None:
+        return "not run"
+    if not t.feasible:
+        return _describe(t)
+    return _describe(t) + f", within tol until {t.steady_horizon:g} s"
+
+
+def _steady(t: Trial) -> str:
+    if t.steady_broadcasts_per_s is None:
+        return "no steady-state figure"
+    return (
+        f"steady state {t.steady_broadcasts_per_s:.3g} broadcasts and "
+        f"{t.steady_control_updates_per_s:.3g} control updates per s up to {t.steady_horizon:g} s"
+    )
+
+
 def _header(
     cmd: str, source: str, opts: dict, res: TuneResult, best: Trial, broken: list[str]
 ) -> str:
     k = opts["seeds"]
     draws = f", then seeds {DRAW_SEED_BASE + 1}..{DRAW_SEED_BASE + k - 1}" if k > 1 else ""
+    how = "stopped by --time-limit, " if res.stopped_by_time else ""
+    rerank = (
+        f"re-ranked by the reference twin (its winner was the fast evaluator's number "
+        f"{res.fast_rank_of_chosen} of {len(res.checked)} checked)"
+        if res.reranked
+        else "the reference twin agreed with the fast evaluator on the winner"
+    )
     lines = [
         "Tuned by etoc tune (etoc_plant_sim/tune.py):",
         f"  {cmd}",
@@ -175,12 +220,28 @@ def _header(
         f"Objective: the median over {k} initial conditions (the scenario's own{draws} drawn",
         "  from initial.range) of the broadcasts, summed over agents, up to the tick from",
         f"  which max_i |y_i - y*| <= {opts['tol']:g} holds until t = {opts['horizon']:g} s;",
-        f"  plus {CONTROL_WEIGHT:g} x the control updates counted the same way. A parameter set",
-        "  with a run that has not settled by then is infeasible.",
-        f"Search: scipy differential_evolution, seed {opts['seed']}, {res.evaluations} "
-        f"evaluations, free {','.join(opts['free'])}",
+        f"  plus {CONTROL_WEIGHT:g} x the control updates counted the same way; plus "
+        f"{STEADY_WEIGHT_S:g} s x the same",
+        f"  sum per second after settling, run to max(T, {STEADY_FACTOR:g} x t_settle), which",
+        "  must stay within the tolerance. A parameter set with a run that has not settled",
+        "  is infeasible.",
+        f"  c0 = c0_comm = max(own, {C0_PER_TOL:g} x tol): Corollary 1 b, an error band.",
+    ]
+    if opts.get("max_control_ratio") is not None:
+        lines.append(
+            f"Constraint: control updates to settling <= {opts['max_control_ratio']:g} x the "
+            f"baseline's = {res.control_cap:g}; these params are the lowest-objective point "
+            "meeting it."
+        )
+    lines += [
+        f"Search: local from the source's params + global Halton, seed {opts['seed']}, {how}"
+        f"{res.evaluations} fast evaluations, free {','.join(opts['free'])};",
+        f"  {rerank}. Figures below are the reference twin's.",
         f"Before (the source's params): {_describe(res.baseline)}",
-        f"After (these params, as written): {_describe(best)}",
+        f"After (these params, as written): {_describe(best)}; {_steady(best)}",
+        f"On {UNSEEN_RUNS} initial conditions the tuning never saw (seeds "
+        f"{UNSEEN_SEED_BASE + 1}..{UNSEEN_SEED_BASE + UNSEEN_RUNS}): "
+        f"{_describe_unseen(res.unseen)}",
     ]
     if broken:
         lines.append("Theorem 1 conditions hold; Lemma 1 bounds still broken: " + "; ".join(broken))
@@ -192,9 +253,9 @@ def _plot(res: TuneResult, best: Trial, horizon: float, directory: Path) -> Path
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6.0, 4.0), dpi=120)
+    fig = Figure(figsize=(11.0, 4.0), dpi=120)
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
+    ax, ax2 = fig.subplots(1, 2)
     ok = [t for t in res.trials if t.feasible]
     bad = [t for t in res.trials if not t.feasible]
     ax.scatter(
@@ -203,7 +264,7 @@ def _plot(res: TuneResult, best: Trial, horizon: float, directory: Path) -> Path
         s=10,
         alpha=0.6,
         color=matplotlib.colormaps["tab10"](0),
-        label=f"trials ({len(ok)} feasible)",
+        label=f"trials ({len(ok)} feasible, fast evaluator)",
     )
     if bad:  # at T, by the median of the runs that did settle (those with none: not drawn)
         shown = [t for t in bad if t.broadcasts is not None]
@@ -227,6 +288,34 @@ def _plot(res: TuneResult, best: Trial, horizon: float, directory: Path) -> Path
     ax.set_xlabel("time to tolerance, median (s)")
     ax.set_ylabel("broadcasts to tolerance, median")
     ax.legend(fontsize=8)
+    front = res.pareto()
+    ax2.scatter(
+        [t.control_updates for t in ok], [t.broadcasts for t in ok], s=10, alpha=0.5, color="C0"
+    )
+    ax2.plot(
+        [t.control_updates for t in front],
+        [t.broadcasts for t in front],
+        "o-",
+        color="C1",
+        ms=4,
+        label=f"front ({len(front)} points)",
+    )
+    ax2.scatter(
+        [best.control_updates],
+        [best.broadcasts],
+        s=120,
+        marker="*",
+        color="C3",
+        zorder=3,
+        label="chosen (reference twin)",
+    )
+    if res.control_cap is not None:
+        ax2.axvline(res.control_cap, color="k", ls="--", label="--max-control-ratio cap")
+    ax2.set_xscale("log")
+    ax2.set_yscale("log")
+    ax2.set_xlabel("control updates to tolerance, median")
+    ax2.set_ylabel("broadcasts to tolerance, median")
+    ax2.legend(fontsize=8)
     fig.tight_layout()
     directory.mkdir(parents=True, exist_ok=True)
     out = directory / "trials.png"
@@ -236,19 +325,34 @@ def _plot(res: TuneResult, best: Trial, horizon: float, directory: Path) -> Path
 
 
 def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
-    """``etoc tune``: check, search, re-evaluate the rounded best, then write."""
+    """``etoc tune``: check, search, check the best by the reference twin, then write."""
     opts = _options(args)
     data = read_scenario_data(args.scenario)
     runs = initial_conditions(data, args.scenario, opts["seeds"], opts["horizon"])
+    unseen = [
+        scenario_from_dict(
+            with_initial_draw(data, UNSEEN_SEED_BASE + j), args.scenario
+        ).with_params(duration=opts["horizon"])
+        for j in range(1, UNSEEN_RUNS + 1)
+    ]
     space = search_space(runs[0], opts["free"], theorem=args.theorem)
     update, close = _progress_bar(opts["budget"])
     try:
-        res = tune(runs, space, opts["tol"], opts["budget"], opts["seed"], opts["workers"], update)
+        res = tune(
+            runs,
+            space,
+            opts["tol"],
+            opts["budget"],
+            opts["seed"],
+            opts["workers"],
+            update,
+            time_limit=opts["time_limit"],
+            max_control_ratio=opts["max_control_ratio"],
+            unseen=unseen,
+        )
     finally:
         close()
-    best = evaluate(runs, _rounded(res.best.params), opts["tol"])
-    if not best.feasible or best.score > res.best.score:
-        best = res.best  # rounding cost something: write the full-precision values
+    best = res.best
     tuned = runs[0].with_params(**best.params)
     broken = []
     if args.theorem:
@@ -258,6 +362,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
             if not c.holds and c.name.startswith("Lemma 1")
         ]
     cmd = "etoc tune " + " ".join(shlex.quote(a) for a in (argv or sys.argv[2:]))
+    front = res.pareto()
     doc = {
         "scenario": args.scenario,
         "tol": opts["tol"],
@@ -269,9 +374,23 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         "free": list(space.free),
         "theorem": args.theorem,
         "lemma1_broken": broken,
-        "objective": f"median broadcasts + {CONTROL_WEIGHT:g} x median control updates",
+        "objective": (
+            f"median broadcasts + {CONTROL_WEIGHT:g} x median control updates to settling, "
+            f"+ {STEADY_WEIGHT_S:g} s x the same per second after settling"
+        ),
+        "search_seconds": res.search_seconds,
+        "stopped_by_time": res.stopped_by_time,
+        "reranked": res.reranked,
+        "fast_rank_of_chosen": res.fast_rank_of_chosen,
+        "reference_checks": len(res.checked),
+        "finalists": FINALISTS,
+        "checked": [t.to_dict() for t in res.checked],
+        "unseen": None if res.unseen is None else res.unseen.to_dict(),
+        "control_cap": res.control_cap,
         "trials": [t.to_dict() for t in res.trials],
     }
+    if args.pareto:
+        doc["pareto"] = [t.to_dict() for t in front]
     if args.plot is not None:
         doc["plot"] = str(_plot(res, best, opts["horizon"], args.plot))
     if args.out is not None:
@@ -291,10 +410,28 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     print(
         f"tune {args.scenario}: tol {opts['tol']:g}, horizon {opts['horizon']:g} s, "
         f"{opts['seeds']} initial conditions, {res.evaluations} evaluations"
+        + (" (stopped by --time-limit)" if res.stopped_by_time else "")
     )
     print(f"  before: {_describe(res.baseline)}")
-    print(f"  after:  {_describe(best)}")
-    print("  params: " + ", ".join(f"{n} {best.params[n]:g}" for n in TUNABLE))
+    print(f"  after:  {_describe(best)}; {_steady(best)}")
+    print(f"  unseen: {_describe_unseen(res.unseen)}")
+    print(
+        "  reference check: "
+        + (
+            f"re-ranked, winner was fast number {res.fast_rank_of_chosen}"
+            if res.reranked
+            else "agreed with the fast evaluator"
+        )
+    )
+    print("  params: " + ", ".join(f"{n} {best.params[n]:g}" for n in (*TUNABLE, "c0", "c0_comm")))
+    if args.pareto:
+        print("  front (fast evaluator; broadcasts, control updates, t_settle, params):")
+        for t in front:
+            mark = " <- meets the constraints, lowest objective" if t.params == best.params else ""
+            ps = ", ".join(f"{n} {t.params[n]:.3g}" for n in TUNABLE)
+            print(f"    {t.broadcasts:8g} {t.control_updates:8g} {t.t_settle:7.3g}  {ps}{mark}")
+        print("  --out writes the lowest-objective point that meets the constraints, checked by")
+        print("  the reference twin (not necessarily on this fast front).")
     for line in broken:
         print(f"  still broken: {line}")
     for key in ("out", "plot"):

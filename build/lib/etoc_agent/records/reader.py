@@ -71,6 +71,9 @@ def expand_trajectory(batch: Any, h: float) -> list[Any]:
                 [],
                 [],
                 [],
+                getattr(batch, "incarnation", 0),
+                [],
+                [],
             )
         )
     return reports
