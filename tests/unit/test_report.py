@@ -224,3 +224,25 @@ def test_compare_periodic_rows_have_one_event_per_tick_and_event_rows_fewer(caps
     text = capsys.readouterr().out.splitlines()
     assert text[1].split()[:2] == ["communication", "control"] and len(text) == 6
     assert text[5].split()[:2] == ["periodic", "periodic"] and f"{n} / {n} / {n}" in text[5]
+
+
+def test_report_shows_the_event_rate_per_window_and_it_adds_up(twin_dir, tmp_path, capsys):
+    from etoc_plant_sim.summary import event_rate
+
+    out = tmp_path / "report"
+    assert main(["report", str(twin_dir), "--out", str(out)]) == 0
+    capsys.readouterr()
+    numbers = json.loads((out / "report.json").read_text())
+    rate = numbers["event_rate"]
+    assert rate["window_s"] == pytest.approx(0.2)  # 2 s run: at most 10 windows
+    assert sum(w["broadcasts"] for w in rate["windows"]) == sum(
+        a["broadcasts"] for a in numbers["agents"]
+    )
+    assert sum(w["control_updates"] for w in rate["windows"]) == sum(
+        a["control_updates"] for a in numbers["agents"]
+    )
+    assert "## Event rate over time" in (out / "report.md").read_text()
+    # every tick of one agent firing is a share of 1; none, 0
+    r = event_rate({1: list(range(11))}, {1: []}, 0.1, 10)
+    assert r["windows"][0]["broadcasts_max_share"] == 1.0
+    assert r["windows"][0]["control_updates_max_share"] == 0.0
