@@ -15,6 +15,7 @@ import numpy as np
 
 __all__ = [
     "agent_summary",
+    "event_rate",
     "inter_event_times",
     "interval_stats",
     "min_interval",
@@ -74,3 +75,35 @@ def run_summary(
         "max_abs_error": max(errors) if errors else None,
         "agents": agents,
     }
+
+
+_NICE_WINDOWS_S = (0.1, 0.2, 0.5, 1, 2, 5, 10, 15, 30, 60, 120, 300, 600, 1800, 3600)
+
+
+def event_rate(
+    comm: dict[int, Sequence[int]], control: dict[int, Sequence[int]], h: float, last_tick: int
+) -> dict[str, Any]:
+    """Events per window of time, so the steady state shows (``etoc inspect``, ``report``).
+
+    ``comm`` / ``control`` map each agent to the ticks of its broadcasts / control updates.
+    The window is the smallest of 0.1, 0.2, 0.5, 1, 2, 5, 10, 15, 30 s ... giving at most
+    10 windows. Per window: team-wide counts, and the largest share of one agent's ticks
+    with an event of each kind (the chatter figure of docs/tuning.md).
+    """
+    t_final = last_tick * h
+    window = next((w for w in _NICE_WINDOWS_S if w * 10 >= t_final), _NICE_WINDOWS_S[-1])
+    per = max(1, round(window / h))
+    n_windows = max(1, -(-(last_tick + 1) // per))
+    rows = []
+    for k in range(n_windows):
+        lo, hi = k * per, min((k + 1) * per, last_tick + 1)  # ticks [lo, hi)
+        row = {"t0": lo * h, "t1": hi * h, "ticks": hi - lo}
+        for name, events in (("broadcasts", comm), ("control_updates", control)):
+            counts = [
+                int(np.count_nonzero((np.asarray(t) >= lo) & (np.asarray(t) < hi)))
+                for t in events.values()
+            ]
+            row[name] = sum(counts)
+            row[f"{name}_max_share"] = max(counts, default=0) / max(hi - lo, 1)
+        rows.append(row)
+    return {"window_s": per * h, "windows": rows}

@@ -196,6 +196,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_event_rate(rate: dict) -> None:
+    """The events per window (the steady state shows), one line per window."""
+    print(
+        f"events per {rate['window_s']:g} s window (team-wide; largest share of one agent's ticks):"
+    )
+    for w in rate["windows"]:
+        print(
+            f"  {w['t0']:8.4g}-{w['t1']:<8.4g} s  broadcasts {w['broadcasts']:>6} "
+            f"({100 * w['broadcasts_max_share']:5.1f} %)  control updates "
+            f"{w['control_updates']:>6} ({100 * w['control_updates_max_share']:5.1f} %)"
+        )
+
+
 @_command("inspect")
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from etoc_agent.records.reader import read_bag
@@ -256,6 +269,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
             f"{max(share['comm_events']):.1f} %, control updates "
             f"{min(share['control_events']):.1f}-{max(share['control_events']):.1f} %"
         )
+    _print_event_rate(summary["event_rate"])
     print("messages per topic:")
     for topic, count in summary["topics"].items():
         print(f"  {topic:<28} {count:>7}")

@@ -26,6 +26,7 @@ from etoc_plant_sim.audit import audit
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.metrics import TOLERANCES, baseline_count, interval_stats, time_to_tolerance
 from etoc_plant_sim.scenario import load_scenario
+from etoc_plant_sim.summary import event_rate
 
 __all__ = [
     "DPI",
@@ -263,7 +264,20 @@ def report_numbers(run: RunData) -> dict[str, Any]:
         "tolerances": list(TOLERANCES),
         "audit": _audit(run),
         "agents": agents,
+        "event_rate": _event_rate(run),
     }
+
+
+def _event_rate(run: RunData) -> dict[str, Any]:
+    ev = run.events
+    by_kind = {
+        kind: {
+            i: ev.loc[(ev["agent"] == i) & (ev["kind"] == kind), "tick"].to_numpy()
+            for i in run.agent_ids
+        }
+        for kind in ("comm", "control")
+    }
+    return event_rate(by_kind["comm"], by_kind["control"], run.h, run.last_tick)
 
 
 def fault_numbers(run: RunData) -> dict[str, Any]:
@@ -429,6 +443,23 @@ def report_markdown(n: dict[str, Any], figures: list[str], csv_dir: str) -> str:
             f"| {a['id']} | {a['broadcasts']} | {a['control_updates']} | "
             f"{_g(a['min_comm_interval'])} | {_g(a['median_comm_interval'])} | "
             f"{_g(a['min_control_interval'])} | {_g(a['median_control_interval'])} |"
+        )
+    rate = n["event_rate"]
+    lines += [
+        "",
+        "## Event rate over time",
+        "",
+        f"Per {rate['window_s']:g} s window: events summed over agents, and in brackets the "
+        "largest share of one agent's ticks in that window with an event of that kind.",
+        "",
+        "| window (s) | broadcasts | control updates |",
+        "| --- | ---: | ---: |",
+    ]
+    for w in rate["windows"]:
+        lines.append(
+            f"| {w['t0']:.4g}-{w['t1']:.4g} | {w['broadcasts']} "
+            f"({100 * w['broadcasts_max_share']:.1f} %) | {w['control_updates']} "
+            f"({100 * w['control_updates_max_share']:.1f} %) |"
         )
     b = n["baseline_per_agent"]
     lines += [

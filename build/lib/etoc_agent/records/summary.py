@@ -7,7 +7,7 @@ from typing import Any
 from etoc_agent.records.model import link_totals
 from etoc_agent.records.reader import Recording
 from etoc_msgs_schema import agent_topic_id
-from etoc_plant_sim.summary import agent_summary, min_interval, run_summary
+from etoc_plant_sim.summary import agent_summary, event_rate, min_interval, run_summary
 
 __all__ = ["inspect_summary", "traffic"]
 
@@ -18,6 +18,8 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
     states, controls, telemetry = (rec.per_agent(k) for k in ("state", "control", "telemetry"))
     agents = []
     last_tick = 0
+    comm_ticks: dict[int, list[int]] = {}
+    ctrl_ticks: dict[int, list[int]] = {}
     for i in rec.run["agent_ids"]:
         reports = [m for m in telemetry.get(i, []) if m.tick >= 0]
         final = max(reports, key=lambda m: m.tick) if reports else None
@@ -25,6 +27,7 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
             last_tick = max(last_tick, final.tick + 1)
         comm = [m.tick for m in states.get(i, [])]
         ctrl = [m.tick for m in controls.get(i, [])]
+        comm_ticks[i], ctrl_ticks[i] = comm, ctrl
         agents.append(
             agent_summary(
                 i,
@@ -58,6 +61,7 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         "invalid_messages": totals.invalid_messages,
         "unexpected_publishers": result.get("unexpected_publishers", {}),
         "sum_v": {"initial": sums[0], "final": sums[1]},
+        "event_rate": event_rate(comm_ticks, ctrl_ticks, h, last_tick),
     }
 
 
