@@ -133,6 +133,8 @@ def test_writes_a_scenario_that_loads_with_the_tuned_params(tmp_path, capsys):
         (["--tol", "1e-2", "--horizon", "5", "--seeds", "0"], "--seeds"),
         (["--tol", "1e-2", "--horizon", "5", "--free", "alpha,delta"], "unknown parameter delta"),
         (["--tol", "1e-2"], "--horizon"),
+        (["--tol", "1e-2", "--horizon", "5", "--time-limit", "0"], "--time-limit"),
+        (["--tol", "1e-2", "--horizon", "5", "--max-control-ratio", "x"], "--max-control-ratio"),
         # never settles at any trial: 1e-9 within 0.3 s is out of reach for every parameter set
         (["--tol", "1e-9", "--horizon", "0.3", "--budget", "6"], "no trial settled"),
     ],
