@@ -9,6 +9,7 @@ Per-agent counts are chaotic (DESIGN.md sec. 2), so every figure is reported as 
 and range over the initial conditions. Writes JSON.
 
     python bench/communication.py [--out bench/results/communication.json] [--smoke]
+                                  [--case NAME ...]   # rerun these cases, keep the others
 
 Scenarios:
 - ``paper_example_theorem.yaml`` (h = 1 ms, 60 s, non-quadratic costs). It runs on the
@@ -255,10 +256,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--smoke", action="store_true", help="tiny N, few ticks, 2 initial conditions")
     ap.add_argument("--runs", type=int, default=10, help="initial conditions per case (>= 10)")
+    ap.add_argument(
+        "--case", action="append", help="rerun only this case (repeatable); the others are kept"
+    )
     args = ap.parse_args(argv)
     seeds = [1, 2] if args.smoke else list(range(1, max(10, args.runs) + 1))
     t0 = time.perf_counter()
-    cases = [run_case(c, seeds) for c in scenario_cases(args.smoke)]
+    chosen = [c for c in scenario_cases(args.smoke) if not args.case or c["name"] in args.case]
+    cases = [run_case(c, seeds) for c in chosen]
+    if args.case:  # replace those cases in the existing file, in place
+        import json
+
+        old = json.loads(args.out.read_text())
+        fresh = {c["name"]: c for c in cases}
+        cases = [fresh.pop(c["name"], c) for c in old["cases"]] + list(fresh.values())
     doc = {
         "benchmark": "communication",
         "smoke": args.smoke,

@@ -15,7 +15,7 @@ for arg in "$@"; do
     *) echo "run_all.sh: unknown argument $arg (expected --skip-deployment)" >&2; exit 2 ;;
   esac
 done
-benches=(twin_throughput communication peer_disropt)
+benches=(twin_throughput communication peer_disropt tuning)
 [ "$skip_deployment" = 1 ] || benches+=(deployment)
 for bench in "${benches[@]}"; do
   echo "== $bench"

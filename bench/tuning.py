@@ -204,22 +204,118 @@ def _generated(seed: int, smoke: bool) -> dict:
     return row
 
 
+RANDOM_NS = (16,)  # N = 64: see the report (its reference checks take minutes per run)
+RANDOM_UNSEEN = tuple(range(1, 11))  # bench/communication.py's initial seeds: never tuned on
+
+
+def _per_agent_counts(sc, tol: float) -> tuple[float | None, float | None]:
+    """Mean per agent of broadcasts and control updates to ``tol`` (vectorised twin, exact
+    quadratic z: what bench/communication.py measures for these cases)."""
+    from etoc_plant_sim.convergence import events_to_tolerance
+    from etoc_plant_sim.twin import run_twin_vectorised
+
+    res = run_twin_vectorised(sc, sample_every=1)
+    ev = events_to_tolerance(res, tol)
+    if ev["tick"] is None:
+        return None, None
+    n = len(sc.agents)
+    return sum(ev["broadcasts"].values()) / n, sum(ev["control_updates"].values()) / n
+
+
+def _random(n: int, smoke: bool) -> dict:
+    """Tune bench/communication.py's random case under --max-control-ratio 1, judge it on
+    the initial conditions of that bench (never tuned on), beside DISROPT's messages."""
+    import statistics
+
+    from etoc_plant_sim.scenario import with_initial_draw
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from communication import RANDOM_PARAMS
+
+    duration = 2.0 if smoke else 60.0
+    tol = 1e-1 if smoke else 1e-3
+    data = random_scenario_dict(
+        n, seed=0, h=0.01, duration=duration, orders=(1, 3), params=RANDOM_PARAMS
+    )
+    data["initial"]["seed"] = 1000  # the tuning's own draws: 1000, 10001, 10002
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"random_n{n}.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        args = [str(path), "--tol", str(tol), "--horizon", str(duration), "--seeds", "3"]
+        args += ["--budget", "24" if smoke else "72", "--max-control-ratio", "1"]
+        doc, wall, cpu, load = _etoc_tune(args)
+    tuned = doc["best"]["params"]
+    rows = {"untuned": [], "tuned": []}
+    for seed in RANDOM_UNSEEN[: 2 if smoke else None]:
+        base = scenario_from_dict(with_initial_draw(data, seed), f"random_n{n}")
+        rows["untuned"].append(_per_agent_counts(base, tol))
+        rows["tuned"].append(_per_agent_counts(base.with_params(**tuned), tol))
+    peer = json.loads((Path(__file__).parent / "results" / "peer_disropt.json").read_text())
+    disropt = next(
+        (
+            c["0.001"]["messages_per_agent"]["median"]
+            for c in peer["cases"]
+            if c["name"] == f"random_n{n}"
+        ),
+        None,
+    )
+
+    def med(k: str, i: int) -> float | None:
+        vals = [r[i] for r in rows[k] if r[i] is not None]
+        return statistics.median(vals) if vals else None
+
+    row = {
+        "N": n,
+        "tol": tol,
+        "command": "etoc tune " + " ".join(args),
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "load": load,
+        "tuned_params": tuned,
+        "unseen_seeds": list(RANDOM_UNSEEN),
+        "untuned": {
+            "broadcasts_per_agent": med("untuned", 0),
+            "control_updates_per_agent": med("untuned", 1),
+            "settled": sum(r[0] is not None for r in rows["untuned"]),
+        },
+        "tuned": {
+            "broadcasts_per_agent": med("tuned", 0),
+            "control_updates_per_agent": med("tuned", 1),
+            "settled": sum(r[0] is not None for r in rows["tuned"]),
+        },
+        "disropt_messages_per_agent": disropt,
+        "pareto_note": "tuned under --max-control-ratio 1 (control updates to settling <= "
+        "the untuned ones on the tuning's own initial conditions)",
+        "tune": _summary(doc),
+    }
+    tb = row["tuned"]["broadcasts_per_agent"]
+    print(
+        f"random N={n}: untuned {row['untuned']['broadcasts_per_agent']} / "
+        f"{row['untuned']['control_updates_per_agent']}, tuned {tb} / "
+        f"{row['tuned']['control_updates_per_agent']} per agent, DISROPT {disropt}"
+        + (f" ({tb / disropt:.2f}x)" if tb and disropt else "")
+    )
+    return row
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and write the JSON file."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "tuning.json")
     ap.add_argument("--smoke", action="store_true", help="tiny budgets, for CI")
-    ap.add_argument("--only", choices=("paper", "generated"))
+    ap.add_argument("--only", choices=("paper", "generated", "random"))
     args = ap.parse_args(argv)
     doc = {"benchmark": "tuning", "smoke": args.smoke, **machine()}
     if args.out.exists():  # keep the other part when only one is rerun
         old = json.loads(args.out.read_text())
-        doc.update({k: old[k] for k in ("paper", "generated") if k in old})
+        doc.update({k: old[k] for k in ("paper", "generated", "random") if k in old})
     if args.only in (None, "paper"):
         doc["paper"] = paper(args.smoke)
     if args.only in (None, "generated"):
         seeds = GENERATED_SEEDS[:1] if args.smoke else GENERATED_SEEDS
         doc["generated"] = [_generated(s, args.smoke) for s in seeds]
+    if args.only in (None, "random"):
+        doc["random"] = [_random(n, args.smoke) for n in ((4,) if args.smoke else RANDOM_NS)]
     write_json(doc, args.out, indent=2)
     return 0
 
