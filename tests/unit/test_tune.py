@@ -330,3 +330,13 @@ def test_a_small_budget_improves_a_generated_scenario(tmp_path, capsys):
     doc = json.loads(capsys.readouterr()[0])
     assert doc["baseline"]["settled_runs"] == 1
     assert doc["best"]["broadcasts"] <= 0.75 * doc["baseline"]["broadcasts"]
+
+
+def test_the_winner_lasts_even_when_the_best_fast_trials_drift_out_later():
+    """A long search here favours runs that settle by T = 6 s and leave the band by 20 s
+    (measured: the best 12 all do); the fast evaluator then finds ones that last."""
+    sc = load_scenario(FAST).with_params(duration=6)
+    res = tune([sc], search_space(sc), 0.1, budget=840, workers=2)
+    best = res.best
+    assert best.feasible and best.evaluator == "reference"
+    assert best.steady_horizon >= 0.98 * STEADY_FACTOR * best.t_settle

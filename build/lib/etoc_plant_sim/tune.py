@@ -88,6 +88,7 @@ STEADY_WEIGHT_S = 2.0  # objective += 2 s x (steady broadcasts + 0.1 control upd
 UNSEEN_SEED_BASE = 20_000  # the tuned params are reported on draws 20001..20005
 UNSEEN_RUNS = 5
 SIGNIFICANT = 3  # digits of the tuned parameters written to the scenario
+REFERENCE_RESERVE = 8.0  # --time-limit: the checks take about 8 x the baseline's runs
 CONSTRAINT_PENALTY = INFEASIBLE / 2  # a settled trial over --max-control-ratio
 
 
@@ -567,7 +568,8 @@ def tune(
     The search starts from the scenario's own parameters (clipped into the box), with
     ``c0 = c0_comm = max(own, C0_PER_TOL tol)`` (Corollary 1 b: a band of radius
     proportional to c0 instead of chatter). ``time_limit`` (s) stops starting batches
-    after 70 % of it (the reference check takes the rest). ``max_control_ratio`` caps the
+    early enough to leave ``REFERENCE_RESERVE`` x the baseline's wall time (at most 70 %
+    of the limit) for the reference checks. ``max_control_ratio`` caps the
     control updates to settling at that multiple of the baseline's (its whole-run count
     if it does not settle). The winner is the reference twin's best of the checked
     finalists (its parameters rounded to ``SIGNIFICANT`` digits, as written); ``unseen``
@@ -594,9 +596,11 @@ def tune(
             mapper = pool.map
         else:
             mapper = map
+        t_base = time.perf_counter()
         baseline = evaluate(
             runs, {**{n: space.fixed[n] for n in TUNABLE}, **own}, tol, None, mapper
         )
+        baseline_wall = time.perf_counter() - t_base
         result = TuneResult(baseline)
         cap = None
         if max_control_ratio is not None:
@@ -615,7 +619,12 @@ def tune(
             j = space.free.index("gamma")
             start[j] = math.log10(fixed["gamma"] / min(space.gamma_cap, fixed["gamma_comm"]))
         search = _Search(space, start, seed, baseline.feasible)
-        deadline = None if time_limit is None else t_start + 0.7 * time_limit
+        deadline = None
+        if time_limit is not None:
+            # keep room for the reference checks (the winner and the unseen runs, each run to
+            # about 5 x t_settle): REFERENCE_RESERVE x what the baseline's runs took here
+            reserve = min(0.7 * time_limit, REFERENCE_RESERVE * baseline_wall)
+            deadline = t_start + time_limit - reserve
         while result.evaluations < budget:
             if deadline is not None and time.perf_counter() > deadline:
                 result.stopped_by_time = True
