@@ -80,6 +80,8 @@ GLOBAL_PER_BATCH = 3  # of each batch: scrambled-Halton points over the whole bo
 SIGMA0 = 0.3  # initial local step, log10 units (a factor of 2)
 SIGMA_MIN, SIGMA_MAX = 0.02, 1.0
 FINALISTS = 4  # best fast trials re-ranked by the reference twin when the two disagree
+LASTING_GROUP = 12  # best fast trials rerun to 5 x t_settle at a time (one chunk)
+LASTING_ROUNDS = 4  # groups tried before giving up
 MAX_CHECKS = 3 * FINALISTS  # when none of the best few lasts, how far down to look
 AGREE = 0.05  # relative objective difference within which the two evaluators agree
 C0_PER_TOL = 0.1  # c0 = c0_comm = max(own, C0_PER_TOL * tol): Corollary 1 b's error band
@@ -462,6 +464,13 @@ def _fast_forked(params: list[dict[str, float]]) -> BatchResult:
     return run_batch(sets["runs"], params, tol, n_ticks)
 
 
+def _fast_long_forked(task: tuple[list[dict[str, float]], int]) -> BatchResult:
+    assert _PROBLEM is not None
+    sets, tol, _ = _PROBLEM
+    params, n_ticks = task
+    return run_batch(sets["runs"], params, tol, n_ticks)
+
+
 def _penalise(t: Trial, cap: float | None) -> Trial:
     """A settled trial over the control-update cap ranks after every one within it."""
     if cap is None or not t.feasible or t.control_updates <= cap:
@@ -672,22 +681,77 @@ def steady_until(t_settle: float | None, horizon: float) -> float:
     return max(horizon, STEADY_FACTOR * (t_settle or 0.0))
 
 
+def _lasting(result: TuneResult, runs, tol, mapper, cap) -> list[Trial]:
+    """The best distinct fast trials that also stay in the band to ``5 x t_settle``.
+
+    The search sees only [0, T], so it can favour runs that settle just in time and drift
+    out again later. Groups of ``LASTING_GROUP`` of the best are rerun by the fast
+    evaluator to ``max(T, 5 x their latest t_settle)``; those that settle by T and stay,
+    re-scored over the longer run (the steady state included), in order of that score.
+    """
+    horizon = runs[0].params.duration
+    h = runs[0].params.h
+    n_t = round(horizon / h)
+    ranked = sorted(range(len(result.trials)), key=lambda i: result.trials[i].score)
+    seen: set[tuple] = set()
+    distinct: list[Trial] = []
+    for i in ranked:
+        t = result.trials[i]
+        key = tuple(sorted(rounded(t.params).items()))
+        if key not in seen and t.feasible and t.score < CONSTRAINT_PENALTY:
+            seen.add(key)
+            distinct.append(t)
+    for start in range(0, min(len(distinct), LASTING_ROUNDS * LASTING_GROUP), LASTING_GROUP):
+        group = distinct[start : start + LASTING_GROUP]
+        until = steady_until(max(t.t_settle for t in group), horizon)
+        n_long = round(until / h)
+        params = [t.params for t in group]
+        half = CHUNK // 2  # two tasks per group: both workers busy
+        chunks = [(params[i : i + half], n_long) for i in range(0, len(params), half)]
+        long: list[Trial] = []
+        for (chunk, _), br in zip(chunks, mapper(_fast_long_forked, chunks), strict=True):
+            long.extend(_fast_trials(br, chunk, len(runs), tol))
+        ok = [_penalise(t, cap) for t in long if t.feasible and round(t.t_settle / h) <= n_t]
+        ok = [t for t in ok if t.score < CONSTRAINT_PENALTY]
+        if ok:
+            return sorted(ok, key=lambda t: t.score)[:MAX_CHECKS]
+    return []
+
+
 def _check_finalists(result: TuneResult, runs, tol, mapper, cap) -> None:
-    """The reference twin on the fast winner; on disagreement, on the best few, re-ranked."""
+    """The reference twin on the fast winner; on disagreement, on the best few, re-ranked.
+
+    If none of the best ``MAX_CHECKS`` lasts in the reference (settled by T, left the band
+    before 5 x t_settle), the fast evaluator looks for lasting ones (:func:`_lasting`) and
+    those are checked instead.
+    """
     horizon = runs[0].params.duration
     ranked = sorted(range(len(result.trials)), key=lambda i: result.trials[i].score)
     seen: set[tuple] = set()
-    finalists: list[int] = []
+    finalists: list[Trial] = []
     for i in ranked:
         key = tuple(sorted(rounded(result.trials[i].params).items()))
         if key not in seen and result.trials[i].feasible:
             seen.add(key)
-            finalists.append(i)
+            finalists.append(result.trials[i])
         if len(finalists) == MAX_CHECKS:
             break
+    checked = _check(result, runs, tol, mapper, cap, finalists, horizon)
+    if not any(t.feasible for _, t in checked):
+        checked += _check(
+            result, runs, tol, mapper, cap, _lasting(result, runs, tol, mapper, cap), horizon
+        )
+    if not checked:
+        return
+    rank, best = min(checked, key=lambda rt: rt[1].score)
+    result.chosen = best
+    result.fast_rank_of_chosen = rank
+    result.reranked = len(checked) > 1
+
+
+def _check(result, runs, tol, mapper, cap, finalists, horizon) -> list[tuple[int, Trial]]:
     checked: list[tuple[int, Trial]] = []
-    for rank, i in enumerate(finalists, start=1):
-        fast = result.trials[i]
+    for rank, fast in enumerate(finalists, start=1):
         until = steady_until(fast.t_settle, horizon)
         ref = _penalise(evaluate(runs, rounded(fast.params), tol, until, mapper), cap)
         result.checked.append(ref)
@@ -702,9 +766,4 @@ def _check_finalists(result: TuneResult, runs, tol, mapper, cap) -> None:
             break
         if rank >= FINALISTS and any(t.feasible for _, t in checked):
             break  # else go on down the ranking: none of the best few lasted to `until`
-    if not checked:
-        return
-    rank, best = min(checked, key=lambda rt: rt[1].score)
-    result.chosen = best
-    result.fast_rank_of_chosen = rank
-    result.reranked = len(checked) > 1
+    return checked
