@@ -20,11 +20,12 @@ from pathlib import Path
 
 import yaml
 
+from etoc_agent.atomic import write_atomic
 from etoc_agent.cli import tune_cmd
 from etoc_agent.cli.progress import progress
 from etoc_agent.records.twin_folder import write_twin_folder
 from etoc_plant_sim.audit import audit
-from etoc_plant_sim.errors import EtocError
+from etoc_plant_sim.errors import EtocError, ScenarioError
 from etoc_plant_sim.scenario import Scenario, load_scenario
 from etoc_plant_sim.twin import run_twin
 
@@ -133,6 +134,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="WHO=DIR",
         help="with --check: WHO's keys (supervisor, or agent ids 1,2) are in DIR instead",
     )
+    sub.add_parser("schema", help="print the JSON Schema of the scenario format")
+    new = sub.add_parser("new", help="write a commented N-agent starter scenario")
+    new.add_argument("n", help="number of agents (2 to 16)")
+    new.add_argument("--out", type=Path, help="write here (default: stdout); never overwrites")
     return parser
 
 
@@ -193,6 +198,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.out is not None:
         print(f"wrote {args.out}/events.csv, trajectory.csv, summary.json, run.json")
     return 0
+
+
+def _print_event_rate(rate: dict) -> None:
+    """The events per window (the steady state shows), one line per window."""
+    print(
+        f"events per {rate['window_s']:g} s window (team-wide; largest share of one agent's ticks):"
+    )
+    for w in rate["windows"]:
+        print(
+            f"  {w['t0']:8.4g}-{w['t1']:<8.4g} s  broadcasts {w['broadcasts']:>6} "
+            f"({100 * w['broadcasts_max_share']:5.1f} %)  control updates "
+            f"{w['control_updates']:>6} ({100 * w['control_updates_max_share']:5.1f} %)"
+        )
 
 
 @_command("inspect")
@@ -260,6 +278,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         print(line)
     for line in restart_lines(summary["restarts"]):
         print(line)
+    _print_event_rate(summary["event_rate"])
     print("messages per topic:")
     for topic, count in summary["topics"].items():
         print(f"  {topic:<28} {count:>7}")
@@ -431,6 +450,37 @@ def _cmd_audit(args: argparse.Namespace) -> int:
         print(f"{'holds' if c.holds else 'FAILS':>5}  {c.name}: {c.detail}")
     failing = report.failing()
     print(f"{len(report.conditions) - len(failing)} hold, {len(failing)} fail")
+    return 0
+
+
+@_command("schema")
+def _cmd_schema(args: argparse.Namespace) -> int:
+    from etoc_plant_sim.schema import SCENARIO_SCHEMA
+
+    print(json.dumps(SCENARIO_SCHEMA, indent=2))
+    return 0
+
+
+@_command("new")
+def _cmd_new(args: argparse.Namespace) -> int:
+    from etoc_plant_sim.template import MAX_TEMPLATE_AGENTS, starter_scenario
+
+    try:
+        n = int(args.n)
+    except ValueError:
+        n = -1
+    if not 2 <= n <= MAX_TEMPLATE_AGENTS:
+        raise ScenarioError(
+            f"etoc new: N: expected an integer 2..{MAX_TEMPLATE_AGENTS}, got {args.n!r}"
+        )
+    text = starter_scenario(n)
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    if args.out.exists():
+        raise ScenarioError(f"etoc new: --out {args.out}: exists; not overwritten")
+    write_atomic(args.out, text)  # whole or not at all
+    print(f"wrote {args.out}")
     return 0
 
 
