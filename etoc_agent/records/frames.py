@@ -15,6 +15,7 @@ twin's events and trajectory).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -144,18 +145,30 @@ def _xcols(df: pd.DataFrame) -> list[str]:
 # -- bags -----------------------------------------------------------------------------------
 
 
+def _names(msg: Any) -> tuple[str, ...] | None:
+    """The field names of a decoded message (mcap-ros2's objects have ``__slots__``, the
+    CDR codec's are dataclasses), or None for a plain value."""
+    if dataclasses.is_dataclass(msg) and not isinstance(msg, type):
+        return tuple(f.name for f in dataclasses.fields(msg))
+    slots = getattr(msg, "__slots__", None)
+    return tuple(slots) if slots is not None and not isinstance(msg, np.ndarray) else None
+
+
 def _flatten(msg: Any, prefix: str = "") -> dict[str, Any]:
     """A decoded message as flat columns: ``stamp`` in seconds, arrays as ``x1..xn``."""
     row: dict[str, Any] = {}
-    for name in msg.__slots__:
+    for name in _names(msg) or ():
         value = getattr(msg, name)
         key = f"{prefix}{name}"
-        if hasattr(value, "__slots__"):
-            if set(value.__slots__) == {"sec", "nanosec"}:
+        nested = _names(value)
+        if nested is not None:
+            if set(nested) == {"sec", "nanosec"}:
                 row[key] = value.sec + value.nanosec * 1e-9
             else:
                 row.update(_flatten(value, f"{key}_"))
-        elif isinstance(value, (list, tuple, np.ndarray)) and not isinstance(value, (str, bytes)):
+        elif isinstance(value, (bytes, bytearray)):  # the tags: one hex string
+            row[key] = bytes(value).hex()
+        elif isinstance(value, (list, tuple, np.ndarray)) and not isinstance(value, str):
             for k, item in enumerate(value):
                 row[f"{key}{k + 1}"] = item
         else:
