@@ -12,6 +12,6 @@ for bench in twin_throughput deployment communication peer_disropt codec; do
     || { tail -20 "$tmp/$bench.log" >&2; echo "bench smoke: $bench failed" >&2; exit 1; }
   echo "bench smoke: $bench ok"
 done
-python "$root/bench/tables.py" --results "$tmp" --readme "$tmp/README.md" >/dev/null \
+python "$root/bench/tables.py" --results "$tmp" --readme "$tmp/README.md" --top "$tmp/TOP.md" >/dev/null \
   || { echo "bench smoke: tables failed" >&2; exit 1; }
 echo "bench smoke: tables ok"
