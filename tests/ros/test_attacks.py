@@ -193,7 +193,7 @@ def test_an_agent_host_and_an_outsider_cannot_speak_for_agent_1(tmp_path):
 
 def test_a_forged_broadcast_in_realtime_leaves_the_clean_error(tmp_path):
     tuned = ROOT / "scenarios" / "paper_example_tuned.yaml"
-    duration = 12.0
+    duration = 30.0  # past settling (20.4 s in the twin): realtime then ends near y* too
     twin = run_twin(load_scenario(tuned), duration=duration)
     clean_error = max(abs(twin.final[i]["y"] - twin.y_star) for i in twin.agent_ids)
     out, domain = tmp_path / "run", fresh_domain_id()
@@ -208,8 +208,9 @@ def test_a_forged_broadcast_in_realtime_leaves_the_clean_error(tmp_path):
     assert proc.returncode == EXIT_SUSPECT, output
     summary = inspect_summary(read_bag(out / "bag"))
     assert summary["rejected_messages"][STATE_1]["count"] == 1
-    # Realtime is not the twin tick for tick, but it ends as close to y* as a clean run.
-    assert summary["max_abs_error"] < max(2 * clean_error, 1e-2), (summary, clean_error)
+    # Realtime is not the twin tick for tick, but it ends within the tolerance the file was
+    # tuned for, as a clean run does (the forged z = 3.0 would leave it 2.3 away).
+    assert summary["max_abs_error"] < max(10 * clean_error, 1e-3), (summary, clean_error)
     comm = _counts(summary)[1][0]
     assert comm < 3 * twin.comm_counts[1] + 10  # no chatter after the forgery
 

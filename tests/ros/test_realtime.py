@@ -15,6 +15,7 @@ import pytest
 
 from etoc_agent.records.inspect import inspect_summary
 from etoc_agent.records.reader import read_bag
+from etoc_agent.runtime.contracts import EXIT_SUSPECT
 from tests.support.deploy import (
     FAST,
     PAPER,
@@ -124,7 +125,9 @@ def test_a_killed_agent_is_respawned_resumes_from_its_checkpoint_and_the_team_re
 def test_an_agent_respawned_without_a_checkpoint_rejoins_from_its_initial_state(tmp_path):
     """No checkpoint: the agent starts again from its initial plant and generator state at
     the current tick. The optimum does not depend on sum v, so the team still converges
-    to y*, later than with a checkpoint (measured: see docs/realtime.md)."""
+    to y*, later than with a checkpoint (measured: see docs/realtime.md). The counters of
+    the links into it died with it, so the run is not clean: it ends "suspect" (exit 3)
+    and names those links."""
     out = tmp_path / "fresh"
     proc = start(PAPER, out, *RESPAWN_RUN)
     try:
@@ -133,14 +136,16 @@ def test_an_agent_respawned_without_a_checkpoint_rejoins_from_its_initial_state(
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, stdout + stderr
+    assert proc.returncode == EXIT_SUSPECT, stdout + stderr
     rec = read_bag(out / "bag")
     summary = inspect_summary(rec)
     (restart,) = rec.result["restarts"]
     assert restart["agent"] == 2 and restart["checkpoint_tick"] is None
+    into_two = [link for link in rec.result["links"] if link["to"] == 2]
+    assert all(f"link {x['from']} -> 2: not accounted" in summary["detail"] for x in into_two)
     logs = (out / "logs" / "agent_2.log").read_text()
     assert "no checkpoint at" in logs and "rejoining from the initial state" in logs
-    assert summary["ended"] == "normal" and summary["max_abs_error"] < NO_CHECKPOINT_TOL, summary
+    assert summary["ended"] == "suspect" and summary["max_abs_error"] < NO_CHECKPOINT_TOL, summary
     # The counters of the links into agent 2 died with it; its own broadcasts, in both
     # incarnations, are accounted (no false gap or invalid from its new sequence numbers).
     from_two = [link for link in rec.result["links"] if link["from"] == 2]
