@@ -20,6 +20,7 @@ from typing import Any, TypedDict
 import yaml
 
 from etoc_agent.atomic import write_atomic
+from etoc_plant_sim.plan import RunPlan
 
 __all__ = [
     "BAG_VERSION",
@@ -38,6 +39,7 @@ __all__ = [
     "link_report",
     "link_totals",
     "render_bag_info",
+    "run_record",
     "suspicions",
     "write_bag_info",
 ]
@@ -65,6 +67,32 @@ class RunRecord(TypedDict, total=False):
     real_time_factor: float
     fault: str | None
     modes: dict[str, str]
+
+
+def run_record(
+    plan: RunPlan,
+    scenario_file: str,
+    clock_mode: str,
+    agent_timeout: float,
+    rtf: float,
+    fault: str | None,
+) -> RunRecord:
+    """``etoc.run`` of a resolved plan and the run's settings (the supervisor writes it)."""
+    p = plan.params
+    return {
+        "scenario": plan.scenario,
+        "scenario_file": scenario_file,
+        "clock_mode": clock_mode,
+        "h": p.h,
+        "duration": p.duration,
+        "n_ticks": p.n_ticks,
+        "agent_ids": plan.ids,
+        "y_star": plan.y_star,
+        "agent_timeout": agent_timeout,
+        "real_time_factor": rtf,
+        "fault": fault,
+        "modes": {"communication": p.comm_mode, "control": p.control_mode},
+    }
 
 
 class Link(TypedDict):

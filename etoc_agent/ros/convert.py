@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from array import array
 
 from builtin_interfaces.msg import Time
-from etoc_msgs.msg import ControlUpdate, StateBroadcast, Telemetry, Trajectory
+from etoc_msgs.msg import ControlUpdate, RunStatus, StateBroadcast, Telemetry, Tick, Trajectory
 
 from etoc_agent.runtime.protocol import Batch, Report
+from etoc_agent.runtime.supervision import RunClock
 from etoc_msgs_schema import encode
 from etoc_msgs_schema.encode import ack_bytes  # packed by the byte: one per agent and tick
 from etoc_plant_sim.step import StepOutput
@@ -19,6 +21,8 @@ __all__ = [
     "seconds",
     "state_bytes",
     "state_msg",
+    "status_msg",
+    "tick_msg",
     "time_msg",
     "trajectory_msg",
 ]
@@ -116,3 +120,25 @@ def trajectory_msg(agent_id: int, batch: Batch) -> Trajectory:
         control_events=[r.control_events for r in rows],
         compute_seconds=[r.compute_seconds for r in rows],
     )
+
+
+def tick_msg(clock: RunClock, stop: bool) -> Tick:
+    """The supervisor's tick: lockstep, the horizon granted; realtime, the start time;
+    ``stop``, the end of the run at the clock's simulated time."""
+    c = clock
+    start = c.start_unix or 0.0
+    return Tick(
+        tick=c.horizon if c.clock_mode == "lockstep" and not stop else max(c.tick, 0),
+        stamp=time_msg(c.sim_now if stop else max(c.tick, 0) * c.h),
+        # array.array: rclpy takes it without checking every element in Python.
+        agent_ids=array("I", c.ids),
+        latest_seq=array("Q", [c.agents[i].latest_seq for i in c.ids]),
+        stop=stop,
+        start_unix=start,
+        real_time_factor=c.rtf if start else 0.0,
+    )
+
+
+def status_msg(phase: int, t: float, clock_mode: str, detail: str) -> RunStatus:
+    """The supervisor's ``RunStatus`` at simulated time ``t``."""
+    return RunStatus(phase=phase, stamp=time_msg(t), clock_mode=clock_mode, detail=detail)

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import resource
+import time
+from typing import Any
 
 from rclpy.executors import Executor, SingleThreadedExecutor
 
-__all__ = ["cpu_seconds", "make_executor", "peak_rss_mib", "rss_mib"]
+__all__ = ["RunCosts", "cpu_seconds", "make_executor", "peak_rss_mib", "rss_mib"]
 
 
 def make_executor() -> Executor:
@@ -35,3 +37,31 @@ def cpu_seconds() -> float:
     benchmark's wall-clock figures move, its CPU per tick much less."""
     usage = resource.getrusage(resource.RUSAGE_SELF)
     return usage.ru_utime + usage.ru_stime
+
+
+class RunCosts:
+    """The supervisor's own costs over a run (start-up, wall time, CPU while ticking,
+    memory), taken here so the node only marks the start and reads the figures."""
+
+    def __init__(self) -> None:
+        self.started = time.monotonic()
+        self.ready_unix: float | None = None
+        self.rss_at_start: float | None = None
+        self.cpu_at_start: float | None = None
+
+    def running(self) -> None:
+        """Every agent is ready: the ticking starts now."""
+        self.ready_unix = time.time()
+        self.rss_at_start = rss_mib()
+        self.cpu_at_start = cpu_seconds()
+
+    def figures(self, running_since: float | None) -> dict[str, Any]:
+        """The :class:`~etoc_agent.records.model.RunEnding` fields about costs."""
+        return {
+            "wall_seconds": time.monotonic() - (running_since or self.started),
+            "startup_seconds": (running_since or time.monotonic()) - self.started,
+            "ready_unix_time": self.ready_unix,
+            "cpu_s_ticking": cpu_seconds() - (self.cpu_at_start or cpu_seconds()),
+            "rss_mib_running": self.rss_at_start,
+            "rss_mib_end": rss_mib(),
+        }

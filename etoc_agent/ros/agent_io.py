@@ -1,0 +1,125 @@
+"""An agent node's wire: its publishers, the tag checked on everything it takes in and put
+on everything it sends, and who each message goes to (DDS, or the local bus for agents
+of the same process).
+
+Apart from ``agent_node.py`` so that the node holds the run's course (plan, protocol,
+subscriptions) and this the bytes. :meth:`AgentIO.send` matches every ``PublishKind``:
+mypy fails on one left unhandled (``assert_never``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, assert_never
+
+from etoc_msgs.msg import Ack, ControlUpdate, StateBroadcast, Telemetry, Trajectory
+from rclpy.node import Node
+
+from etoc_agent.ros.auth import load_auth
+from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_bytes, trajectory_msg
+from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS
+from etoc_agent.runtime.checkpoint import write as write_checkpoint
+from etoc_agent.runtime.keys import SUPERVISOR_ID
+from etoc_agent.runtime.local_bus import LocalAck, LocalBus
+from etoc_agent.runtime.protocol import AgentProtocol, Publish
+from etoc_msgs_schema import (
+    ack_topic,
+    cdr,
+    control_topic,
+    state_topic,
+    telemetry_topic,
+    trajectory_topic,
+)
+from etoc_plant_sim.plan import RunPlan
+
+__all__ = ["AgentIO"]
+
+
+class AgentIO:
+    """Agent ``agent_id``'s publishers on ``node``; ``protocol`` is set once the plan came."""
+
+    def __init__(self, node: Node, agent_id: int, bus: LocalBus, run: dict[str, Any]) -> None:
+        self.node, self.agent_id, self.bus, self.run = node, agent_id, bus, run
+        self.protocol: AgentProtocol | None = None
+        self.checkpoint: Path | None = None  # realtime, --respawn: where this agent saves
+        self.auth = load_auth(run, [agent_id], [SUPERVISOR_ID, agent_id])
+        self.rejected: dict[str, int] = {}  # topic -> messages that failed their check
+        self._local_out: list[int] = []  # co-located out-neighbours
+        self._out: list[int] = [SUPERVISOR_ID]  # who a broadcast is tagged for
+        self._ack_out: list[int] = []  # who an acknowledgement is tagged for
+        self.decode_state = cdr.decoder("etoc_msgs/msg/StateBroadcast")
+        self._pubs = {
+            "state": node.create_publisher(StateBroadcast, state_topic(agent_id), EVENT_QOS),
+            "control": node.create_publisher(ControlUpdate, control_topic(agent_id), EVENT_QOS),
+            "report": node.create_publisher(Telemetry, telemetry_topic(agent_id), EVENT_QOS),
+            "batch": node.create_publisher(Trajectory, trajectory_topic(agent_id), EVENT_QOS),
+            "ack": node.create_publisher(Ack, ack_topic(agent_id), ACK_QOS),
+        }
+
+    def route(self, plan: RunPlan, neighbours: Sequence[int]) -> list[int]:
+        """Who gets this agent's messages, and how; returns the in-neighbours to subscribe
+        to on DDS (the others are of this process: the local bus)."""
+        i = self.agent_id
+        remote = [j for j in neighbours if not self.bus.wants(i, j)]
+        out = [k for k in plan.ids if k != i and i in plan.agent(k).in_weights]
+        self._local_out = [k for k in out if self.bus.wants(k, i)]
+        self._out = [k for k in out if k not in self._local_out] + [SUPERVISOR_ID]
+        self._ack_out = self._out if self.run["record_acks"] else self._out[:-1]
+        if self.auth.on:  # the neighbours' public keys are checked now that we know them
+            self.auth = load_auth(self.run, [i], [SUPERVISOR_ID, *plan.ids])
+        return remote
+
+    def authentic(self, topic: str, data: bytes, sender: int, msg: Any) -> bool:
+        """Check ``data`` before anything of it is used; a failure is counted and logged."""
+        why = self.auth.check(topic, data, sender, msg.mac_to)
+        if why is not None:
+            self.reject(topic, sender, why)
+        return why is None
+
+    def reject(self, topic: str, sender: int, why: str) -> None:
+        count = self.rejected[topic] = self.rejected.get(topic, 0) + 1
+        if count & (count - 1) == 0:  # the 1st, 2nd, 4th, ... of a topic: named, not a flood
+            self.node.get_logger().warning(f"rejected message {count} on {topic}: {why}")
+        if self.protocol is not None and sender in self.protocol.inbox.links:
+            self.protocol.inbox.reject(sender, "unauthenticated")
+
+    def send(self, publishes: list[Publish]) -> None:
+        """Publish what the protocol returned, each kind its own way."""
+        i = self.agent_id
+        incarnation = self.protocol.incarnation if self.protocol is not None else 0
+        for out in publishes:
+            kind, data = out.kind, out.data
+            if kind == "checkpoint":
+                assert self.checkpoint is not None  # the protocol checkpoints only then
+                write_checkpoint(self.checkpoint, data)
+                continue
+            if kind == "state":
+                raw = state_bytes(i, data, incarnation)
+                self._pubs["state"].publish(self.auth.seal(i, state_topic(i), raw, self._out))
+                if self._local_out:
+                    self.bus.post("state", i, self.decode_state(raw), self._local_out)
+            elif kind == "control":
+                msg = control_msg(i, data[0], data[1])
+                msg.incarnation = incarnation
+                self._pubs["control"].publish(self._to_supervisor(control_topic(i), msg))
+            elif kind == "ack":
+                raw = ack_bytes(i, data[0], data[1], incarnation)
+                self._pubs["ack"].publish(self.auth.seal(i, ack_topic(i), raw, self._ack_out))
+                if self._local_out:
+                    self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
+            elif kind == "batch":
+                msg = trajectory_msg(i, data)
+                msg.incarnation = incarnation
+                self._pubs["batch"].publish(self._to_supervisor(trajectory_topic(i), msg))
+            elif kind == "report":
+                msg = report_msg(i, data)
+                msg.incarnation = incarnation
+                self._pubs["report"].publish(self._to_supervisor(telemetry_topic(i), msg))
+            elif kind == "dropped":
+                self.node.get_logger().warning(str(data))
+            else:
+                assert_never(kind)
+
+    def _to_supervisor(self, topic: str, msg: object) -> bytes:
+        return self.auth.seal(self.agent_id, topic, msg, (SUPERVISOR_ID,))

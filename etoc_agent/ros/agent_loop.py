@@ -1,0 +1,124 @@
+"""An agent process: ``--agent-ids``, one node each, and the one loop that spins them.
+
+The loop empties the local bus after every spin and, in realtime, steps every agent of
+the process whose tick is due (absolute due times, not a timer per node). Apart from
+``agent_node.py`` so that the node holds one agent and this the process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
+import rclpy
+from rclpy.executors import Executor, ExternalShutdownException
+
+from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
+from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_FAULT, EXIT_INTERRUPTED
+from etoc_agent.runtime.local_bus import LocalBus
+from etoc_plant_sim.errors import EtocError
+
+if TYPE_CHECKING:
+    from etoc_agent.ros.agent_node import AgentNode
+
+__all__ = ["run_agents"]
+
+
+def _wait(nodes: list[AgentNode], longest: float = 0.5) -> float:
+    """How long the process may wait on DDS: until its next realtime tick falls due."""
+    dues = [d for n in nodes if (d := n.next_due()) is not None]
+    if not dues:
+        return longest
+    return min(longest, max(0.0, min(dues) - time.time()))
+
+
+def _agent_ids(text: str) -> list[int]:
+    try:
+        ids = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of ids: {text!r}") from None
+    if not ids:
+        raise argparse.ArgumentTypeError("no agent ids given")
+    return ids
+
+
+def run_agents(
+    make_node: Callable[[int, LocalBus], AgentNode], args: Sequence[str] | None, description: str
+) -> int:
+    """``etoc-agent``: bad input exits 2 with one line, a failed agent 1, a signal 130."""
+    argv = list(sys.argv if args is None else ["etoc-agent", *args])
+    rclpy.init(args=argv)
+    parser = argparse.ArgumentParser(prog="etoc-agent", description=description)
+    parser.add_argument("--agent-ids", type=_agent_ids, required=True)
+    options = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    nodes: list[AgentNode] = []
+    executor = make_executor()
+    bus = LocalBus()
+    for agent_id in options.agent_ids:
+        bus.host(agent_id)
+    status = 0
+    try:
+        for agent_id in options.agent_ids:
+            node = make_node(agent_id, bus)
+            nodes.append(node)
+            executor.add_node(node)
+        _spin(nodes, executor, bus)
+        for node in nodes:
+            if node.error:
+                raise EtocError(node.error)
+            if node.failed:
+                node.get_logger().error(node.failed)
+                status = EXIT_FAULT
+        _report(nodes)
+    except EtocError as exc:
+        print(f"etoc-agent: error: {exc}", file=sys.stderr)
+        status = EXIT_BAD_INPUT
+    except (KeyboardInterrupt, ExternalShutdownException):
+        status = EXIT_INTERRUPTED
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return status
+
+
+def _spin(nodes: list[AgentNode], executor: Executor, bus: LocalBus) -> None:
+    """Until every agent of the process is done."""
+    realtime = nodes[0].run["clock_mode"] == "realtime"  # lockstep: no due times
+    while rclpy.ok() and not all(n.done for n in nodes):
+        executor.spin_once(timeout_sec=_wait(nodes) if realtime else 0.5)
+        # Only callbacks post to the bus: empty it before waiting on DDS again. A
+        # ring of co-located agents runs here until it needs a message from outside
+        # (at most the supervisor's horizon); py-spy showed a spin_once per round
+        # cost more than the deliveries themselves.
+        while bus.drain():
+            pass
+        if not realtime:
+            continue
+        # Realtime: one loop steps every agent of the process whose tick is due, at
+        # the absolute due times start + (k + 1) h / rtf (not a timer per node).
+        wall = time.time()
+        for node in nodes:
+            due = node.next_due()
+            if due is not None and due <= wall:
+                node.on_due(wall)
+        while bus.drain():
+            pass
+
+
+def _report(nodes: list[AgentNode]) -> None:
+    """The process's last log line: events, memory and CPU (the benchmarks read it)."""
+    protocols = [n.protocol for n in nodes if n.protocol is not None]
+    started = min((n.cpu_at_start for n in nodes if n.cpu_at_start is not None), default=None)
+    ticking = cpu_seconds() - started if started is not None else 0.0
+    nodes[0].get_logger().info(
+        f"agents {[n.agent_id for n in nodes]} done: "
+        f"{sum(p.comm_events for p in protocols)} broadcasts, "
+        f"{sum(p.control_events for p in protocols)} control updates; "
+        f"peak RSS {peak_rss_mib():.1f} MiB; CPU {cpu_seconds():.2f} s, "
+        f"{ticking:.3f} s of it while ticking"
+    )

@@ -1,0 +1,84 @@
+"""The intruder check: any publisher on an /etoc topic that the scenario does not account
+for is named once (a warning and a RUNNING status note) and kept for the result record.
+
+Apart from the supervisor node because it is its own concern (the ROS graph, not the
+messages), with its own pacing (a slice of the topics per second).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from rclpy.node import Node
+
+from etoc_agent.runtime.contracts import SUPERVISOR_NODE, agent_node_name
+from etoc_msgs_schema import (
+    PLAN_TOPIC,
+    STATUS_TOPIC,
+    TICK_TOPIC,
+    TOPIC_PREFIX,
+    ack_topic,
+    control_topic,
+    state_topic,
+    telemetry_topic,
+    trajectory_topic,
+)
+
+__all__ = ["GRAPH_CHECK_TOPICS", "GraphWatch"]
+
+# Topics whose publishers one graph check (once a second) looks at: all of them up to
+# N = 12 (5 per agent and 3 of the supervisor's), each within 10 s at N = 128.
+GRAPH_CHECK_TOPICS = 64
+
+
+def expected_publishers(ids: list[int]) -> dict[str, set[str]]:
+    """Topic -> the node names that may publish on it."""
+    mine = {SUPERVISOR_NODE}
+    expected = {TICK_TOPIC: mine, STATUS_TOPIC: mine, PLAN_TOPIC: mine}
+    for i in ids:
+        for topic in (state_topic(i), control_topic(i), telemetry_topic(i)):
+            expected[topic] = {agent_node_name(i)}
+        for topic in (trajectory_topic(i), ack_topic(i)):
+            expected[topic] = {agent_node_name(i)}
+    return expected
+
+
+class GraphWatch:
+    """``intruders``: topic -> the unexpected publishers seen on it; ``note`` is told each."""
+
+    def __init__(self, node: Node, ids: list[int], note: Callable[[str], None]) -> None:
+        self.node, self.ids, self.note = node, ids, note
+        self.intruders: dict[str, list[str]] = {}
+        self._last_check = 0.0
+        self._turn = 0  # where the next graph check starts in the list of topics
+
+    def maybe_check(self, now: float) -> None:
+        """At most one check a second (the watchdog runs ten times as often)."""
+        if now - self._last_check > 1.0:
+            self._last_check = now
+            self.check()
+
+    def check(self, every_topic: bool = False) -> None:
+        """Report any publisher on an /etoc topic that the scenario does not account for.
+
+        At most ``GRAPH_CHECK_TOPICS`` topics per call, in turn (all of them when
+        ``every_topic``, at the end): py-spy showed asking for every topic's publishers
+        each second was half the supervisor's CPU at N = 128 (640 topics)."""
+        expected = expected_publishers(self.ids)
+        topics = sorted(t for t, _ in self.node.get_topic_names_and_types())
+        topics = [t for t in topics if t.startswith(TOPIC_PREFIX + "/")]
+        if not every_topic and len(topics) > GRAPH_CHECK_TOPICS:
+            first = self._turn % len(topics)
+            self._turn = first + GRAPH_CHECK_TOPICS
+            topics = (topics + topics)[first : first + GRAPH_CHECK_TOPICS]
+        for topic in topics:
+            owners = {p.node_name for p in self.node.get_publishers_info_by_topic(topic)}
+            strangers = sorted(owners - expected.get(topic, set())) if owners else []
+            new = [n for n in strangers if n not in self.intruders.get(topic, [])]
+            if new:
+                self.intruders.setdefault(topic, []).extend(new)
+                note = f"unexpected publisher(s) {new} on {topic}" + (
+                    "" if topic in expected else " (a topic not in the scenario)"
+                )
+                self.node.get_logger().warning(note)
+                self.note(note)

@@ -1,0 +1,246 @@
+"""The supervisor's recorder: what it publishes and subscribes to, each message checked
+before it goes into the bag, and those that fail recorded apart on the rejected channel.
+
+Kept out of ``supervisor_node.py`` so that the node holds only the run's course; the bag
+and the checks of what goes into it live here, with the channel list the bag is made from.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from etoc_msgs.msg import (
+    Ack,
+    ControlUpdate,
+    Plan,
+    Rejected,
+    StateBroadcast,
+    Telemetry,
+    Tick,
+    Trajectory,
+)
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
+from rclpy.serialization import serialize_message
+
+from etoc_agent.records.model import RUN_METADATA
+from etoc_agent.records.writer import BagWriter
+from etoc_agent.ros.auth import Auth
+from etoc_agent.ros.convert import time_msg
+from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_READER_QOS, TICK_QOS, qos_dict
+from etoc_agent.runtime.inbox import Inbox
+from etoc_agent.runtime.keys import SUPERVISOR_ID
+from etoc_agent.runtime.supervision import RunClock
+from etoc_msgs_schema import (
+    CLOCK_TOPIC,
+    PLAN_TOPIC,
+    REJECTED_TOPIC,
+    TICK_TOPIC,
+    ack_topic,
+    agent_topic_id,
+    cdr,
+    control_topic,
+    state_topic,
+    telemetry_topic,
+    trajectory_topic,
+)
+
+__all__ = ["Recorder", "type_name"]
+
+Handler = Callable[[Any], None]
+Check = Callable[[Any], str | None]  # the reason a message is rejected, or None
+
+
+def type_name(cls: type) -> str:
+    """The ROS type name of a generated message class (``etoc_msgs/msg/Tick``)."""
+    module = cls.__module__.split(".")
+    return f"{module[0]}/msg/{cls.__name__}"
+
+
+class Recorder:
+    """Channels, publishers and checked subscriptions of ``node``; the bag once opened.
+
+    ``live()`` false (the run has ended): messages are still recorded, not handed on."""
+
+    def __init__(
+        self, node: Node, auth: Auth, ids: list[int], run_id: str, live: Callable[[], bool]
+    ) -> None:
+        self.node, self.auth, self.ids, self.run_id, self.live = node, auth, ids, run_id, live
+        self.rejected: dict[str, dict] = {}  # topic -> count, reasons, publishers seen
+        self.invalid: dict[str, int] = {}
+        self.channels: list[tuple[str, str, QoSProfile]] = []  # for the bag, once it exists
+        # The supervisor validates what it records with the same checks as the agents.
+        self.checks = Inbox(tuple(ids), keep_values=False)
+        self.bag: BagWriter  # opened last (:meth:`open`): bad input leaves nothing behind
+
+    def open(self, bag_dir: str, run_metadata: dict[str, Any]) -> None:
+        """The bag, with every channel made so far and the run's record."""
+        self.bag = BagWriter(Path(bag_dir))
+        for topic, name, qos in self.channels:
+            self.bag.add_channel(topic, name, [qos_dict(qos)])
+        self.bag.add_metadata(RUN_METADATA, run_metadata)
+
+    # -- publishing ----------------------------------------------------------------------
+    def publisher(self, cls: type, topic: str, qos: QoSProfile) -> Publisher:
+        self.channels.append((topic, type_name(cls), qos))
+        return self.node.create_publisher(cls, topic, qos)
+
+    def publish(self, pub: Publisher, topic: str, msg: object) -> None:
+        if topic == CLOCK_TOPIC:  # ROS's own clock topic, for tools: not an etoc message
+            data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        else:
+            data = self.auth.seal(SUPERVISOR_ID, topic, msg, self.ids)
+        pub.publish(data)
+        self.bag.write(topic, data)
+
+    # -- recording -----------------------------------------------------------------------
+    def record_raw(
+        self,
+        cls: type,
+        topic: str,
+        handler: Handler | None,
+        qos: QoSProfile = EVENT_QOS,
+        validate: Check | None = None,
+    ) -> Any:
+        """Subscribe to an agent's topic: checked bytes to the bag, then to ``handler``."""
+        self.channels.append((topic, type_name(cls), qos))
+        # The raw bytes go to the bag as they are; the handler gets them decoded by the
+        # schema-generated CDR decoder, several times cheaper than rclpy's (bench/).
+        decode = cdr.decoder(type_name(cls))
+
+        parsed = agent_topic_id(topic)
+        assert parsed is not None, topic  # only agents' topics are recorded raw
+        sender = parsed[0]
+
+        def receive(data: bytes) -> None:
+            msg = decode(data)
+            why = self.auth.check(topic, data, sender, msg.mac_to)
+            if why is None and validate is not None:
+                why = validate(msg)
+            if why is not None:
+                self.reject(topic, type_name(cls), why, data)
+                return
+            self.bag.write(topic, data)
+            if handler is not None and self.live():
+                handler(msg)
+
+        return self.node.create_subscription(cls, topic, receive, qos, raw=True)
+
+    def record_agents(
+        self,
+        on_state: Callable[[int], Handler],
+        on_telemetry: Callable[[int], Handler],
+        on_trajectory: Callable[[int], Handler],
+        record_acks: bool,
+    ) -> list[Any]:
+        """Every agent's topics, recorded; the handlers (made per agent id) get what passes.
+        Returns the trajectory subscriptions: the start waits for them to match."""
+        batch_subs = []
+        # Not the per-tick acknowledgements, unless asked: only each agent's out-neighbours
+        # need them, and what they say (tick, sequence number) is in every trajectory row.
+        for i in self.ids:
+            if record_acks:
+                self.record_raw(Ack, ack_topic(i), None, ACK_QOS)
+            check = self.state_check(i)
+            self.record_raw(StateBroadcast, state_topic(i), on_state(i), validate=check)
+            self.record_raw(ControlUpdate, control_topic(i), None)
+            topic = telemetry_topic(i)
+            self.record_raw(Telemetry, topic, self._named(i, topic, on_telemetry(i)))
+            topic = trajectory_topic(i)
+            batch_subs.append(
+                self.record_raw(Trajectory, topic, self._named(i, topic, on_trajectory(i)))
+            )
+        if self.auth.on:  # forged plans and ticks are recorded too (ours are checked, skipped)
+            self.watch_own(Plan, PLAN_TOPIC, PLAN_READER_QOS)
+            self.watch_own(Tick, TICK_TOPIC, TICK_QOS)
+            self.channels.append((REJECTED_TOPIC, type_name(Rejected), EVENT_QOS))
+        return batch_subs
+
+    def _named(self, agent_id: int, topic: str, handler: Handler) -> Handler:
+        """A report or batch that names another agent than its topic's: dropped, named."""
+
+        def handle(msg: Any) -> None:
+            if msg.agent_id != agent_id:
+                self.invalid_message(topic, f"agent id {msg.agent_id}")
+                return
+            handler(msg)
+
+        return handle
+
+    def watch_own(self, cls: type, topic: str, qos: QoSProfile) -> None:
+        """Plan and tick: ours come back and are skipped; any other is recorded apart."""
+        decode = cdr.decoder(type_name(cls))
+
+        def receive(data: bytes) -> None:
+            msg = decode(data)
+            why = self.auth.check(topic, data, SUPERVISOR_ID, msg.mac_to, receiver=self.ids[0])
+            if why is None and cls is Plan and msg.run_id != self.run_id:
+                why = f"run id {msg.run_id!r}: not this run's"
+            if why is not None:
+                self.reject(topic, type_name(cls), why, data)
+
+        self.node.create_subscription(cls, topic, receive, qos, raw=True)
+
+    def state_check(self, agent_id: int) -> Check:
+        """The agents' own checks of a broadcast (id, order, finite): a replayed genuine
+        broadcast passes its tag but not these, and is recorded apart too."""
+
+        def check(msg: StateBroadcast) -> str | None:
+            return self.checks.offer(
+                agent_id, msg.agent_id, msg.seq, msg.tick, msg.z, msg.v, msg.incarnation
+            )
+
+        return check
+
+    def reject(self, topic: str, type_name: str, why: str, data: bytes) -> None:
+        """Record a message that failed its check on its own channel, and who publishes."""
+        seen = self.rejected.setdefault(topic, {"count": 0, "reasons": {}, "publishers": []})
+        seen["count"] += 1
+        seen["reasons"][why] = seen["reasons"].get(why, 0) + 1
+        publishers = [
+            f"{p.node_namespace.rstrip('/')}/{p.node_name} gid={bytes(p.endpoint_gid).hex()}"
+            for p in self.node.get_publishers_info_by_topic(topic)
+        ]
+        seen["publishers"] = sorted(set(seen["publishers"]) | set(publishers))
+        if seen["count"] & (seen["count"] - 1) == 0:  # 1st, 2nd, 4th, ...: named, not a flood
+            self.node.get_logger().warning(
+                f"rejected message {seen['count']} on {topic}: {why}; publishers: {publishers}"
+            )
+        rejected = Rejected(
+            stamp=time_msg(time.time()),
+            topic=topic,
+            type_name=type_name,
+            reason=why,
+            publishers="; ".join(publishers),
+            data=data,
+        )
+        self.bag.write(REJECTED_TOPIC, serialize_message(rejected))
+
+    def invalid_message(self, topic: str, why: str) -> None:
+        """A message that passed its tag but says the wrong sender: counted and named."""
+        self.invalid[topic] = self.invalid.get(topic, 0) + 1
+        self.node.get_logger().warning(f"dropped an invalid message on {topic}: {why}")
+
+    def sent(self, clock: RunClock) -> dict[int, int]:
+        """Broadcasts per agent. A respawned agent's sequence numbers count on from its
+        checkpoint's: what it sent is what the recorder took in from it (every incarnation)."""
+        sent = {i: a.latest_seq for i, a in clock.agents.items()}
+        for i in {r["agent"] for r in clock.restarts}:
+            link = self.checks.links[i]
+            sent[i] = link.received + link.gaps
+        return sent
+
+    def ending(self) -> dict[str, Any]:
+        """The :class:`~etoc_agent.records.model.RunEnding` fields about what was recorded."""
+        return {
+            "invalid_messages": self.invalid,
+            "gaps_seen_by_recorder": {
+                state_topic(j): c.gaps for j, c in self.checks.links.items() if c.gaps
+            },
+            "authenticated": self.auth.on,
+            "rejected_messages": self.rejected,
+        }

@@ -1,0 +1,77 @@
+"""The supervisor process: rclpy up, signals taken, the node spun until the run ends,
+the bag finished on every exit path, and the exit status (``contracts.EXIT_*``).
+
+Apart from ``supervisor_node.py`` so that the node holds the run and this the process.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
+from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_SUSPECT
+from etoc_plant_sim.errors import EtocError
+
+if TYPE_CHECKING:
+    from etoc_agent.ros.supervisor_node import SupervisorNode
+
+__all__ = ["run_supervisor"]
+
+
+def run_supervisor(make_node: Callable[[], SupervisorNode], args: Sequence[str] | None) -> int:
+    """``etoc-supervisor``: bad input exits 2 with one line, a signal ends the run cleanly."""
+    argv = list(sys.argv if args is None else ["etoc-supervisor", *args])
+    rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    interrupted: list[str] = []
+    signal.signal(signal.SIGINT, lambda *_: interrupted.append("SIGINT"))
+    signal.signal(signal.SIGTERM, lambda *_: interrupted.append("SIGTERM"))
+    node = None
+    try:
+        node = make_node()
+        executor = make_executor()
+        executor.add_node(node)
+        while node.exit_code is None and not interrupted:
+            executor.spin_once(timeout_sec=0.2)
+        if interrupted and node.exit_code is None:
+            node.close(EXIT_INTERRUPTED, f"interrupted by {interrupted[0]}")
+        # Let the stop tick and the last messages reach everyone before leaving.
+        deadline = time.monotonic() + 0.3
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        node.close()
+        return _report(node)
+    except EtocError as exc:
+        print(f"etoc-supervisor: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ExternalShutdownException:
+        if node is not None:
+            node.close(EXIT_INTERRUPTED, "shut down from outside")
+        return EXIT_INTERRUPTED
+    finally:
+        if node is not None:
+            node.bag.finish()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+def _report(node: SupervisorNode) -> int:
+    """The last log line, the bag's path on stdout, a non-zero ending on stderr."""
+    counts = node.bag.counts()
+    node.get_logger().info(
+        f"run ended ({node.result['ended']}): {node.detail}; bag {node.bag.directory} "
+        f"with {sum(counts.values())} messages; peak RSS {peak_rss_mib():.1f} MiB; "
+        f"CPU {cpu_seconds():.2f} s"
+    )
+    print(f"etoc-supervisor: bag: {node.bag.directory}", flush=True)
+    if node.exit_code:
+        what = "warning" if node.exit_code == EXIT_SUSPECT else "error"
+        print(f"etoc-supervisor: {what}: {node.detail}", file=sys.stderr, flush=True)
+    return node.exit_code or 0

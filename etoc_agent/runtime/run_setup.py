@@ -1,0 +1,66 @@
+"""The supervisor's start-up from its parameters, ROS-free: which are required, the plan
+resolved from the scenario with the run's overrides, and the clock protocol built.
+
+Plain values in (the parameters as a mapping), plain values out: the node only declares
+the parameters and hands them here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from etoc_agent.runtime.contracts import RESPAWN_GRACE_S, SUPERVISOR_NODE
+from etoc_agent.runtime.supervision import RunClock
+from etoc_plant_sim.errors import EtocError
+from etoc_plant_sim.plan import RunPlan
+
+__all__ = ["resolve_plan", "run_clock", "run_plan", "supervisor_paths"]
+
+
+def supervisor_paths(run: Mapping[str, Any]) -> tuple[str, str]:
+    """(scenario file, resolved; bag folder), or the one parameter that is wrong."""
+    for name in ("scenario_file", "bag_dir"):
+        if not run[name]:
+            raise EtocError(f"{SUPERVISOR_NODE}: parameter {name}: required, got nothing")
+    bag_dir = str(run["bag_dir"])
+    if Path(bag_dir).exists():
+        raise EtocError(f"{SUPERVISOR_NODE}: parameter bag_dir: {bag_dir} exists already")
+    return str(Path(str(run["scenario_file"])).resolve()), bag_dir
+
+
+def resolve_plan(scenario_file: str, duration: float | None, h: float | None) -> RunPlan:
+    """The scenario with the run's overrides (``None``: not given), resolved into the numeric
+    plan (heavy imports: sympy, scipy, networkx, in this process only)."""
+    from etoc_plant_sim.plan import plan_from_scenario
+    from etoc_plant_sim.scenario import load_scenario
+
+    return plan_from_scenario(load_scenario(scenario_file).with_overrides(duration, h))
+
+
+def run_plan(scenario_file: str, run: Mapping[str, Any], ids: list[int]) -> RunPlan:
+    """The run's plan; ``ids``: the agents whose endpoints were made from the same file."""
+    # A ROS parameter cannot be None: its 0 default means "not given".
+    given = {k: float(run[k]) or None for k in ("duration", "h")}
+    plan = resolve_plan(scenario_file, given["duration"], given["h"])
+    if plan.ids != ids:  # the same file read twice: only if it changed
+        raise EtocError(f"{scenario_file}: agents: changed while the supervisor read it")
+    return plan
+
+
+def run_clock(plan: RunPlan, run: Mapping[str, Any], started: float) -> RunClock:
+    """The clock protocol for ``plan`` with the run's parameters (``started``: monotonic)."""
+    rtf = float(run["real_time_factor"])
+    return RunClock(
+        ids=plan.ids,
+        h=plan.params.h,
+        n_ticks=plan.params.n_ticks,
+        clock_mode=str(run["clock_mode"]),
+        agent_timeout=float(run["agent_timeout"]),
+        startup_timeout=float(run["startup_timeout"]),
+        tolerance=float(run["clock_tolerance"]) * rtf,  # simulated seconds
+        rtf=rtf,
+        started=started,
+        respawn_grace=RESPAWN_GRACE_S if run["respawn"] else 0.0,
+    )
