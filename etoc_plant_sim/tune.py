@@ -635,7 +635,8 @@ def tune(
             reserve = min(0.7 * time_limit, REFERENCE_RESERVE * baseline_wall)
             deadline = t_start + time_limit - reserve
         while result.evaluations < budget:
-            if deadline is not None and time.perf_counter() > deadline:
+            # One batch at least, however busy the machine: a limit still gets a search.
+            if deadline is not None and result.evaluations and time.perf_counter() > deadline:
                 result.stopped_by_time = True
                 break
             xs, kinds = search.batch()
