@@ -28,7 +28,7 @@ from tests.support.rosenv import fresh_domain_id, wait_until
 
 pytestmark = pytest.mark.ros
 
-DURATION = 30.0
+DURATION = 120.0  # lockstep: 12000 ticks, long enough to attack mid-run on an idle machine
 STATE_1 = "/etoc/agent_1/state"
 
 
@@ -75,6 +75,12 @@ def test_forged_replayed_and_stop_messages_mid_run_change_nothing(tmp_path):
     impostor = Intruder(domain, "etoc_agent_1")  # an agent's name: names prove nothing
     try:
         impostor.capture(StateBroadcast, STATE_1)
+        for cls, topic in (
+            (StateBroadcast, STATE_1),
+            (Ack, "/etoc/agent_1/ack"),
+            (Tick, "/etoc/tick"),
+        ):
+            impostor.publisher(cls, topic)  # matched while the run starts, not mid-run
         wait_mid_run(out, ticks=5, proc=proc)
         # Agent 1's out-neighbour (agent 2) and the recorder read each of these.
         impostor.send(
@@ -174,6 +180,7 @@ def test_an_agent_host_and_an_outsider_cannot_speak_for_agent_1(tmp_path):
     proc = start(PAPER, out, *options, domain=domain)
     intruder = Intruder(domain, "etoc_agent_1")
     try:
+        intruder.publisher(StateBroadcast, STATE_1)  # matched while the run starts
         wait_mid_run(out, ticks=5, proc=proc)
         as_host2 = _forge_as_agent_1(roster.private[2], roster, run_id)
         outsider = _forge_as_agent_1(X25519PrivateKey.generate(), roster, run_id)
