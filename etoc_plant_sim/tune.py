@@ -417,7 +417,7 @@ class TuneResult:
     checked: list[Trial] = field(default_factory=list)  # reference re-evaluations, in order
     chosen: Trial | None = None  # the reference winner (what is written)
     reranked: bool = False  # the reference disagreed with the fast evaluator on the winner
-    fast_rank_of_chosen: int = 1
+    fast_rank_of_chosen: int = 1  # 0: none lasted, the scenario's own parameters kept
     stopped_by_time: bool = False
     search_seconds: float = 0.0
     control_cap: float | None = None
@@ -742,9 +742,15 @@ def _check_finalists(result: TuneResult, runs, tol, mapper, cap) -> None:
         checked += _check(
             result, runs, tol, mapper, cap, _lasting(result, runs, tol, mapper, cap), horizon
         )
-    if not checked:
+    lasting = [rt for rt in checked if rt[1].feasible]
+    if not lasting:
+        # No candidate lasts in the reference (a short --time-limit can leave only
+        # candidates the fast evaluator misjudges): keep the scenario's own parameters,
+        # so the result is never worse than the start.
+        if result.baseline.feasible:
+            result.chosen, result.fast_rank_of_chosen = result.baseline, 0
         return
-    rank, best = min(checked, key=lambda rt: rt[1].score)
+    rank, best = min(lasting, key=lambda rt: rt[1].score)
     result.chosen = best
     result.fast_rank_of_chosen = rank
     result.reranked = len(checked) > 1

@@ -4,6 +4,7 @@ supervisor: test_crash.py)."""
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 
 import pytest
@@ -141,7 +142,9 @@ def test_a_drifting_agent_clock_is_named_in_realtime(tmp_path):
     )
     assert status == 1, output
     errors = [line for line in output.splitlines() if line.startswith("etoc-supervisor: error:")]
-    assert errors and "agent 2's clock drifts: +3." in errors[0], output
+    # +3 s, less the supervisor's own delivery delay the estimate takes out (a few ms)
+    drift = re.search(r"agent 2's clock drifts: \+(\d+\.\d+) s", errors[0]) if errors else None
+    assert drift and 2.9 < float(drift.group(1)) < 3.1, output
     summary = inspect_summary(read_bag(out / "bag"))
     assert summary["ended"] == "fault" and "agent 2" in summary["detail"]
     assert summary["file_complete"]
