@@ -260,7 +260,7 @@ fi
 [ "$respawn" = 1 ] || wait "$supervisor" || status=$?
 grep -h "etoc-supervisor: \(error\|warning\)" "$out/logs/supervisor.log" >&2 || true
 if [ "$status" = 3 ]; then
-  echo "launch.sh: WARNING: the run completed but is not clean (rejected or invalid messages, an unaccounted link or an unexpected publisher): etoc inspect $out/bag" >&2
+  echo "launch.sh: WARNING: the run completed but is not clean (rejected or invalid messages, an unaccounted link, an unexpected publisher or an agent restarted without its checkpoint): etoc inspect $out/bag" >&2
 fi
 if [ "$status" -gt 128 ] && [ "$status" -ne 130 ]; then
   # Killed (SIGKILL, OOM, a crash): its bag has no summary. 130 is its own Ctrl-C exit.

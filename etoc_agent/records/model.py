@@ -196,13 +196,13 @@ class RunEnding:
             "authenticated": self.authenticated,
             "rejected_messages": {k: dict(v) for k, v in self.rejected_messages.items()},
         }
+        if self.realtime is not None:
+            result.update(self.realtime)  # type: ignore[typeddict-item]
+            result["restarts"] = list(self.restarts or [])
         doubts = suspicions(result)
         if self.code == 0 and doubts:
             result["ended"], result["exit_code"] = "suspect", self.suspect_code
             result["detail"] = f"{self.detail}, but not clean: " + "; ".join(doubts)
-        if self.realtime is not None:
-            result.update(self.realtime)  # type: ignore[typeddict-item]
-            result["restarts"] = list(self.restarts or [])
         return result
 
 
@@ -250,10 +250,18 @@ def link_report(
 def suspicions(result: Mapping[str, Any]) -> list[str]:
     """Why a completed run is not clean, one phrase each; empty for a clean run.
 
-    Rejected (unauthenticated) or invalid messages, an unexpected publisher, or a link
-    whose broadcasts are not all accounted for (received, or dropped by an injected fault).
+    Rejected (unauthenticated) or invalid messages, an unexpected publisher, a link whose
+    broadcasts are not all accounted for (received, or dropped by an injected fault), or an
+    agent that restarted without its checkpoint (its generator state was reset, so what
+    the team computed since is not what the run would have computed).
     """
     found = []
+    for r in result.get("restarts") or []:
+        if "checkpoint_tick" in r and r["checkpoint_tick"] is None:  # READY said: none
+            found.append(
+                f"agent {r['agent']} restarted without a checkpoint "
+                f"(incarnation {r['incarnation']}, from its initial state)"
+            )
     for topic, seen in sorted((result.get("rejected_messages") or {}).items()):
         reasons = ", ".join(f"{why} x{n}" for why, n in seen.get("reasons", {}).items())
         who = seen.get("publishers") or []

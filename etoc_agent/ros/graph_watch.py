@@ -7,6 +7,7 @@ messages), with its own pacing (a slice of the topics per second).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 from rclpy.node import Node
@@ -30,6 +31,15 @@ __all__ = ["GRAPH_CHECK_TOPICS", "GraphWatch"]
 # N = 12 (5 per agent and 3 of the supervisor's), each within 10 s at N = 128.
 GRAPH_CHECK_TOPICS = 64
 
+# The name the RMW gives a publisher whose node it does not know (yet). A process that
+# starts (a respawned agent) announces its endpoints before its node's name, so for a
+# moment its publishers have this name (about 20 ms, docs/faults.md): a CI run of the
+# respawn test caught it. Such a publisher is named only when it is still unknown this
+# long after it was first seen; a raw DDS writer (which never announces a node) stays
+# unknown and is named then.
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+UNKNOWN_GRACE_S = 5.0
+
 
 def expected_publishers(ids: list[int]) -> dict[str, set[str]]:
     """Topic -> the node names that may publish on it."""
@@ -51,6 +61,7 @@ class GraphWatch:
         self.intruders: dict[str, list[str]] = {}
         self._last_check = 0.0
         self._turn = 0  # where the next graph check starts in the list of topics
+        self._unknown_since: dict[str, float] = {}  # topic -> when an unknown node was seen
 
     def maybe_check(self, now: float) -> None:
         """At most one check a second (the watchdog runs ten times as often)."""
@@ -65,6 +76,7 @@ class GraphWatch:
         ``every_topic``, at the end): py-spy showed asking for every topic's publishers
         each second was half the supervisor's CPU at N = 128 (640 topics)."""
         expected = expected_publishers(self.ids)
+        now = time.monotonic()
         topics = sorted(t for t, _ in self.node.get_topic_names_and_types())
         topics = [t for t in topics if t.startswith(TOPIC_PREFIX + "/")]
         if not every_topic and len(topics) > GRAPH_CHECK_TOPICS:
@@ -74,6 +86,12 @@ class GraphWatch:
         for topic in topics:
             owners = {p.node_name for p in self.node.get_publishers_info_by_topic(topic)}
             strangers = sorted(owners - expected.get(topic, set())) if owners else []
+            if UNKNOWN_NODE in strangers:
+                since = self._unknown_since.setdefault(topic, now)
+                if now - since < UNKNOWN_GRACE_S:
+                    strangers.remove(UNKNOWN_NODE)
+            else:
+                self._unknown_since.pop(topic, None)
             new = [n for n in strangers if n not in self.intruders.get(topic, [])]
             if new:
                 self.intruders.setdefault(topic, []).extend(new)

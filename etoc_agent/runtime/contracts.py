@@ -42,7 +42,8 @@ EXIT_OK = 0
 EXIT_FAULT = 1  # the run ended on a detected fault (named in the bag and on stderr)
 EXIT_BAD_INPUT = 2  # one line naming the file/parameter, no traceback
 # The run completed, but it was not clean: messages were rejected (failed authentication)
-# or dropped as invalid, a link is unaccounted, or an unexpected publisher was seen.
+# or dropped as invalid, a link is unaccounted, an unexpected publisher was seen, or an
+# agent restarted without its checkpoint.
 EXIT_SUSPECT = 3
 EXIT_INTERRUPTED = 130
 

@@ -125,9 +125,10 @@ def test_a_killed_agent_is_respawned_resumes_from_its_checkpoint_and_the_team_re
 def test_an_agent_respawned_without_a_checkpoint_rejoins_from_its_initial_state(tmp_path):
     """No checkpoint: the agent starts again from its initial plant and generator state at
     the current tick. The optimum does not depend on sum v, so the team still converges
-    to y*, later than with a checkpoint (measured: see docs/realtime.md). The counters of
-    the links into it died with it, so the run is not clean: it ends "suspect" (exit 3)
-    and names those links."""
+    to y*, later than with a checkpoint (measured: see docs/realtime.md). Its state was
+    reset, so the run is not clean: it ends "suspect" (exit 3) and says so. The counters
+    of the links into it died with it: a link is accounted again only when the latched
+    history (100 deep) replayed all its sender had sent, and named where it did not."""
     out = tmp_path / "fresh"
     proc = start(PAPER, out, *RESPAWN_RUN)
     try:
@@ -141,8 +142,12 @@ def test_an_agent_respawned_without_a_checkpoint_rejoins_from_its_initial_state(
     summary = inspect_summary(rec)
     (restart,) = rec.result["restarts"]
     assert restart["agent"] == 2 and restart["checkpoint_tick"] is None
-    into_two = [link for link in rec.result["links"] if link["to"] == 2]
-    assert all(f"link {x['from']} -> 2: not accounted" in summary["detail"] for x in into_two)
+    assert "agent 2 restarted without a checkpoint (incarnation 1" in summary["detail"]
+    for link in (x for x in rec.result["links"] if x["to"] == 2):
+        adds_up = link["received"] + link["injected_drops"] == link["sent"]
+        assert link["accounted"] == adds_up, link
+        named = f"link {link['from']} -> 2: not accounted" in summary["detail"]
+        assert named == (not adds_up), (link, summary["detail"])
     logs = (out / "logs" / "agent_2.log").read_text()
     assert "no checkpoint at" in logs and "rejoining from the initial state" in logs
     assert summary["ended"] == "suspect" and summary["max_abs_error"] < NO_CHECKPOINT_TOL, summary

@@ -101,6 +101,18 @@ def test_a_realtime_record_adds_the_figures_and_the_restarts():
     json.dumps(record)
 
 
+@pytest.mark.parametrize(("checkpoint_tick", "ended"), [(426, "normal"), (None, "suspect")])
+def test_a_restart_without_its_checkpoint_makes_the_run_suspect(checkpoint_tick, ended):
+    """The agent's generator state was reset: named, even when every link adds up (its
+    in-links' latched history can replay every broadcast it had lost)."""
+    restart = {"agent": 2, "incarnation": 1, "t": 0.5, "checkpoint_tick": checkpoint_tick}
+    ending = dataclasses.replace(_ending(realtime=True), restarts=[restart])
+    record = ending.record()
+    assert record["ended"] == ended and all(link["accounted"] for link in record["links"])
+    named = "agent 2 restarted without a checkpoint (incarnation 1" in record["detail"]
+    assert named == (checkpoint_tick is None), record["detail"]
+
+
 @pytest.mark.parametrize(
     ("code", "interrupted", "ended"),
     [(0, False, "normal"), (1, False, "fault"), (130, True, "interrupted")],
