@@ -1,4 +1,4 @@
-"""The distributed-optimisation peer: DISROPT's GradientTracking on the same problems and graphs.
+"""The distributed-optimisation peers: DISROPT's GradientTracking and consensus ADMM.
 
 For each case of ``bench/communication.py`` (same costs ``f_i``, same digraph, the same
 initial conditions: ``x_i^0 = z_i(0)`` of each initial seed), DISROPT 0.1.9's
@@ -22,6 +22,9 @@ wheel), one process per agent. N = 64 uses the faithful single-process implement
 2-core machine shared with test suites are too slow. Where MPI runs, the JSON also records
 the largest difference between DISROPT's iterates and that implementation's.
 
+Each case's ``admm`` entry is the second peer, DISROPT's ``ADMM`` with its penalty from a
+grid, run the same way (MPI up to N = 16): how it differs is in ``bench/peer_admm.py``.
+
     python bench/peer_disropt.py [--out bench/results/peer_disropt.json] [--smoke]
 """
 
@@ -42,6 +45,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from peer_admm import PENALTIES, consensus_admm, stacked_hessian, undirected  # noqa: E402
 from results_io import machine, write_json  # noqa: E402
 
 __all__ = ["doubly_stochastic", "gradient_tracking", "main"]
@@ -123,6 +127,7 @@ def _worker(spec_path: str) -> int:
     from disropt.functions import AbstractFunction
     from disropt.problems import Problem
     from mpi4py import MPI
+    from peer_admm import disropt_admm_class
 
     from etoc_plant_sim.cost import parse_cost
 
@@ -148,20 +153,34 @@ def _worker(spec_path: str) -> int:
         def subgradient(self, x, **kwargs):
             return np.array([[cost.grad(float(np.ravel(x)[0]))]])
 
-    in_nb = [j for j in range(n) if j != rank and w[rank, j] > 0]
-    out_nb = [i for i in range(n) if i != rank and w[i, rank] > 0]
-    agent = Agent(
-        in_neighbors=in_nb, out_neighbors=out_nb, in_weights=list(w[rank]), auto_local=False
-    )
+    if spec["algorithm"] == "admm":
+        adj = np.array(spec["adjacency"])
+        nbrs = [j for j in range(n) if adj[rank, j] > 0]
+        agent = Agent(in_neighbors=nbrs, out_neighbors=list(nbrs))
+    else:
+        in_nb = [j for j in range(n) if j != rank and w[rank, j] > 0]
+        out_nb = [i for i in range(n) if i != rank and w[i, rank] > 0]
+        agent = Agent(
+            in_neighbors=in_nb, out_neighbors=out_nb, in_weights=list(w[rank]), auto_local=False
+        )
     agent.set_problem(Problem(EtocCost()))
     seqs, walls = [], []
     for x0s in spec["x0"]:
         x0 = np.array([[x0s[rank]]])
-        alg = GradientTracking(agent, x0, enable_log=True)
+        if spec["algorithm"] == "admm":
+            lambdas = {j: np.zeros((1, 1)) for j in [*agent.in_neighbors, rank]}
+            alg = disropt_admm_class()(
+                agent, lambdas, x0, cost.grad_np, cost.hess_np, enable_log=True
+            )
+            run = {"penalty": float(spec["penalty"])}
+        else:
+            alg = GradientTracking(agent, x0, enable_log=True)
+            run = {"stepsize": float(spec["stepsize"])}
         comm.Barrier()
         t0 = time.perf_counter()
-        seq = alg.run(iterations=spec["iterations"], stepsize=float(spec["stepsize"]))
+        seq = alg.run(iterations=spec["iterations"], **run)
         walls.append(time.perf_counter() - t0)
+        seq = seq[0] if isinstance(seq, tuple) else seq  # ADMM: (x, lambda, z) sequences
         seqs.append(np.concatenate([[x0s[rank]], np.ravel(seq)]))
     gathered = comm.gather(np.array(seqs), root=0)
     wall = comm.gather(walls, root=0)
@@ -206,6 +225,62 @@ def _versions() -> dict:
     return out
 
 
+def _settling(est, y_star: float, messages, sends, log, label: str) -> dict:
+    """Per tolerance: iterations to settle per initial condition, and the messages (and
+    point-to-point sends) per agent that took, as ``messages(k)`` / ``sends(k)``."""
+    from etoc_plant_sim.convergence import iterations_to_tolerance
+
+    out = {}
+    for tol in (1e-2, 1e-3):
+        ks = [iterations_to_tolerance(e, y_star, tol) for e in est]
+
+        def spread(values):
+            ok = [v for v in values if v is not None]
+            return {
+                "median": float(np.median(ok)) if ok else None,
+                "min": min(ok) if ok else None,
+                "max": max(ok) if ok else None,
+            }
+
+        per_agent = spread([None if k is None else messages(k) for k in ks])
+        per_agent.update(settled_runs=sum(k is not None for k in ks), runs=len(ks))
+        out[f"{tol:g}"] = {
+            "iterations_per_ic": ks,
+            "messages_per_agent": per_agent,
+            "mpi_sends_per_agent_mean": spread([None if k is None else sends(k) for k in ks]),
+        }
+        log(f"  {label}: to {tol:g}: messages per agent median {per_agent['median']}")
+    return out
+
+
+def _over_mpi(row, ref, ref_k, iterations, spec, use_mpi, mpirun, name, log):
+    """Run ``spec`` under MPI a margin past the slowest settling of the single-process
+    run, or say why not; returns the iterates to count."""
+    n = spec["n"]
+    if use_mpi and mpirun is not None and all(k is not None for k in ref_k):
+        # The same update; oversubscribed MPI ranks are slow per round, so not 5000 of them.
+        iterations = min(iterations, int(1.5 * max(ref_k)) + 20)
+        ref = ref[:, : iterations + 1]
+        est, wall, per_rank = _run_mpi(mpirun, n, {**spec, "iterations": iterations}, log)
+        row.update(
+            runner=f"DISROPT {name} over MPI (mpirun -n {n})",
+            mpi_iterations=iterations,
+            mpi_wall_s=wall,
+            mpi_run_wall_s_per_ic=[float(v) for v in np.max(per_rank, axis=0)],
+            max_diff_vs_single_process=float(np.max(np.abs(est - ref))),
+        )
+        return est
+    why = (
+        ("mpirun not found" if mpirun is None else "not converged in the tuning run")
+        if use_mpi
+        else f"N = {n} > {MPI_MAX_N}: too many MPI processes for 2 shared cores"
+    )
+    if use_mpi:
+        log(f"  peer: {why}; falling back to the single-process {name}")
+    row.update(runner=f"single-process {name} (same update; {why})")
+    return ref
+
+
 def run_case(case: dict, seeds, iterations, use_mpi, mpirun, log=print) -> dict:
     """Tune the stepsize, run DISROPT (or the faithful implementation), count messages."""
     from etoc_plant_sim.convergence import iterations_to_tolerance
@@ -230,60 +305,52 @@ def run_case(case: dict, seeds, iterations, use_mpi, mpirun, log=print) -> dict:
         "out_degree": [int(v) for v in (w > 0).sum(axis=0) - 1],
     }
     ref_k = [iterations_to_tolerance(e, sc.y_star, 1e-3) for e in ref]
-    if use_mpi and mpirun is not None and all(k is not None for k in ref_k):
-        # DISROPT runs the same update; run it a margin past the slowest settling seen
-        # with the long single-process run (oversubscribed MPI ranks are slow per round).
-        iterations = min(iterations, int(1.5 * max(ref_k)) + 20)
-        ref = ref[:, : iterations + 1]
-        spec = {
-            "n": n,
-            "W": w.tolist(),
-            "costs": [c.text for c in costs],
-            "x0": x0s.tolist(),
-            "stepsize": step,
-            "iterations": iterations,
-        }
-        est, wall, per_rank = _run_mpi(mpirun, n, spec, log)
-        row.update(
-            runner=f"DISROPT GradientTracking over MPI (mpirun -n {n})",
-            mpi_iterations=iterations,
-            mpi_wall_s=wall,
-            mpi_run_wall_s_per_ic=[float(v) for v in np.max(per_rank, axis=0)],
-            max_diff_vs_single_process=float(np.max(np.abs(est - ref))),
-        )
-    else:
-        est = ref
-        why = (
-            ("mpirun not found" if mpirun is None else "not converged in the tuning run")
-            if use_mpi
-            else f"N = {n} > {MPI_MAX_N}: too many MPI processes for 2 shared cores"
-        )
-        if use_mpi:
-            log(f"  peer: {why}; falling back to the single-process GradientTracking")
-        row.update(runner=f"single-process GradientTracking (same update; {why})")
-    outdeg = np.array(row["out_degree"], dtype=float)
-    for tol in (1e-2, 1e-3):
-        ks = [iterations_to_tolerance(e, sc.y_star, tol) for e in est]
-        ok = [k for k in ks if k is not None]
-        spread = {
-            "median": float(np.median(ok)) if ok else None,
-            "min": min(ok) if ok else None,
-            "max": max(ok) if ok else None,
-            "settled_runs": len(ok),
-            "runs": len(ks),
-        }
-        sends = [None if k is None else float(2 * k * outdeg.mean()) for k in ks]
-        okp = [s for s in sends if s is not None]
-        row[f"{tol:g}"] = {
-            "iterations_per_ic": ks,
-            "messages_per_agent": spread,
-            "mpi_sends_per_agent_mean": {
-                "median": float(np.median(okp)) if okp else None,
-                "min": min(okp) if okp else None,
-                "max": max(okp) if okp else None,
-            },
-        }
-        log(f"  {case['name']}: to {tol:g}: messages per agent median {spread['median']}")
+    spec = {"algorithm": "gt", "n": n, "W": w.tolist(), "costs": [c.text for c in costs]}
+    spec.update(x0=x0s.tolist(), stepsize=step)
+    est = _over_mpi(row, ref, ref_k, iterations, spec, use_mpi, mpirun, "GradientTracking", log)
+    outdeg = float(np.mean(row["out_degree"]))
+    # DISROPT sends x_i and d_i as two MPI messages per out-neighbour per iteration.
+    row.update(
+        _settling(est, sc.y_star, lambda k: float(k), lambda k: 2 * k * outdeg, log, row["name"])
+    )
+    row["admm"] = admm_case(sc, costs, grad, x0s, use_mpi, mpirun, log)
+    return row
+
+
+def admm_case(sc, costs, grad, x0s, use_mpi, mpirun, log, iterations: int = 1000) -> dict:
+    """Consensus ADMM on the same costs and initial values, the graph taken undirected;
+    the penalty is the grid's best median iterations to 1e-3 on the first 3 conditions."""
+    from etoc_plant_sim.convergence import iterations_to_tolerance
+
+    adj = undirected(sc.graph.L)
+    hess = stacked_hessian(costs)
+
+    def run(x0, rho, k):
+        with np.errstate(all="ignore"):
+            return consensus_admm(adj, grad, hess, x0, rho, k)
+
+    trials = {}
+    for rho in PENALTIES:
+        ks = [iterations_to_tolerance(run(x0, rho, 400), sc.y_star, 1e-3) for x0 in x0s[:3]]
+        trials[str(rho)] = None if None in ks else float(np.median(ks))
+    ok = {r: k for r, k in trials.items() if k is not None}
+    if not ok:
+        raise RuntimeError(f"no ADMM penalty in {PENALTIES} converges within 400 iterations")
+    rho = float(min(ok, key=ok.get))
+    ref = np.stack([run(x0, rho, iterations) for x0 in x0s])
+    ref_k = [iterations_to_tolerance(e, sc.y_star, 1e-3) for e in ref]
+    n = len(costs)
+    row = {"penalty": rho, "penalty_trials": trials, "iterations_run": iterations}
+    row["degree"] = [int(v) for v in adj.sum(axis=1)]
+    spec = {"algorithm": "admm", "n": n, "W": np.eye(n).tolist(), "adjacency": adj.tolist()}
+    spec.update(costs=[c.text for c in costs], x0=x0s.tolist(), penalty=rho)
+    est = _over_mpi(row, ref, ref_k, iterations, spec, use_mpi, mpirun, "ADMM", log)
+    deg = float(adj.sum(axis=1).mean())
+    # Two dependent rounds per iteration plus the first z; three MPI exchanges per
+    # neighbour per iteration (x, lambda, z) plus the first z.
+    row.update(
+        _settling(est, sc.y_star, lambda k: 2.0 * k + 1, lambda k: (3 * k + 1) * deg, log, "ADMM")
+    )
     return row
 
 
@@ -321,6 +388,9 @@ def main(argv: list[str] | None = None) -> int:
         "mpirun": mpirun,
         "algorithm": "disropt.algorithms.GradientTracking, W = I - L / (1 + d_max)",
         "message": "one iteration's broadcast of (x_i, d_i) to all out-neighbours",
+        "admm": "disropt.algorithms.admm.ADMM on the graph taken undirected, penalty from a "
+        "grid; a message is one round's send to all neighbours, 2 per iteration + 1 "
+        "(bench/peer_admm.py)",
         "rule": "iterations from the first from which max_i |x_i - y*| <= tol holds to the end",
         "wall_s": time.perf_counter() - t0,
         "cases": rows,

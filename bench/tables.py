@@ -88,6 +88,12 @@ def _communication(doc: dict, peer: dict | None) -> list[str]:
                     f"| peer: DISROPT GradientTracking* | {tol} | (iterations) | "
                     f"{_mr(r['messages_per_agent'])} | same (synchronous) | no plant | — |"
                 )
+                if "admm" in pc:
+                    out.append(
+                        f"| peer: DISROPT ADMM** | {tol} | (iterations) | "
+                        f"{_mr(pc['admm'][tol]['messages_per_agent'])} | same (synchronous) | "
+                        "no plant | — |"
+                    )
         out.append("")
         if pc:
             extra = ""
@@ -105,6 +111,23 @@ def _communication(doc: dict, peer: dict | None) -> list[str]:
                 " point-to-point sends per agent to 1e-3).",
                 "",
             ]
+        if pc and "admm" in pc:
+            a = pc["admm"]
+            same = (
+                f"; its iterates equal the single-process version's to "
+                f"{a['max_diff_vs_single_process']:.1e}"
+                if "max_diff_vs_single_process" in a
+                else ""
+            )
+            out += [
+                rf"\*\* {a['runner']}, penalty {a['penalty']:g} (best of a grid){same}. "
+                "Consensus ADMM needs an undirected graph: it runs on these edges taken both "
+                "ways. A message is one round's send to all neighbours, two dependent rounds "
+                "per iteration (x_i with the duals, then z_i) plus one to start "
+                f"(median {_fmt(a['0.001']['mpi_sends_per_agent_mean']['median'])} "
+                "point-to-point sends per agent to 1e-3).",
+                "",
+            ]
     return out
 
 
@@ -113,8 +136,9 @@ def _headline(doc: dict, peer: dict | None) -> list[str]:
         "### Headline ratios (to 1e-3, medians over initial conditions)",
         "",
         "| scenario | broadcasts ev/ev vs periodic | control updates ev/ev vs periodic | "
-        "broadcasts ev/ev vs DISROPT messages |",
-        "| --- | --- | --- | --- |",
+        "broadcasts ev/ev vs DISROPT messages | DISROPT ADMM messages / agent | "
+        "broadcasts ev/ev vs ADMM messages |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     peers = {c["name"]: c for c in (peer or {}).get("cases", [])}
     for case in doc["cases"]:
@@ -140,8 +164,19 @@ def _headline(doc: dict, peer: dict | None) -> list[str]:
             if pc
             else "n/a"
         )
-        out.append(f"| {case['name']} | {bc} | {ctl} | {pr} |")
-    out.append("")
+        admm = (pc or {}).get("admm", {}).get("0.001", {}).get("messages_per_agent", {})
+        out.append(
+            f"| {case['name']} | {bc} | {ctl} | {pr} | {_fmt(admm.get('median'), 0)} | "
+            f"{ratio(ev['broadcasts_per_agent_mean']['median'], admm.get('median'))} |"
+        )
+    out += [
+        "",
+        "DISROPT: GradientTracking, one message = one iteration's broadcast; ADMM "
+        "(`disropt.algorithms.admm`, penalty from a grid, the graph taken undirected), one "
+        "message = one round's send to all neighbours, two rounds per iteration "
+        "(`bench/peer_admm.py`). Medians over the same initial conditions.",
+        "",
+    ]
     return out
 
 

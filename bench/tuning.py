@@ -204,7 +204,8 @@ def _generated(seed: int, smoke: bool) -> dict:
     return row
 
 
-RANDOM_NS = (16,)  # N = 64: see the report (its reference checks take minutes per run)
+RANDOM_NS = (16, 64)
+RANDOM_TIME_LIMIT_S = {16: None, 64: 300.0}  # N = 64's reference checks take minutes
 RANDOM_UNSEEN = tuple(range(1, 11))  # bench/communication.py's initial seeds: never tuned on
 
 
@@ -232,7 +233,7 @@ def _random(n: int, smoke: bool) -> dict:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from communication import RANDOM_PARAMS
 
-    duration = 2.0 if smoke else 60.0
+    duration = 10.0 if smoke else 60.0
     tol = 1e-1 if smoke else 1e-3
     data = random_scenario_dict(
         n, seed=0, h=0.01, duration=duration, orders=(1, 3), params=RANDOM_PARAMS
@@ -242,18 +243,39 @@ def _random(n: int, smoke: bool) -> dict:
         path = Path(tmp) / f"random_n{n}.yaml"
         path.write_text(yaml.safe_dump(data, sort_keys=False))
         args = [str(path), "--tol", str(tol), "--horizon", str(duration), "--seeds", "3"]
-        args += ["--budget", "24" if smoke else "72", "--max-control-ratio", "1"]
+        args += ["--budget", "24" if smoke else "72", "--max-control-ratio", "1", "--pareto"]
+        if RANDOM_TIME_LIMIT_S.get(n) and not smoke:
+            args += ["--time-limit", str(RANDOM_TIME_LIMIT_S[n])]
         doc, wall, cpu, load = _etoc_tune(args)
     tuned = doc["best"]["params"]
-    rows = {"untuned": [], "tuned": []}
+    # The front's point with the fewest broadcasts among those within the control-update
+    # constraint (the fast evaluator's counts on the tuning's own initial conditions).
+    own_control = doc.get("control_cap")  # 1 x the own parameters' control updates
+    front = [
+        t
+        for t in doc.get("pareto", [])
+        if own_control is None or t["control_updates"] <= own_control
+    ]
+    fewest = min(front, key=lambda t: t["broadcasts"]) if front else None
+    rows = {"untuned": [], "tuned": [], "front": []}
     for seed in RANDOM_UNSEEN[: 2 if smoke else None]:
         base = scenario_from_dict(with_initial_draw(data, seed), f"random_n{n}")
         rows["untuned"].append(_per_agent_counts(base, tol))
         rows["tuned"].append(_per_agent_counts(base.with_params(**tuned), tol))
+        if fewest is not None:
+            rows["front"].append(_per_agent_counts(base.with_params(**fewest["params"]), tol))
     peer = json.loads((Path(__file__).parent / "results" / "peer_disropt.json").read_text())
     disropt = next(
         (
             c["0.001"]["messages_per_agent"]["median"]
+            for c in peer["cases"]
+            if c["name"] == f"random_n{n}"
+        ),
+        None,
+    )
+    admm = next(
+        (
+            c.get("admm", {}).get("0.001", {}).get("messages_per_agent", {}).get("median")
             for c in peer["cases"]
             if c["name"] == f"random_n{n}"
         ),
@@ -283,7 +305,28 @@ def _random(n: int, smoke: bool) -> dict:
             "control_updates_per_agent": med("tuned", 1),
             "settled": sum(r[0] is not None for r in rows["tuned"]),
         },
+        "front_fewest_broadcasts": None
+        if fewest is None
+        else {
+            "params": fewest["params"],
+            "tuning_counts": {k: fewest.get(k) for k in ("broadcasts", "control_updates")},
+            "t_settle": fewest.get("t_settle"),
+            "broadcasts_per_agent": med("front", 0),
+            "control_updates_per_agent": med("front", 1),
+            "settled": sum(r[0] is not None for r in rows["front"]),
+        },
+        # What bounds it: the fewest broadcasts anywhere on the front, the control-update
+        # cap lifted (fast evaluator, tuning's initial conditions, per agent), and the
+        # settling time that point needs.
+        "front_fewest_uncapped": None
+        if not doc.get("pareto")
+        else {
+            k: (v / n if k in ("broadcasts", "control_updates") and v is not None else v)
+            for k, v in min(doc["pareto"], key=lambda t: t["broadcasts"]).items()
+            if k in ("broadcasts", "control_updates", "t_settle", "params")
+        },
         "disropt_messages_per_agent": disropt,
+        "admm_messages_per_agent": admm,
         "pareto_note": "tuned under --max-control-ratio 1 (control updates to settling <= "
         "the untuned ones on the tuning's own initial conditions)",
         "tune": _summary(doc),

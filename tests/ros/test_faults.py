@@ -63,7 +63,7 @@ def test_a_frozen_agent_is_named_and_no_other(tmp_path):
 
 
 def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
-    rclpy = pytest.importorskip("rclpy")
+    import rclpy
     from etoc_msgs.msg import StateBroadcast
 
     from etoc_agent.ros.qos import EVENT_QOS

@@ -33,10 +33,11 @@ PLACEMENT = {"supervisor": "h0", "1": "h1", "2": "h1", "3": "h2", "4": "h3"}
 
 @pytest.fixture
 def lan() -> Iterator[dict[str, str]]:
-    """Hosts h0..h3 on one bridge; skips where network namespaces cannot be made."""
+    """Hosts h0..h3 on one bridge; fails, naming why, where they cannot be made (root and
+    ``ip netns`` are needed: a skip would pass a run that tested nothing)."""
     reason = netns.unavailable_reason()
     if reason is not None:
-        pytest.skip(f"network namespaces unavailable: {reason}")
+        pytest.fail(f"network namespaces unavailable: {reason}")
     with netns.hosts(HOSTS) as namespaces:
         yield namespaces
 

@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import pytest
+import rclpy
+from rclpy.parameter import Parameter
 
+from etoc_agent.ros.params import declare
 from etoc_agent.runtime.contracts import RUN_DEFAULTS, SUPERVISOR_DEFAULTS
 from etoc_plant_sim.errors import EtocError
 from tests.support.rosenv import fresh_domain_id
-
-rclpy = pytest.importorskip("rclpy")
-from rclpy.parameter import Parameter  # noqa: E402
-
-from etoc_agent.ros.params import declare  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

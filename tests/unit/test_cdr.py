@@ -11,13 +11,10 @@ import struct
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
 
 from etoc_msgs_schema import message_types
 from etoc_msgs_schema.cdr import decoder, field_names, fields, message_class
-
-rclpy = pytest.importorskip("rclpy")
-pytest.importorskip("etoc_msgs.msg")
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
 SETTINGS = settings(
     max_examples=60,
@@ -153,7 +150,6 @@ def test_default_message(type_name: str) -> None:
 )
 def test_other_packages(type_name: str) -> None:
     """Fixed-size arrays, float32 and strings at odd offsets, from installed packages."""
-    pytest.importorskip(type_name.split("/")[0] + ".msg")
     cls = ros_class(type_name)
 
     @settings(SETTINGS, max_examples=20)
@@ -245,7 +241,6 @@ def test_bad_arguments() -> None:
 
 
 def test_the_hand_packed_ack_is_what_rclpy_serializes():
-    pytest.importorskip("rclpy")
     from etoc_msgs.msg import Ack
     from rclpy.serialization import serialize_message
 
@@ -272,7 +267,6 @@ def test_the_hand_packed_ack_is_what_rclpy_serializes():
 
 
 def test_the_hand_packed_clock_is_what_rclpy_serializes():
-    pytest.importorskip("rclpy")
     from builtin_interfaces.msg import Time
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock

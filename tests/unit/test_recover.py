@@ -25,14 +25,10 @@ from etoc_agent.records.model import RESULT_METADATA, RUN_METADATA
 from etoc_agent.records.reader import read_bag
 from etoc_agent.records.recover import recover
 from etoc_agent.records.writer import BagWriter
+from etoc_agent.ros.qos import CLOCK_QOS, qos_dict
 
 CLOCK = "rosgraph_msgs/msg/Clock"
-try:  # the QoS the supervisor records /clock with (rclpy's profile, as a dict)
-    from etoc_agent.ros.qos import CLOCK_QOS, qos_dict
-
-    QOS = [qos_dict(CLOCK_QOS)]
-except ImportError:  # pragma: no cover - without the ROS wheels
-    pytest.skip("rclpy is not installed", allow_module_level=True)
+QOS = [qos_dict(CLOCK_QOS)]  # the QoS the supervisor records /clock with, as a dict
 H = 0.01
 
 

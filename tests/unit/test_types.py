@@ -11,8 +11,6 @@ import pytest
 
 from tests.support.deploy import ROOT
 
-pytest.importorskip("mypy")
-
 GOOD = """
 from typing import assert_never
 
