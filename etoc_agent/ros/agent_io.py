@@ -19,7 +19,7 @@ from rclpy.node import Node
 from etoc_agent.ros.auth import load_auth
 from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_bytes, trajectory_msg
 from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS
-from etoc_agent.runtime.checkpoint import write as write_checkpoint
+from etoc_agent.runtime.checkpoint import CheckpointWriter
 from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.local_bus import LocalAck, LocalBus
 from etoc_agent.runtime.protocol import AgentProtocol, Publish
@@ -33,7 +33,20 @@ from etoc_msgs_schema import (
 )
 from etoc_plant_sim.plan import RunPlan
 
-__all__ = ["AgentIO"]
+__all__ = ["AgentIO", "close_checkpoints"]
+
+# One checkpoint thread per agent process, made with the first checkpoint.
+_checkpoints: CheckpointWriter | None = None
+
+
+def close_checkpoints() -> list[str]:
+    """Write what is queued and stop the thread; the writes that failed, if any."""
+    global _checkpoints
+    if _checkpoints is None:
+        return []
+    _checkpoints.close()
+    errors, _checkpoints = _checkpoints.take_errors(), None
+    return errors
 
 
 class AgentIO:
@@ -92,7 +105,7 @@ class AgentIO:
             kind, data = out.kind, out.data
             if kind == "checkpoint":
                 assert self.checkpoint is not None  # the protocol checkpoints only then
-                write_checkpoint(self.checkpoint, data)
+                self._save(self.checkpoint, data)
                 continue
             if kind == "state":
                 raw = state_bytes(i, data, incarnation)
@@ -120,6 +133,14 @@ class AgentIO:
                 self.node.get_logger().warning(str(data))
             else:
                 assert_never(kind)
+
+    def _save(self, path: Path, data: dict[str, Any]) -> None:
+        global _checkpoints
+        if _checkpoints is None:
+            _checkpoints = CheckpointWriter()
+        for error in _checkpoints.take_errors():
+            self.node.get_logger().warning(error)
+        _checkpoints.submit(path, data)
 
     def _to_supervisor(self, topic: str, msg: object) -> bytes:
         return self.auth.seal(self.agent_id, topic, msg, (SUPERVISOR_ID,))

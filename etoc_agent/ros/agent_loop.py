@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException
 
+from etoc_agent.ros.agent_io import close_checkpoints
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
 from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_FAULT, EXIT_INTERRUPTED
 from etoc_agent.runtime.local_bus import LocalBus
@@ -79,6 +80,8 @@ def run_agents(
     except (KeyboardInterrupt, ExternalShutdownException):
         status = EXIT_INTERRUPTED
     finally:
+        for error in close_checkpoints():
+            print(f"etoc-agent: warning: {error}", file=sys.stderr)
         for node in nodes:
             node.destroy_node()
         if rclpy.ok():

@@ -11,12 +11,20 @@ against the agent process dying, which leaves the page cache to the kernel, so t
 rename alone is enough; a power loss takes the host and the run with it, and the
 checkpoint of a lost host is no help to anyone else. An fsync per agent per second would
 cost each agent a disk flush on a disk the recorder fsyncs twice a second.
+
+Off the tick path (:class:`CheckpointWriter`, one thread per agent process): py-spy on a
+realtime N = 128 run (16 agents per process) found 11.7 % of an agent process's samples
+in the checkpoint's write and rename, which on this ext4 disk wait behind the recorder's
+fsyncs; a tick that waits for the disk is a late tick. The thread writes the newest
+checkpoint of each agent; one still queued when the process is killed is lost, and the
+previous one (at most a batch older) is what the respawned agent resumes from.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +32,15 @@ import numpy as np
 
 from etoc_agent.atomic import write_atomic
 
-__all__ = ["FORMAT", "capture", "checkpoint_path", "read", "restore", "write"]
+__all__ = [
+    "FORMAT",
+    "CheckpointWriter",
+    "capture",
+    "checkpoint_path",
+    "read",
+    "restore",
+    "write",
+]
 
 FORMAT = "etoc.checkpoint/1"
 
@@ -71,6 +87,51 @@ def capture(protocol: Any) -> dict[str, Any]:
 
 def write(path: str | Path, data: dict[str, Any]) -> None:
     write_atomic(path, json.dumps(data))
+
+
+class CheckpointWriter:
+    """Writes checkpoints on a thread of its own; ``submit`` only queues (the newest per
+    path wins), ``close`` writes what is queued and stops the thread."""
+
+    def __init__(self) -> None:
+        self._pending: dict[Path, dict[str, Any]] = {}
+        self._wake = threading.Condition()
+        self._closed = False
+        self._errors: list[str] = []  # writes that failed, until taken
+        self._thread = threading.Thread(target=self._run, name="checkpoints", daemon=True)
+        self._thread.start()
+
+    def submit(self, path: str | Path, data: dict[str, Any]) -> None:
+        with self._wake:
+            self._pending[Path(path)] = data
+            self._wake.notify()
+
+    def take_errors(self) -> list[str]:
+        """The writes that failed since the last call (a full or vanished disk)."""
+        with self._wake:
+            errors, self._errors = self._errors, []
+        return errors
+
+    def close(self) -> None:
+        with self._wake:
+            self._closed = True
+            self._wake.notify()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                self._wake.wait_for(lambda: self._pending or self._closed)
+                batch, self._pending = self._pending, {}
+                closing = self._closed
+            for path, data in batch.items():
+                try:
+                    write(path, data)
+                except OSError as exc:  # a full or vanished disk: say so, keep ticking
+                    with self._wake:
+                        self._errors.append(f"checkpoint {path}: {exc}")
+            if closing and not batch:
+                return
 
 
 def read(path: str | Path, agent_id: int, n_ticks: int, h: float) -> tuple[dict | None, str]:

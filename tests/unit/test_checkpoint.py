@@ -104,3 +104,26 @@ def test_a_missing_or_foreign_checkpoint_is_refused_with_the_reason(tmp_path, co
         path.write_text(content)
     data, why = checkpoint.read(path, 2, 100, 0.01)
     assert data is None and reason in why
+
+
+def test_the_writer_thread_writes_the_newest_checkpoint_of_each_agent_and_names_a_failure(
+    tmp_path,
+):
+    writer = checkpoint.CheckpointWriter()
+    for tick in range(50):
+        for i in (1, 2):
+            writer.submit(checkpoint.checkpoint_path(tmp_path, i), {"agent_id": i, "tick": tick})
+    blocked = tmp_path / "not_a_folder"
+    blocked.write_text("a file where the checkpoint folder should be")
+    writer.submit(blocked / "agent_3.json", {"agent_id": 3})
+    writer.close()
+    for i in (1, 2):
+        saved = json.loads(checkpoint.checkpoint_path(tmp_path, i).read_text())
+        assert saved == {"agent_id": i, "tick": 49}
+    (error,) = writer.take_errors()
+    assert "agent_3.json" in error and writer.take_errors() == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "agent_1.json",
+        "agent_2.json",
+        "not_a_folder",
+    ]  # no temp file left behind
