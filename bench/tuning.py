@@ -243,7 +243,7 @@ def _random(n: int, smoke: bool) -> dict:
         path = Path(tmp) / f"random_n{n}.yaml"
         path.write_text(yaml.safe_dump(data, sort_keys=False))
         args = [str(path), "--tol", str(tol), "--horizon", str(duration), "--seeds", "3"]
-        args += ["--budget", "24" if smoke else "72", "--max-control-ratio", "1", "--pareto"]
+        args += ["--budget", "24" if smoke else "960", "--max-control-ratio", "1", "--pareto"]
         if RANDOM_TIME_LIMIT_S.get(n) and not smoke:
             args += ["--time-limit", str(RANDOM_TIME_LIMIT_S[n])]
         doc, wall, cpu, load = _etoc_tune(args)

@@ -40,6 +40,7 @@ from .batch import BatchResult, run_batch
 from .convergence import max_error_series, settling_index
 from .errors import EtocError, StepError
 from .scenario import Scenario
+from .tune_bounds import DEFAULT_BOUNDS, TUNABLE
 from .twin import run_twin, run_twin_vectorised
 
 __all__ = [
@@ -58,18 +59,6 @@ __all__ = [
     "tune",
 ]
 
-TUNABLE = ("alpha", "beta", "c1", "gamma", "c1_comm", "gamma_comm")
-# Log-uniform search bounds. beta * lambda_N * h must stay well below 2 for the held
-# coupling to be stable (lambda_N = 2.78 for the paper's graph: beta <= 50 at h = 10 ms
-# gives 1.4); alpha above 20 makes the paper's stiff costs need many z substeps per tick.
-DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
-    "alpha": (0.1, 20.0),
-    "beta": (0.5, 50.0),
-    "c1": (1e-3, 10.0),
-    "gamma": (1e-2, 2.0),
-    "c1_comm": (1e-3, 10.0),
-    "gamma_comm": (1e-2, 2.0),
-}
 CONTROL_WEIGHT = 0.1  # objective = broadcasts + CONTROL_WEIGHT * control updates (medians)
 DRAW_SEED_BASE = 10_000  # initial conditions 2..K are draws with seeds 10001, 10002, ...
 INFEASIBLE = 1e9  # objective of a trial with an unsettled run (plus how far from settling)

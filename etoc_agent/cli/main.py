@@ -17,17 +17,20 @@ import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
 
 from etoc_agent.atomic import write_atomic
-from etoc_agent.cli import tune_cmd
+from etoc_agent.cli import tune_args
 from etoc_agent.cli.progress import progress
-from etoc_agent.records.twin_folder import write_twin_folder
-from etoc_plant_sim.audit import audit
 from etoc_plant_sim.errors import EtocError, ScenarioError
-from etoc_plant_sim.scenario import Scenario, load_scenario
-from etoc_plant_sim.twin import run_twin
+
+if TYPE_CHECKING:
+    from etoc_plant_sim.scenario import Scenario
+
+# The core's numerics (sympy, scipy: 1.6 s of imports) are imported by the commands that
+# use them, so that ``etoc keys``, ``inspect`` and ``--help`` start in a fraction of that.
 
 __all__ = ["EXIT_ERROR", "build_parser", "main", "version"]
 
@@ -116,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     aud = sub.add_parser("audit", help="check Assumptions 1-3 and Lemma 1 / Theorem 1 conditions")
     aud.add_argument("scenario", help="scenario YAML file")
     aud.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    tune_cmd.add_parser(sub)
+    tune_args.add_parser(sub)
     keys = sub.add_parser(
         "keys", help="make a keystore for a scenario: a private key per agent and the supervisor"
     )
@@ -153,6 +156,8 @@ def version() -> str:
 
 
 def _load(path: str) -> Scenario:
+    from etoc_plant_sim.scenario import load_scenario
+
     return load_scenario(path)
 
 
@@ -162,6 +167,9 @@ def _fmt_interval(x: float | None) -> str:
 
 @_command("simulate")
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from etoc_agent.records.twin_folder import write_twin_folder
+    from etoc_plant_sim.twin import run_twin
+
     sc = _load(args.scenario).with_overrides(args.duration, args.h)
     bar = progress("etoc simulate", "tick", quiet=args.json)
     record = args.out is not None
@@ -226,9 +234,11 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         export_csv(from_recording(rec), args.csv)
     twin = None
     if args.twin:
+        from etoc_plant_sim.twin import run_twin
+
         run = rec.run
         twin = run_twin(
-            load_scenario(run["scenario_file"]),
+            _load(run["scenario_file"]),
             duration=run["duration"],
             h=run["h"],
             sample_every=0,
@@ -435,11 +445,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 @_command("tune")
 def _cmd_tune(args: argparse.Namespace) -> int:
+    from etoc_agent.cli import tune_cmd
+
     return tune_cmd.run(args, args.argv[1:])
 
 
 @_command("audit")
 def _cmd_audit(args: argparse.Namespace) -> int:
+    from etoc_plant_sim.audit import audit
+
     report = audit(_load(args.scenario))
     if args.json:
         print(json.dumps(report.to_dict()))
