@@ -315,7 +315,11 @@ def _auth_cost(auth: dict | None, load: float | None = None) -> list[str]:
         "",
         "Lockstep runs with and without it (`launch.sh --no-auth`), interleaved; medians "
         "over the repeats"
-        + (f"; load average {load:.1f} at the start." if load is not None else "."),
+        + (
+            f"; 1-minute load average {load:.1f} after the last run (its own processes included)."
+            if load is not None
+            else "."
+        ),
         "",
         "| N | agents per process | repeats | tick, authenticated (ms) | tick, without (ms) | "
         "ratio | CPU per tick, authenticated (ms) | without (ms) | ratio |",
