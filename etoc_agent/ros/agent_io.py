@@ -9,7 +9,7 @@ mypy fails on one left unhandled (``assert_never``).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, assert_never
 
@@ -25,12 +25,12 @@ from etoc_agent.runtime.local_bus import LocalAck, LocalBus
 from etoc_agent.runtime.protocol import AgentProtocol, Publish
 from etoc_msgs_schema import (
     ack_topic,
-    cdr,
     control_topic,
     state_topic,
     telemetry_topic,
     trajectory_topic,
 )
+from etoc_msgs_schema.encode import read_state
 from etoc_plant_sim.plan import RunPlan
 
 __all__ = ["AgentIO", "close_checkpoints"]
@@ -61,13 +61,19 @@ class AgentIO:
         self._local_out: list[int] = []  # co-located out-neighbours
         self._out: list[int] = [SUPERVISOR_ID]  # who a broadcast is tagged for
         self._ack_out: list[int] = []  # who an acknowledgement is tagged for
-        self.decode_state = cdr.decoder("etoc_msgs/msg/StateBroadcast")
+        # The topic names, made once: py-spy found them rebuilt on every tick's path.
+        self._topics = {
+            "state": state_topic(agent_id),
+            "control": control_topic(agent_id),
+            "report": telemetry_topic(agent_id),
+            "batch": trajectory_topic(agent_id),
+            "ack": ack_topic(agent_id),
+        }
+        types = {"state": StateBroadcast, "control": ControlUpdate, "report": Telemetry}
+        types |= {"batch": Trajectory, "ack": Ack}
         self._pubs = {
-            "state": node.create_publisher(StateBroadcast, state_topic(agent_id), EVENT_QOS),
-            "control": node.create_publisher(ControlUpdate, control_topic(agent_id), EVENT_QOS),
-            "report": node.create_publisher(Telemetry, telemetry_topic(agent_id), EVENT_QOS),
-            "batch": node.create_publisher(Trajectory, trajectory_topic(agent_id), EVENT_QOS),
-            "ack": node.create_publisher(Ack, ack_topic(agent_id), ACK_QOS),
+            kind: node.create_publisher(types[kind], topic, ACK_QOS if kind == "ack" else EVENT_QOS)
+            for kind, topic in self._topics.items()
         }
 
     def route(self, plan: RunPlan, neighbours: Sequence[int]) -> list[int]:
@@ -82,6 +88,18 @@ class AgentIO:
         if self.auth.on:  # the neighbours' public keys are checked now that we know them
             self.auth = load_auth(self.run, [i], [SUPERVISOR_ID, *plan.ids])
         return remote
+
+    def receive(self, topic: str, data: bytes, sender: int, decode: Callable[[bytes], Any]) -> Any:
+        """``data`` decoded once it is checked, or None (counted and logged): malformed
+        bytes fail like a bad tag, so nothing a process on the domain sends stops a node."""
+        try:
+            msg = decode(data)
+        except ValueError as exc:
+            self.reject(topic, sender, f"malformed: {exc}")
+            return None
+        if self.auth.keys is None:  # unauthenticated runs (benchmarks): nothing to check
+            return msg
+        return msg if self.authentic(topic, data, sender, msg) else None
 
     def authentic(self, topic: str, data: bytes, sender: int, msg: Any) -> bool:
         """Check ``data`` before anything of it is used; a failure is counted and logged."""
@@ -109,26 +127,28 @@ class AgentIO:
                 continue
             if kind == "state":
                 raw = state_bytes(i, data, incarnation)
-                self._pubs["state"].publish(self.auth.seal(i, state_topic(i), raw, self._out))
+                topic = self._topics["state"]
+                self._pubs["state"].publish(self.auth.seal(i, topic, raw, self._out))
                 if self._local_out:
-                    self.bus.post("state", i, self.decode_state(raw), self._local_out)
+                    self.bus.post("state", i, read_state(raw), self._local_out)
             elif kind == "control":
                 msg = control_msg(i, data[0], data[1])
                 msg.incarnation = incarnation
-                self._pubs["control"].publish(self._to_supervisor(control_topic(i), msg))
+                self._pubs["control"].publish(self._to_supervisor(self._topics["control"], msg))
             elif kind == "ack":
                 raw = ack_bytes(i, data[0], data[1], incarnation)
-                self._pubs["ack"].publish(self.auth.seal(i, ack_topic(i), raw, self._ack_out))
+                topic = self._topics["ack"]
+                self._pubs["ack"].publish(self.auth.seal(i, topic, raw, self._ack_out))
                 if self._local_out:
                     self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
             elif kind == "batch":
                 msg = trajectory_msg(i, data)
                 msg.incarnation = incarnation
-                self._pubs["batch"].publish(self._to_supervisor(trajectory_topic(i), msg))
+                self._pubs["batch"].publish(self._to_supervisor(self._topics["batch"], msg))
             elif kind == "report":
                 msg = report_msg(i, data)
                 msg.incarnation = incarnation
-                self._pubs["report"].publish(self._to_supervisor(telemetry_topic(i), msg))
+                self._pubs["report"].publish(self._to_supervisor(self._topics["report"], msg))
             elif kind == "dropped":
                 self.node.get_logger().warning(str(data))
             else:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from etoc_msgs.msg import Ack, Plan, StateBroadcast, Tick
@@ -45,6 +45,7 @@ from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.local_bus import LocalBus
 from etoc_agent.runtime.protocol import AgentProtocol
 from etoc_msgs_schema import PLAN_TOPIC, TICK_TOPIC, ack_topic, cdr, state_topic
+from etoc_msgs_schema.encode import read_ack, read_state
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.plan import RunPlan, make_step
 
@@ -72,7 +73,7 @@ class AgentNode(Node):
         self._plan_sub = self.create_subscription(
             Plan,
             PLAN_TOPIC,
-            lambda data: self._on_plan(data, decode_plan(data)),  # type: ignore[arg-type]
+            lambda data: self._on_plan(data, decode_plan),  # type: ignore[arg-type]
             PLAN_READER_QOS,
             raw=True,
         )
@@ -85,10 +86,15 @@ class AgentNode(Node):
     def failed(self) -> str | None:
         return self.protocol.failed if self.protocol is not None else None
 
-    def _on_plan(self, data: bytes, msg) -> None:
+    def _on_plan(self, data: bytes, decode: Callable[[bytes], Any]) -> None:
         io = self.io
         # Every plan is checked, also after ours came: a forged one is named whenever it
         # arrives (the order of latched samples from several writers is DDS's to choose).
+        try:
+            msg = decode(data)
+        except ValueError as exc:
+            io.reject(PLAN_TOPIC, SUPERVISOR_ID, f"malformed: {exc}")
+            return
         if io.auth.on and msg.run_id != self.run["run_id"]:
             io.reject(PLAN_TOPIC, SUPERVISOR_ID, f"run id {msg.run_id!r}: not this run's")
             return
@@ -123,27 +129,28 @@ class AgentNode(Node):
     def _subscribe(self, remote: list[int], p: AgentProtocol) -> None:
         """The remote in-neighbours' broadcasts and acks, the ticks, and the heartbeat."""
         for j in remote:
+            topic = state_topic(j)
             self.create_subscription(
                 StateBroadcast,
-                state_topic(j),
-                lambda data, j=j: self._on_state(j, data),  # type: ignore[misc]
+                topic,
+                lambda data, j=j, topic=topic: self._on_state(j, topic, data),  # type: ignore[misc]
                 EVENT_QOS,
                 raw=True,
             )
-        decode_ack = cdr.decoder("etoc_msgs/msg/Ack")
         for j in remote:
+            topic = ack_topic(j)
             self.create_subscription(
                 Ack,
-                ack_topic(j),
-                lambda data, j=j: self._on_ack(j, data, decode_ack(data)),  # type: ignore[misc]
+                topic,
+                lambda data, j=j, topic=topic: self._on_ack(j, topic, data),  # type: ignore[misc]
                 ACK_QOS,
                 raw=True,
             )
         decode_tick = cdr.decoder("etoc_msgs/msg/Tick")
 
         def on_tick(data: bytes) -> None:
-            msg = decode_tick(data)
-            if not self.io.authentic(TICK_TOPIC, data, SUPERVISOR_ID, msg):
+            msg = self.io.receive(TICK_TOPIC, data, SUPERVISOR_ID, decode_tick)
+            if msg is None:
                 return
             if self.cpu_at_start is None:
                 self.cpu_at_start = cpu_seconds()
@@ -185,15 +192,16 @@ class AgentNode(Node):
         assert self.protocol is not None
         self.io.send(self.protocol.on_clock(time.monotonic(), wall))
 
-    def _on_state(self, j: int, data: bytes) -> None:
-        msg = self.io.decode_state(data)
+    def _on_state(self, j: int, topic: str, data: bytes) -> None:
         assert self.protocol is not None  # subscribed once the plan made it
-        if self.io.authentic(state_topic(j), data, j, msg):
+        msg = self.io.receive(topic, data, j, read_state)
+        if msg is not None:
             self.io.send(self.protocol.on_state(j, msg, time.monotonic()))
 
-    def _on_ack(self, j: int, data: bytes, msg) -> None:
+    def _on_ack(self, j: int, topic: str, data: bytes) -> None:
         assert self.protocol is not None
-        if self.io.authentic(ack_topic(j), data, j, msg):
+        msg = self.io.receive(topic, data, j, read_ack)
+        if msg is not None:
             self.io.send(self.protocol.on_ack(j, msg, time.monotonic()))
 
     def _on_local(self, kind: str, sender: int, msg) -> None:

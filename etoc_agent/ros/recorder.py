@@ -51,6 +51,9 @@ from etoc_msgs_schema import (
 
 __all__ = ["Recorder", "type_name"]
 
+# Distinct rejection reasons kept per topic; the rest are counted as "other".
+MAX_REASONS = 16
+
 Handler = Callable[[Any], None]
 Check = Callable[[Any], str | None]  # the reason a message is rejected, or None
 
@@ -117,7 +120,11 @@ class Recorder:
         sender = parsed[0]
 
         def receive(data: bytes) -> None:
-            msg = decode(data)
+            try:
+                msg = decode(data)
+            except ValueError as exc:  # recorded apart, like a bad tag: it stops nothing
+                self.reject(topic, type_name(cls), f"malformed: {exc}", data)
+                return
             why = self.auth.check(topic, data, sender, msg.mac_to)
             if why is None and validate is not None:
                 why = validate(msg)
@@ -157,7 +164,8 @@ class Recorder:
         if self.auth.on:  # forged plans and ticks are recorded too (ours are checked, skipped)
             self.watch_own(Plan, PLAN_TOPIC, PLAN_READER_QOS)
             self.watch_own(Tick, TICK_TOPIC, TICK_QOS)
-            self.channels.append((REJECTED_TOPIC, type_name(Rejected), EVENT_QOS))
+        # Also without keys: malformed bytes on an agent's topic are rejected too.
+        self.channels.append((REJECTED_TOPIC, type_name(Rejected), EVENT_QOS))
         return batch_subs
 
     def _named(self, agent_id: int, topic: str, handler: Handler) -> Handler:
@@ -176,7 +184,11 @@ class Recorder:
         decode = cdr.decoder(type_name(cls))
 
         def receive(data: bytes) -> None:
-            msg = decode(data)
+            try:
+                msg = decode(data)
+            except ValueError as exc:
+                self.reject(topic, type_name(cls), f"malformed: {exc}", data)
+                return
             why = self.auth.check(topic, data, SUPERVISOR_ID, msg.mac_to, receiver=self.ids[0])
             if why is None and cls is Plan and msg.run_id != self.run_id:
                 why = f"run id {msg.run_id!r}: not this run's"
@@ -200,7 +212,9 @@ class Recorder:
         """Record a message that failed its check on its own channel, and who publishes."""
         seen = self.rejected.setdefault(topic, {"count": 0, "reasons": {}, "publishers": []})
         seen["count"] += 1
-        seen["reasons"][why] = seen["reasons"].get(why, 0) + 1
+        # Bounded: a flood of distinct reasons (malformed bytes each their own) is counted.
+        key = why if why in seen["reasons"] or len(seen["reasons"]) < MAX_REASONS else "other"
+        seen["reasons"][key] = seen["reasons"].get(key, 0) + 1
         publishers = [
             f"{p.node_namespace.rstrip('/')}/{p.node_name} gid={bytes(p.endpoint_gid).hex()}"
             for p in self.node.get_publishers_info_by_topic(topic)

@@ -208,7 +208,12 @@ class LinkKeys:
         of another receiver instead (the supervisor checking its own topics' messages).
         """
         if receiver is None:
-            receiver = next((r for r in mac_to if r in self.me), None)
+            me = self.me
+            # One agent per process is the common case: a membership test, no generator.
+            if len(me) == 1:
+                receiver = me[0] if me[0] in mac_to else None
+            else:
+                receiver = next((r for r in mac_to if r in me), None)
         elif receiver not in mac_to:
             receiver = None
         if receiver is None:
@@ -224,7 +229,7 @@ class LinkKeys:
         end = size - 8 - (4 + TAG_BYTES) * n
         if end < 4 or _U32.unpack_from(raw, end)[0] != n:
             return "malformed tags"
-        start = size - TAG_BYTES * (n - list(mac_to).index(receiver))
+        start = size - TAG_BYTES * (n - mac_to.index(receiver))
         want = _blake2b(plan[0] + raw[:end], key=plan[1], digest_size=TAG_BYTES).digest()
         if not hmac.compare_digest(want, raw[start : start + TAG_BYTES]):
             return "bad tag (not the sender's, or not this run's)"

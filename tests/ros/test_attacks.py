@@ -116,6 +116,39 @@ def test_forged_replayed_and_stop_messages_mid_run_change_nothing(tmp_path):
     assert all(list(m.mac_to) == [2, 0] and len(m.mac) == 32 for m in genuine)
 
 
+def test_malformed_bytes_on_every_topic_an_agent_reads_stop_nothing(tmp_path):
+    """Bytes that are not the topic's message (a foreign header, cut short) are rejected
+    like a bad tag by the agents and the recorder alike; no node falls over."""
+    out, domain = tmp_path / "run", fresh_domain_id()
+    proc = start(PAPER, out, "--duration", str(DURATION), domain=domain)
+    intruder = Intruder(domain)
+    garbage = {
+        STATE_1: (StateBroadcast, 2),  # agent 2 and the recorder read it
+        "/etoc/agent_1/ack": (Ack, 1),
+        "/etoc/tick": (Tick, 4),
+    }
+    try:
+        for topic, (cls, _) in garbage.items():
+            intruder.publisher(cls, topic)
+        wait_mid_run(out, ticks=5, proc=proc)
+        for topic, (cls, readers) in garbage.items():
+            for data in (
+                b"\x00\x07\x00\x00" + bytes(60),  # not plain little-endian CDR
+                b"\x00\x01\x00\x00\x01",  # cut short
+                b"\x00\x01\x00\x00" + bytes(52) + b"\xff" * 8,  # sequences past the end
+            ):
+                intruder.send(cls, topic, data, readers)
+    finally:
+        output = _finish(proc, [intruder])
+    assert "Traceback" not in output, output
+    summary = _suspect_and_equal_to_the_twin(proc, output, out)
+    link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
+    assert link["accounted"] and link["gaps"] == 0 and link["invalid"] == 6
+    reasons = summary["rejected_messages"][STATE_1]["reasons"]
+    assert sum(reasons.values()) == 3 and all(r.startswith("malformed: ") for r in reasons)
+    assert sorted(t for t, _ in _rejected(out)) == [STATE_1] * 3 + ["/etoc/tick"] * 3
+
+
 def _plan_of(bag) -> bytes:
     with open(mcap_file(bag), "rb") as f:
         for _, channel, message in make_reader(f).iter_messages(topics=["/etoc/plan"]):

@@ -277,3 +277,42 @@ def test_the_hand_packed_clock_is_what_rclpy_serializes():
         ns = round(t * 1e9)
         want = Clock(clock=Time(sec=ns // 10**9, nanosec=ns % 10**9))
         assert clock_bytes(t) == serialize_message(want)
+
+
+def _tagged(body_bytes: bytes, mac_to: list[int], mac: bytes) -> bytes:
+    from etoc_msgs_schema.encode import with_macs
+
+    return with_macs(body_bytes[:-8], mac_to, mac)
+
+
+@pytest.mark.parametrize("mac_to", [[], [0], [0, 3, 9]])
+def test_the_fast_readers_agree_with_rosbags(mac_to: list[int]) -> None:
+    """read_ack / read_state (the agents' per-tick path) against the generated decoder, on
+    the same bytes, and both refuse every truncation and a foreign header alike."""
+    from etoc_msgs_schema.encode import ack_bytes, read_ack, read_state, state_bytes
+
+    mac = bytes(range(16)) * len(mac_to)
+    ack = ack_bytes(2**32 - 1, -5, 2**63 + 1, 7, mac_to, mac)
+    state = _tagged(state_bytes(3, 2**40, 12, 1.25, -0.5, 1e300, 4), mac_to, mac)
+    want = decoder("etoc_msgs/msg/Ack")(ack)
+    got = read_ack(ack)
+    assert (got.agent_id, got.tick, got.seq, got.incarnation, got.mac_to) == (
+        want.agent_id,
+        want.tick,
+        want.seq,
+        want.incarnation,
+        want.mac_to,
+    )
+    want = decoder("etoc_msgs/msg/StateBroadcast")(state)
+    got = read_state(state)
+    assert got.stamp_ns == want.stamp.sec * 10**9 + want.stamp.nanosec == 1_250_000_000
+    for name in ("agent_id", "seq", "tick", "z", "v", "incarnation", "mac_to"):
+        assert getattr(got, name) == getattr(want, name), name
+    for data, read, name in ((ack, read_ack, "Ack"), (state, read_state, "StateBroadcast")):
+        for cut in range(len(data)):
+            with pytest.raises(ValueError):
+                decoder(f"etoc_msgs/msg/{name}")(data[:cut])
+            with pytest.raises(ValueError, match=name):
+                read(data[:cut])
+        with pytest.raises(ValueError, match="not plain little-endian CDR"):
+            read(b"\x00\x00" + data[2:])
