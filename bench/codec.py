@@ -38,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_io import machine, write_json
 
 from etoc_msgs_schema import PACKAGE, cdr, definition
+from etoc_msgs_schema.encode import read_ack, read_state
 from etoc_plant_sim.generate import random_scenario_dict
 from etoc_plant_sim.plan import plan_from_scenario
 from etoc_plant_sim.scenario import scenario_from_dict
@@ -51,6 +52,8 @@ H = 0.01
 TICKS = 500
 MAC = 16  # bytes of one authentication tag
 CODECS = ("cdr", "rosbags", "rosbags_direct", "mcap_ros2", "rclpy")
+# The agents' per-tick messages, read with the structs that pack them (encode.py).
+FAST_READERS = {"Ack": read_ack, "StateBroadcast": read_state}
 
 
 def _scenario(n: int, ticks: int):
@@ -158,6 +161,12 @@ def decode_times(sc, with_macs: bool, smoke: bool) -> dict[str, dict[str, Any]]:
         row: dict[str, Any] = {"bytes": len(data)}
         for codec, decode in decoders.items():
             row[f"{codec}_us"] = _best_us(partial(decode, data), smoke)
+        fast = FAST_READERS.get(name)
+        if fast is not None:  # what the agents read these with on every tick
+            got, want = fast(data), decoders["cdr"](data)
+            if any(getattr(got, f) != getattr(want, f) for f in ("agent_id", "seq", "mac_to")):
+                raise SystemExit(f"codec: {name}: the struct reader disagrees on the values")
+            row["struct_us"] = _best_us(partial(fast, data), smoke)
         out[name] = row
     return out
 

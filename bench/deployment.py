@@ -15,7 +15,7 @@ what a sleep and wake-up costs a thread on this machine.
                                [--one-process 4] [--record-acks 4,64]
                                [--realtime-seconds 10] [--barrier-ticks 3000]
                                [--out FILE] [--smoke]
-    python bench/deployment.py --realtime-only --realtime 16,64,128 [--repeat 3]
+    python bench/deployment.py --realtime-only --realtime 16,64,128:60 [--repeat 3]
                                [--realtime-seconds 10] [--soak-seconds 600]
                                # -> bench/results/realtime.json
 """
@@ -402,22 +402,27 @@ def _rss_mib(pid: int) -> float | None:
 
 def _window_lags(rec, h: float, begin: float, end: float) -> dict[str, float] | None:
     """p50/p99/max lag of the ticks due in [begin, end) simulated seconds, every agent."""
-    lags = []
+    lags, steps = [], []
     for topic, msgs in rec.messages.items():
         if not topic.endswith("/trajectory"):
             continue
         for m in msgs:
-            for k, seen in zip(m.tick, m.clock_seen, strict=True):
+            for k, seen, took in zip(m.tick, m.clock_seen, m.compute_seconds, strict=True):
                 if begin <= (k + 1) * h < end:
                     lags.append(seen - (k + 1) * h)
+                    steps.append(took)
     if not lags:
         return None
     lags.sort()
+    steps.sort()
     return {
         "p50": lags[len(lags) // 2],
         "p99": lags[min(len(lags) - 1, round(0.99 * (len(lags) - 1)))],
         "max": lags[-1],
         "count": len(lags),
+        # The agents' own step per tick (the same code all run long): how fast the machine
+        # was in this window, beside the lag it gave.
+        "step_s_p50": steps[len(steps) // 2],
     }
 
 
@@ -464,7 +469,7 @@ def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
     lag_end = _window_lags(rec, H, seconds - window, seconds + H)
     growth = None
     if lag_start and lag_end:
-        growth = {k: lag_end[k] / lag_start[k] - 1 for k in ("p50", "p99", "max")}
+        growth = {k: lag_end[k] / lag_start[k] - 1 for k in ("p50", "p99", "max", "step_s_p50")}
     return {
         "agents": n,
         "agents_per_process": per_process(n),
@@ -478,15 +483,26 @@ def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
         "lag_first_window_s": lag_start,
         "lag_last_window_s": lag_end,
         "lag_growth": growth,
+        # Every window of the run, to tell a trend from the machine's own swings.
+        "lag_by_window_s": [
+            _window_lags(rec, H, w * window, (w + 1) * window)
+            for w in range(int(seconds // window))
+        ],
         "window_s": window,
         "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
     }
 
 
+def _size_and_seconds(text: str, seconds: float) -> tuple[int, float]:
+    """``N`` or ``N:SECONDS`` of ``--realtime`` (N = 128 runs 60 s: the issue's target)."""
+    n, _, own = text.partition(":")
+    return int(n), float(own) if own else seconds
+
+
 def realtime_only(args: argparse.Namespace) -> int:
     """``--realtime-only``: the realtime rows alone (bench/results/realtime.json)."""
     os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
-    sizes = [int(s) for s in args.realtime.split(",") if s]
+    sizes = [_size_and_seconds(s, args.realtime_seconds) for s in args.realtime.split(",") if s]
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)
     with (
@@ -495,8 +511,8 @@ def realtime_only(args: argparse.Namespace) -> int:
         else tempfile.TemporaryDirectory(prefix="etoc-bench-")
     ) as tmp:
         rows = [
-            {**realtime(n, args.realtime_seconds, per_process(n), Path(tmp)), "repeat": r}
-            for n in sizes
+            {**realtime(n, seconds, per_process(n), Path(tmp)), "repeat": r}
+            for n, seconds in sizes
             for r in range(args.repeat)
         ]
         soaks = [soak(16, args.soak_seconds, Path(tmp))] if args.soak_seconds else []
@@ -511,7 +527,11 @@ def realtime_only(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--sizes", default="4,16,64,128")
-    parser.add_argument("--realtime", default="4,16", help="N of the realtime traffic runs")
+    parser.add_argument(
+        "--realtime",
+        default="4,16",
+        help="N of the realtime traffic runs; with --realtime-only N[:SECONDS] each",
+    )
     parser.add_argument(
         "--record-acks",
         default="4,64",

@@ -12,6 +12,11 @@ for bench in twin_throughput deployment communication peer_disropt codec; do
     || { tail -20 "$tmp/$bench.log" >&2; echo "bench smoke: $bench failed" >&2; exit 1; }
   echo "bench smoke: $bench ok"
 done
+# The A/B against an older tree, with this tree standing in for it (one short round).
+python "$root/bench/lockstep_ab.py" --old-tree "$root" --rounds 1 --ticks 50 \
+  --out "$tmp/lockstep_ab.json" >"$tmp/lockstep_ab.log" 2>&1 \
+  || { tail -20 "$tmp/lockstep_ab.log" >&2; echo "bench smoke: lockstep_ab failed" >&2; exit 1; }
+echo "bench smoke: lockstep_ab ok"
 python "$root/bench/tables.py" --results "$tmp" --readme "$tmp/README.md" --top "$tmp/TOP.md" >/dev/null \
   || { echo "bench smoke: tables failed" >&2; exit 1; }
 echo "bench smoke: tables ok"

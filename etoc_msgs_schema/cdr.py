@@ -2,7 +2,9 @@
 
 A subscription made with ``raw=True`` hands over the serialized bytes; the nodes decode
 them here instead of through ``rclpy.serialization.deserialize_message`` (the C type
-support, building an rclpy object field by field, several times slower):
+support, building an rclpy object field by field, several times slower). The two an
+agent takes in every tick, ``Ack`` and ``StateBroadcast``, it reads with the structs in
+:mod:`etoc_msgs_schema.encode` instead (0.8 against 2.6 us an ``Ack``):
 
 >>> decode = decoder("etoc_msgs/msg/Telemetry")      # doctest: +SKIP
 >>> msg = decode(data)                               # doctest: +SKIP

@@ -21,6 +21,7 @@ The bytes (publishers, tags, routes) are in ``agent_io.py``, the process loop in
 
 from __future__ import annotations
 
+import gc
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -182,6 +183,9 @@ class AgentNode(Node):
             self.io.send(p.resume(time.monotonic(), saved))
         else:
             self.io.send(p.start(time.monotonic()))
+        # Everything made so far (modules, rclpy, the plan) lives as long as the process:
+        # out of the collector's sight, a full collection no longer walks it mid-run.
+        gc.freeze()
 
     def next_due(self) -> float | None:
         """Realtime: the Unix time this agent's next tick falls due (None: none to come)."""

@@ -8,7 +8,31 @@ from typing import Any
 
 from rclpy.executors import Executor, SingleThreadedExecutor
 
-__all__ = ["RunCosts", "cpu_seconds", "make_executor", "peak_rss_mib", "rss_mib"]
+__all__ = [
+    "RunCosts",
+    "cpu_seconds",
+    "make_executor",
+    "peak_rss_mib",
+    "rss_mib",
+    "tight_timer_slack",
+]
+
+_PR_SET_TIMERSLACK = 29  # linux/prctl.h
+
+
+def tight_timer_slack(ns: int = 1) -> bool:
+    """Let the kernel wake this process's timed waits within ``ns`` of their deadline
+    instead of its default 50 us slack (the threads started afterwards inherit it). A
+    realtime agent waits for its absolute due times; False where prctl is not there."""
+
+    if ns <= 0:
+        return False
+    try:
+        import ctypes
+
+        return ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, ns, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
 
 
 def make_executor() -> Executor:
