@@ -19,6 +19,7 @@ from etoc_agent.records.reader import mcap_file, read_bag
 from etoc_agent.ros.convert import state_bytes
 from etoc_agent.runtime.contracts import EXIT_SUSPECT
 from etoc_agent.runtime.keys import Keystore, LinkKeys, load_keystore
+from etoc_msgs_schema.encode import read_state
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import StepOutput
 from etoc_plant_sim.twin import run_twin
@@ -88,8 +89,14 @@ def test_forged_replayed_and_stop_messages_mid_run_change_nothing(tmp_path):
         )
         impostor.send(Ack, "/etoc/agent_1/ack", Ack(agent_id=1, tick=10**6, seq=10**9), 1)
         impostor.send(Tick, "/etoc/tick", Tick(tick=5, stop=True), 4)
-        wait_until(lambda: impostor.captured[STATE_1], 30, impostor.spin)
-        impostor.send(StateBroadcast, STATE_1, impostor.captured[STATE_1][0], 2)  # a replay
+
+        # A replay of agent 1's own (tagged) broadcast: the capture also holds the forged
+        # one above, which a CI run replayed when it came in first.
+        def genuine() -> list[bytes]:
+            return [m for m in impostor.captured[STATE_1] if read_state(m).mac_to]
+
+        wait_until(genuine, 30, impostor.spin)
+        impostor.send(StateBroadcast, STATE_1, genuine()[0], 2)  # a replay
     finally:
         output = _finish(proc, [impostor])
     summary = _suspect_and_equal_to_the_twin(proc, output, out)
