@@ -24,7 +24,6 @@ def tight_timer_slack(ns: int = 1) -> bool:
     """Let the kernel wake this process's timed waits within ``ns`` of their deadline
     instead of its default 50 us slack (the threads started afterwards inherit it). A
     realtime agent waits for its absolute due times; False where prctl is not there."""
-
     if ns <= 0:
         return False
     try:

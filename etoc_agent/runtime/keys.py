@@ -209,7 +209,7 @@ class LinkKeys:
         """
         if receiver is None:
             me = self.me
-            # One agent per process is the common case: a membership test, no generator.
+            # An agent node's keys are its own (``me`` holds one id): a membership test.
             if len(me) == 1:
                 receiver = me[0] if me[0] in mac_to else None
             else:
