@@ -39,7 +39,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from results_io import machine, write_json  # noqa: E402
+from results_io import machine, use_own_domain, write_json  # noqa: E402
 
 from etoc_agent.records.inspect import traffic  # noqa: E402
 from etoc_agent.records.reader import read_bag  # noqa: E402
@@ -501,7 +501,7 @@ def _size_and_seconds(text: str, seconds: float) -> tuple[int, float]:
 
 def realtime_only(args: argparse.Namespace) -> int:
     """``--realtime-only``: the realtime rows alone (bench/results/realtime.json)."""
-    os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
+    use_own_domain(82)
     sizes = [_size_and_seconds(s, args.realtime_seconds) for s in args.realtime.split(",") if s]
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)
@@ -580,7 +580,7 @@ def main(argv: list[str] | None = None) -> int:
         return realtime_only(args)
     sizes = [4] if args.smoke else [int(s) for s in args.sizes.split(",")]
     ticks = 50 if args.smoke else args.ticks
-    os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
+    use_own_domain(82)
     if args.auth_only:
         with tempfile.TemporaryDirectory(prefix="etoc-bench-") as tmp:
             sizes = [int(s) for s in args.auth_sizes.split(",") if s]

@@ -33,7 +33,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
-from results_io import machine, write_json  # noqa: E402
+from results_io import machine, use_own_domain, write_json  # noqa: E402
 
 from etoc_plant_sim.generate import random_scenario_dict  # noqa: E402
 
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    os.environ.setdefault("ROS_DOMAIN_ID", str(171 + os.getpid() % 20))
+    use_own_domain(62)
     revision = subprocess.run(
         ["git", "-C", str(old), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
     ).stdout.strip()

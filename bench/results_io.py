@@ -11,7 +11,7 @@ import numpy as np
 
 from etoc_agent.atomic import write_atomic
 
-__all__ = ["machine", "write_json"]
+__all__ = ["machine", "use_own_domain", "write_json"]
 
 
 def machine() -> dict:
@@ -21,6 +21,14 @@ def machine() -> dict:
         "machine": platform.machine(),
         "cpu_count": os.cpu_count(),
     }
+
+
+def use_own_domain(first: int) -> None:
+    """A ROS_DOMAIN_ID for this benchmark (unless one is set): ``first`` .. ``first + 19``,
+    inside 1..101, where DDS's ports stay out of Linux's ephemeral range (ROS 2 docs,
+    "About Domain ID")."""
+    assert 1 <= first <= 82
+    os.environ.setdefault("ROS_DOMAIN_ID", str(first + os.getpid() % 20))
 
 
 def write_json(doc: dict, out: Path, indent: int = 1) -> None:

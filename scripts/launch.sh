@@ -74,6 +74,12 @@ while [ $# -gt 0 ]; do
   shift 2
 done
 case "$clock" in lockstep|realtime) ;; *) die "--clock: expected lockstep or realtime, got $clock" ;; esac
+if [ -n "$domain" ]; then
+  [[ "$domain" =~ ^[0-9]+$ ]] && [ "$domain" -le 232 ] || die "--domain-id: expected 0..232, got $domain"
+  if [ "$domain" -gt 101 ]; then
+    echo "launch.sh: WARNING: ROS_DOMAIN_ID=$domain: its DDS ports are in Linux's ephemeral range; 0..101 are safe" >&2
+  fi
+fi
 if [ "$respawn" = 1 ] && [ "$clock" != realtime ]; then
   die "--respawn: needs --clock realtime (a lockstep run ends naming a dead agent; docs/realtime.md)"
 fi
@@ -104,15 +110,17 @@ fi
 mkdir -p "$out/logs"
 out="$(cd "$out" && pwd)"
 
-# A domain id of our own: hold a lock on it for as long as the run lasts.
+# A domain id of our own: hold a lock on it for as long as the run lasts. Only 1..101:
+# above that DDS's ports fall in Linux's ephemeral range (32768-60999), where any other
+# socket of the host can hold one (ROS 2 docs, "About Domain ID").
 exec {domain_lock}>/dev/null
 if [ -z "$domain" ]; then
-  for offset in $(seq 0 199); do
-    candidate=$(( ( $$ + offset ) % 200 + 1 ))
+  for offset in $(seq 0 100); do
+    candidate=$(( ( $$ + offset ) % 101 + 1 ))
     exec {domain_lock}>"/tmp/etoc-ros-domain-$candidate.lock"
     if flock -n "$domain_lock"; then domain=$candidate; break; fi
   done
-  [ -n "$domain" ] || die "no free ROS_DOMAIN_ID in 1..200"
+  [ -n "$domain" ] || die "no free ROS_DOMAIN_ID in 1..101"
 fi
 export ROS_DOMAIN_ID="$domain"
 
@@ -153,8 +161,14 @@ in_netns() {  # the command prefix that enters WHO's namespace, if it has one
   if [ -n "$ns" ]; then echo "ip netns exec $ns"; fi
 }
 pids=()
-stop_children() {
+stop_children() {  # [GRACE]: tenths of a second they get to leave on their own first
   local pid
+  for _ in $(seq "${1:-0}"); do
+    local alive=0
+    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
+    [ "$alive" = 0 ] && break
+    sleep 0.1
+  done
   for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
   for _ in $(seq 50); do
     local alive=0
@@ -175,7 +189,9 @@ on_signal() {
   exit 130
 }
 finish() {  # on every exit: the children by pid, then this run's own keys
-  stop_children
+  # After the supervisor's end the agents are leaving: each waits up to SETTLE_S (2 s,
+  # contracts.py) for its last messages to be acknowledged. Give them 3 s before TERM.
+  stop_children 30
   if [ -n "$ephemeral_keys" ]; then rm -rf "$ephemeral_keys"; fi
 }
 trap finish EXIT

@@ -9,11 +9,14 @@ mypy fails on one left unhandled (``assert_never``).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, assert_never
 
 from etoc_msgs.msg import Ack, ControlUpdate, StateBroadcast, Telemetry, Trajectory
+from rclpy.duration import Duration
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from etoc_agent.ros.auth import load_auth
@@ -75,6 +78,22 @@ class AgentIO:
             kind: node.create_publisher(types[kind], topic, ACK_QOS if kind == "ack" else EVENT_QOS)
             for kind, topic in self._topics.items()
         }
+
+    def settle(self, deadline: float) -> list[str]:
+        """Before the node goes: wait (until monotonic ``deadline``) for every reader to
+        acknowledge what this agent sent. A reliable writer resends a lost sample only
+        while it exists, and the FINAL report is its node's last message: a process that
+        left at once lost it, and the supervisor named the agent silent (a CI run).
+        Returns the topics still unacknowledged."""
+        late = []
+        for kind, pub in self._pubs.items():
+            left = max(0.0, deadline - time.monotonic())
+            try:
+                if not pub.wait_for_all_acked(Duration(seconds=left)):
+                    late.append(self._topics[kind])
+            except _rclpy.RCLError:  # shut down meanwhile (SIGTERM): nothing more to wait for
+                return late
+        return late
 
     def route(self, plan: RunPlan, neighbours: Sequence[int]) -> list[int]:
         """Who gets this agent's messages, and how; returns the in-neighbours to subscribe

@@ -18,7 +18,7 @@ from rclpy.executors import Executor, ExternalShutdownException
 
 from etoc_agent.ros.agent_io import close_checkpoints
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib, tight_timer_slack
-from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_FAULT, EXIT_INTERRUPTED
+from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_FAULT, EXIT_INTERRUPTED, SETTLE_S
 from etoc_agent.runtime.local_bus import LocalBus
 from etoc_plant_sim.errors import EtocError
 
@@ -68,6 +68,10 @@ def run_agents(
             nodes.append(node)
             executor.add_node(node)
         _spin(nodes, executor, bus)
+        settled = time.monotonic() + SETTLE_S
+        for node in nodes:
+            if late := node.io.settle(settled):
+                node.get_logger().warning(f"not acknowledged before leaving: {late}")
         for node in nodes:
             if node.error:
                 raise EtocError(node.error)

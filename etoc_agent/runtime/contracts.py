@@ -26,6 +26,7 @@ __all__ = [
     "RESPAWN_GRACE_S",
     "RESPAWN_LIMIT",
     "RUN_DEFAULTS",
+    "SETTLE_S",
     "SUPERVISOR_DEFAULTS",
     "SUPERVISOR_NODE",
     "agent_node_name",
@@ -98,6 +99,9 @@ AGENT_DEFAULTS: dict[str, object] = {
 HEARTBEAT_S = 0.25
 # After the stop tick, how long to wait for neighbours' last broadcasts before FINAL.
 FINAL_WAIT_S = 2.0
+# At the end, how long an agent process waits for its readers to acknowledge its last
+# messages (the FINAL report above all) before it leaves.
+SETTLE_S = 2.0
 # Lockstep: how many ticks the fastest agent may run ahead of the slowest one's completed
 # tick. The supervisor grants it in steps of half (Tick.msg); it keeps every topic's
 # backlog far inside the QoS history depth of 100, so the recorder loses nothing.

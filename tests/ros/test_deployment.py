@@ -23,7 +23,7 @@ from etoc_agent.runtime.contracts import LOCKSTEP_BATCH_TICKS
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import threshold
 from etoc_plant_sim.twin import run_twin
-from tests.support.deploy import FAST, PAPER, alive, launch, pids, start, wait_mid_run
+from tests.support.deploy import FAST, LAUNCH, PAPER, alive, launch, pids, start, wait_mid_run
 from tests.support.rosenv import wait_until
 
 pytestmark = pytest.mark.ros
@@ -263,6 +263,19 @@ def test_inspect_and_recover_reject_what_is_not_a_bag_in_one_line(tmp_path, targ
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert str(path) in done.stderr
     assert sorted((p.name, p.stat().st_size) for p in tmp_path.rglob("*")) == before
+
+
+@pytest.mark.parametrize("domain", ["300", "-1", "x"])
+def test_a_domain_id_outside_0_to_232_is_one_line_and_leaves_nothing(tmp_path, domain):
+    out = tmp_path / "run"
+    done = subprocess.run(
+        ["bash", str(LAUNCH), str(FAST), "--out", str(out), "--domain-id", domain],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 2, done.stderr
+    assert done.stderr == f"launch.sh: error: --domain-id: expected 0..232, got {domain}\n"
+    assert not out.exists()
 
 
 def _layout_paths(node) -> list[str]:

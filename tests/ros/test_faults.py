@@ -4,17 +4,21 @@ supervisor: test_crash.py)."""
 from __future__ import annotations
 
 import math
+import os
 import re
+import signal
 import subprocess
+import sys
 
 import pytest
 
 from etoc_agent.records.inspect import inspect_summary
 from etoc_agent.records.reader import read_bag
 from etoc_agent.runtime.contracts import EXIT_SUSPECT
+from etoc_msgs_schema import telemetry_topic
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
-from tests.support.deploy import FAST, PAPER, launch, start, wait_mid_run
+from tests.support.deploy import FAST, PAPER, ROOT, launch, start, wait_mid_run, wait_running
 from tests.support.rosenv import fresh_domain_id, wait_until
 
 pytestmark = pytest.mark.ros
@@ -148,3 +152,33 @@ def test_a_drifting_agent_clock_is_named_in_realtime(tmp_path):
     summary = inspect_summary(read_bag(out / "bag"))
     assert summary["ended"] == "fault" and "agent 2" in summary["detail"]
     assert summary["file_complete"]
+
+
+def test_an_agent_leaves_once_its_last_reports_are_acknowledged_or_names_who_did_not(tmp_path):
+    # A reliable writer resends a lost sample only while it exists: an agent that left at
+    # once could lose its FINAL report (a CI run: "agents [2] sent no final report"). Here
+    # a reader of agent 1's telemetry stops answering; agent 1 waits SETTLE_S for it, names
+    # the topic, and the run still ends normally.
+    out, domain = tmp_path / "settle", fresh_domain_id()
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
+    reader = subprocess.Popen(
+        [sys.executable, "-m", "tests.support.stalled_reader", telemetry_topic(1)],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
+    try:
+        assert reader.stdout is not None and reader.stdout.readline().strip() == "matched"
+        proc = start(FAST, out, "--clock", "realtime", "--duration", "4", domain=domain)
+        wait_running(out)
+        reader.send_signal(signal.SIGSTOP)
+        stdout, stderr = proc.communicate(timeout=120)
+        assert proc.returncode == 0, stdout + stderr
+    finally:
+        reader.kill()
+        reader.wait()
+    agent_1 = (out / "logs" / "agent_1.log").read_text()
+    assert f"not acknowledged before leaving: ['{telemetry_topic(1)}']" in agent_1
+    for other in (2, 3):
+        assert "not acknowledged" not in (out / "logs" / f"agent_{other}.log").read_text()

@@ -11,8 +11,9 @@ _counter = itertools.count()
 
 
 def fresh_domain_id() -> int:
-    """A ROS_DOMAIN_ID no other test of this run uses (1..200)."""
-    return 1 + (os.getpid() * 13 + next(_counter)) % 200
+    """A ROS_DOMAIN_ID no other test of this run uses (1..101: above, DDS's ports are in
+    Linux's ephemeral range and another socket can hold one; ROS 2 docs, About Domain ID)."""
+    return 1 + (os.getpid() * 13 + next(_counter)) % 101
 
 
 def wait_until(
