@@ -189,9 +189,10 @@ on_signal() {
   exit 130
 }
 finish() {  # on every exit: the children by pid, then this run's own keys
-  # After the supervisor's end the agents are leaving: each waits up to SETTLE_S (2 s,
-  # contracts.py) for its last messages to be acknowledged. Give them 3 s before TERM.
-  stop_children 30
+  # After a completed run (0, 3) every agent has sent FINAL and is leaving: each waits up
+  # to SETTLE_S (2 s, contracts.py) for its last messages to be acknowledged. Give them
+  # 3 s before TERM. After a fault or a signal they are stopped at once, as before.
+  case "${status:-}" in 0 | 3) stop_children 30 ;; *) stop_children ;; esac
   if [ -n "$ephemeral_keys" ]; then rm -rf "$ephemeral_keys"; fi
 }
 trap finish EXIT

@@ -18,7 +18,15 @@ from etoc_agent.runtime.contracts import EXIT_SUSPECT
 from etoc_msgs_schema import telemetry_topic
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
-from tests.support.deploy import FAST, PAPER, ROOT, launch, start, wait_mid_run, wait_running
+from tests.support.deploy import (
+    FAST,
+    PAPER,
+    ROOT,
+    launch,
+    start,
+    still_running,
+    wait_mid_run,
+)
 from tests.support.rosenv import fresh_domain_id, wait_until
 
 pytestmark = pytest.mark.ros
@@ -161,17 +169,18 @@ def test_an_agent_leaves_once_its_last_reports_are_acknowledged_or_names_who_did
     # the topic, and the run still ends normally.
     out, domain = tmp_path / "settle", fresh_domain_id()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
-    reader = subprocess.Popen(
-        [sys.executable, "-m", "tests.support.stalled_reader", telemetry_topic(1)],
-        stdout=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=ROOT,
-    )
+    said = tmp_path / "reader.out"
+    with said.open("w") as stdout:
+        reader = subprocess.Popen(
+            [sys.executable, "-m", "tests.support.stalled_reader", telemetry_topic(1)],
+            stdout=stdout,
+            env=env,
+            cwd=ROOT,
+        )
     try:
-        assert reader.stdout is not None and reader.stdout.readline().strip() == "matched"
         proc = start(FAST, out, "--clock", "realtime", "--duration", "4", domain=domain)
-        wait_running(out)
+        # Its READY report came: agent 1's writer has matched this reader.
+        wait_until(lambda: "received" in said.read_text(), 60, lambda: still_running(proc))
         reader.send_signal(signal.SIGSTOP)
         stdout, stderr = proc.communicate(timeout=120)
         assert proc.returncode == 0, stdout + stderr
