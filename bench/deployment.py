@@ -251,11 +251,37 @@ def _peaks(out: Path) -> tuple[list[float], float | None]:
     return agent_peaks, supervisor_peak
 
 
+def _cpu_busy(window: float = 1.0) -> float:
+    """The machine's busy fraction (all cores, /proc/stat) over ``window`` seconds."""
+
+    def sample() -> tuple[int, int]:
+        with open("/proc/stat") as stat:
+            fields = [int(f) for f in stat.readline().split()[1:]]
+        return sum(fields), fields[3] + fields[4]  # idle + iowait
+
+    total0, idle0 = sample()
+    time.sleep(window)
+    total1, idle1 = sample()
+    return 1.0 - (idle1 - idle0) / max(1, total1 - total0)
+
+
+def wait_idle(threshold: float = 0.10, timeout: float = 60.0) -> float:
+    """Until a 1 s window finds the machine at most ``threshold`` busy (the issue: lag on
+    an otherwise idle machine; a run just ended can still be tearing its processes down),
+    or ``timeout``; returns the last window's busy fraction, recorded beside the lag."""
+    deadline = time.monotonic() + timeout
+    while True:
+        busy = _cpu_busy()
+        if busy <= threshold or time.monotonic() > deadline:
+            return busy
+
+
 def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
     """A realtime run at the default agent_timeout: how it ended, the traffic that is not
     events per simulated second, each tick's lag on its agent's own clock and the skew
     estimates (the result record's bounded summaries), and the CPU per agent-tick."""
     ticks = round(seconds / H)
+    busy_before = wait_idle()
     load_before = os.getloadavg()[0]
     out, _, total = _launch(
         n, ticks, per_process, workdir, "--clock", "realtime", agent_timeout="5", may_fail=True
@@ -298,6 +324,7 @@ def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
             result.get("supervisor_cpu_s_ticking", 0.0) / (n * done) if done else None
         ),
         "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
+        "cpu_busy_before": busy_before,
     }
 
 
@@ -433,6 +460,7 @@ def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
     scenario = workdir / f"soak_n{n}.yaml"
     scenario.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=ticks * H)))
     out = workdir / f"soak_n{n}"
+    busy_before = wait_idle()
     load_before = os.getloadavg()[0]
     proc = subprocess.Popen(
         ["bash", str(ROOT / "scripts" / "launch.sh"), str(scenario), "--out", str(out),
@@ -490,6 +518,7 @@ def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
         ],
         "window_s": window,
         "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
+        "cpu_busy_before": busy_before,
     }
 
 
