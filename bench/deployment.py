@@ -430,14 +430,19 @@ def _rss_mib(pid: int) -> float | None:
 def _window_lags(rec, h: float, begin: float, end: float) -> dict[str, float] | None:
     """p50/p99/max lag of the ticks due in [begin, end) simulated seconds, every agent."""
     lags, steps = [], []
+    broadcasts = controls = 0
     for topic, msgs in rec.messages.items():
         if not topic.endswith("/trajectory"):
             continue
         for m in msgs:
-            for k, seen, took in zip(m.tick, m.clock_seen, m.compute_seconds, strict=True):
+            for k, seen, took, comm, control in zip(
+                m.tick, m.clock_seen, m.compute_seconds, m.comm_fired, m.control_fired, strict=True
+            ):
                 if begin <= (k + 1) * h < end:
                     lags.append(seen - (k + 1) * h)
                     steps.append(took)
+                    broadcasts += bool(comm)
+                    controls += bool(control)
     if not lags:
         return None
     lags.sort()
@@ -450,6 +455,10 @@ def _window_lags(rec, h: float, begin: float, end: float) -> dict[str, float] | 
         # The agents' own step per tick (the same code all run long): how fast the machine
         # was in this window, beside the lag it gave.
         "step_s_p50": steps[len(steps) // 2],
+        # The scenario's own work in this window: its events are messages to publish and
+        # record, so a window with more of them is busier whatever the runtime does.
+        "broadcasts": broadcasts,
+        "control_updates": controls,
     }
 
 
@@ -548,6 +557,9 @@ def realtime_only(args: argparse.Namespace) -> int:
     out = args.out
     if out == ROOT / "bench" / "results" / "deployment.json":
         out = ROOT / "bench" / "results" / "realtime.json"
+    if not sizes and out.exists():  # --realtime "": the soak alone; the file keeps its rows
+        rows = json.loads(out.read_text()).get("realtime", [])
+        print(f"kept the {len(rows)} realtime rows of {out}")
     doc = {"benchmark": "realtime", **machine(), "realtime": rows, "soak": soaks}
     write_json(doc, out, indent=2)
     return 0
