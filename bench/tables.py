@@ -419,6 +419,12 @@ def _realtime_table(doc: dict) -> list[str]:
             f"{_fmt(sup and sup * 1e6, 0)} | {load['before']:.1f} / {load['after']:.1f} |"
         )
     out.append("")
+
+    def _work(window: dict | None) -> str:
+        if not window or "broadcasts" not in window:
+            return "-"  # a soak recorded before the events were counted
+        return str(window["broadcasts"] + window["control_updates"])
+
     for soak in doc.get("soak", []):
         rss, first, last = (
             soak["rss_all_processes"],
@@ -430,9 +436,11 @@ def _realtime_table(doc: dict) -> list[str]:
             f"of all processes {_fmt(rss.get('start_mib'), 1)} -> {_fmt(rss.get('end_mib'), 1)} "
             f"MiB (largest growth of one process "
             f"{_fmt(100 * rss['max_process_growth'] if 'max_process_growth' in rss else None, 1)}"
-            f" %); lag p99 in the first / last {soak['window_s']:g} s "
+            f" %); lag p50 in the first / last {soak['window_s']:g} s "
+            f"{ms(first, 'p50')} / {ms(last, 'p50')} ms, p99 "
             f"{ms(first, 'p99')} / {ms(last, 'p99')} ms, max {ms(first, 'max')} / "
-            f"{ms(last, 'max')} ms; load {soak['load_average_1min']['before']:.1f} / "
+            f"{ms(last, 'max')} ms; {_work(first)} / {_work(last)} events (broadcasts + "
+            f"control updates); load {soak['load_average_1min']['before']:.1f} / "
             f"{soak['load_average_1min']['after']:.1f}.",
             "",
         ]
