@@ -161,21 +161,16 @@ in_netns() {  # the command prefix that enters WHO's namespace, if it has one
   if [ -n "$ns" ]; then echo "ip netns exec $ns"; fi
 }
 pids=()
+children_alive() {
+  local pid
+  for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && return 0; done
+  return 1
+}
 stop_children() {  # [GRACE]: tenths of a second they get to leave on their own first
   local pid
-  for _ in $(seq "${1:-0}"); do
-    local alive=0
-    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
-    [ "$alive" = 0 ] && break
-    sleep 0.1
-  done
+  for _ in $(seq "${1:-0}"); do children_alive || break; sleep 0.1; done
   for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
-  for _ in $(seq 50); do
-    local alive=0
-    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
-    [ "$alive" = 0 ] && break
-    sleep 0.1
-  done
+  for _ in $(seq 50); do children_alive || break; sleep 0.1; done
   for pid in "${pids[@]}"; do kill -KILL "$pid" 2>/dev/null || true; done
   for pid in "${pids[@]}"; do wait "$pid" 2>/dev/null || true; done
   pids=()
