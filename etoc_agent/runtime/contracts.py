@@ -27,6 +27,7 @@ __all__ = [
     "RESPAWN_LIMIT",
     "RUN_DEFAULTS",
     "SETTLE_S",
+    "START_REPORT_S",
     "SUPERVISOR_DEFAULTS",
     "SUPERVISOR_NODE",
     "agent_node_name",
@@ -97,6 +98,10 @@ AGENT_DEFAULTS: dict[str, object] = {
 
 # A lockstep tick waiting this long for a neighbour sends a WAITING report.
 HEARTBEAT_S = 0.25
+# Before the supervisor's tick 0, an agent repeats READY (or says WAITING, naming the
+# in-neighbours whose first broadcast is missing) this often: the start waits for no
+# report that was lost, and a start that cannot happen is named.
+START_REPORT_S = 1.0
 # After the stop tick, how long to wait for neighbours' last broadcasts before FINAL.
 FINAL_WAIT_S = 2.0
 # At the end, how long an agent process waits for its readers to acknowledge its last

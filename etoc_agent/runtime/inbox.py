@@ -153,6 +153,10 @@ class Inbox:
     def has_first(self) -> bool:
         return all(1 in self._values[j] for j in self._values)
 
+    def without_first(self) -> tuple[int, ...]:
+        """The in-neighbours whose first broadcast has not come (before the start)."""
+        return tuple(j for j in self._values if 1 not in self._values[j])
+
     def prune(self, j: int, k: int) -> None:
         """Forget what no tick after ``k`` can use: all but the newest broadcast due by then."""
         due = k + 1 - self._delay.get(j, 0)

@@ -39,6 +39,7 @@ from etoc_agent.runtime.contracts import (
     FINAL_WAIT_S,
     HEARTBEAT_S,
     LOCKSTEP_BATCH_TICKS,
+    START_REPORT_S,
 )
 from etoc_agent.runtime.faults import Fault
 from etoc_agent.runtime.inbox import Inbox, LinkCounters
@@ -160,6 +161,7 @@ class AgentProtocol:
         self._stop: Any = None
         self._stop_deadline = 0.0
         self._ready_sent = False
+        self._last_start_report = self.now
         self._last_heard = self.now
         self._last_flush = self.now
         self._realtime: _Realtime | None = None
@@ -306,7 +308,7 @@ class AgentProtocol:
             return []
         if self._stop is not None:
             return self._try_final()
-        out = []
+        out = self._start_report(now)
         if self._rows and now - self._last_flush >= self.batch_wall:
             out += self._flush(wall)
         since = self._waiting_since
@@ -335,6 +337,20 @@ class AgentProtocol:
             for j in self.neighbours
             if j not in acked or self.inbox.links[j].last_seq < wanted.get(j, 0)
         )
+
+    def _start_report(self, now: float) -> list[Publish]:
+        """Until the supervisor's tick 0, every ``START_REPORT_S``: READY again, or WAITING
+        with the in-neighbours whose first broadcast has not come. A READY the supervisor
+        never took (an N = 4 lockstep run waited for one until its agents gave up) or a
+        first broadcast that never came would otherwise hold the start, unnamed, for the
+        whole start-up timeout; a respawned agent joins a run under way and has no start."""
+        waiting = self._horizon < 0 and self._realtime is None and self.incarnation == 0
+        if not waiting or self._last_out is None or now - self._last_start_report < START_REPORT_S:
+            return []
+        self._last_start_report = now
+        if self._ready_sent:
+            return [Publish("report", self._report(READY))]
+        return [Publish("report", self._report(WAITING, self.inbox.without_first()))]
 
     # -- stepping -------------------------------------------------------------------------
     def _maybe_ready(self) -> list[Publish]:

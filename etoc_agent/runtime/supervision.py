@@ -274,9 +274,15 @@ class RunClock:
             out = self.try_start(now, wall, matched)
             if self.tick < 0 and now - self.started > self.startup_timeout:
                 missing = [i for i, a in self.agents.items() if not (a.ready and a.state_seen)]
+                # What each says it lacks (its WAITING reports): whose first broadcast.
+                lacking = "".join(
+                    f"; agent {i} has no first broadcast from {w.waiting_for}"
+                    for i, w in self.agents.items()
+                    if i in missing and w.waiting_for
+                )
                 return self._fault(
                     f"agents {missing} not ready within the start-up timeout of "
-                    f"{self.startup_timeout:.0f} s"
+                    f"{self.startup_timeout:.0f} s{lacking}"
                     if missing
                     else "agents do not all subscribe to the tick topic"
                 )

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from etoc_agent.runtime.contracts import BATCH_SIM_S, LOCKSTEP_BATCH_TICKS
+from etoc_agent.runtime.contracts import BATCH_SIM_S, LOCKSTEP_BATCH_TICKS, START_REPORT_S
 from etoc_agent.runtime.faults import parse_fault
 from etoc_agent.runtime.protocol import FINAL, READY, WAITING, AgentProtocol
 from etoc_agent.runtime.watch import AgentWatch, clock_fault
@@ -162,6 +162,28 @@ def test_a_tick_waits_for_the_acknowledged_broadcast_and_reports_waiting():
     outs = a.on_state(1, SimpleNamespace(agent_id=1, seq=2, tick=1, z=0.5, v=0.0), 1.2)
     assert ("ack", (1, a.step.seq)) in [(o.kind, o.data) for o in outs]
     assert a.step.tick == 2
+
+
+def test_until_tick_0_an_agent_repeats_ready_or_names_the_first_broadcast_it_lacks():
+    """A READY the supervisor never took held an N = 4 lockstep start until the agents
+    gave up: before tick 0 an agent says again, every START_REPORT_S, where it stands."""
+    plan = _plan(PAPER)
+    a = _agents(plan)[2]  # hears agent 1 only
+    a.start(0.0)
+
+    def reports(now: float) -> list[tuple[int, tuple[int, ...]]]:
+        outs = a.on_heartbeat(now, 0.0)
+        return [(o.data.code, o.data.waiting_for) for o in outs if o.kind == "report"]
+
+    assert reports(START_REPORT_S / 2) == []
+    assert reports(START_REPORT_S) == [(WAITING, (1,))]
+    first = SimpleNamespace(agent_id=1, seq=1, tick=0, z=0.0, v=0.0)
+    assert [o.data.code for o in a.on_state(1, first, 1.1)] == [READY]
+    assert reports(1.5) == []
+    assert reports(2.0) == [(READY, ())]
+    go = SimpleNamespace(tick=10**6, stop=False, start_unix=0.0, real_time_factor=0.0)
+    a.on_tick(go, 2.1, 0.0)
+    assert all(code != READY for code, _ in reports(3.5))  # started: no more READY
 
 
 def test_a_later_broadcast_that_is_already_in_is_not_used_early():

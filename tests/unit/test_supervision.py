@@ -136,6 +136,29 @@ def test_agents_not_ready_in_time_are_named():
     assert outs[0] == RunEnd(1, "agents [2, 3] not ready within the start-up timeout of 30 s")
 
 
+def test_a_start_that_cannot_happen_names_the_first_broadcast_it_lacks():
+    c = _clock()
+    for i in IDS:
+        c.on_state(i, 1, 0.1, 100.0, True)
+    c.on_report(1, _report(READY), 0.2, 100.0, True)
+    c.on_report(2, _report(READY), 0.2, 100.0, True)
+    c.on_report(3, _report(WAITING, waiting_for=[2]), 1.2, 101.0, True)
+    outs = c.on_watchdog(31.0, 130.0, True)
+    assert outs[0] == RunEnd(
+        1,
+        "agents [3] not ready within the start-up timeout of 30 s; "
+        "agent 3 has no first broadcast from [2]",
+    )
+
+
+def test_a_repeated_ready_starts_the_run_once():
+    """Agents repeat READY until tick 0 (START_REPORT_S): one in flight when the run
+    starts changes nothing."""
+    c = _started()
+    assert c.on_report(2, _report(READY), 1.2, 101.0, True) == []
+    assert c.tick == 0
+
+
 def test_realtime_repeats_the_tick_as_a_heartbeat_within_the_agents_patience():
     """The agents stop after 6 x agent_timeout without a tick message: in realtime the
     supervisor repeats it every agent_timeout / 2, and only in realtime."""
