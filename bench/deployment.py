@@ -32,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import yaml
@@ -39,6 +40,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import machine_pauses  # noqa: E402
 from results_io import machine, use_own_domain, write_json  # noqa: E402
 
 from etoc_agent.records.inspect import traffic  # noqa: E402
@@ -283,9 +285,10 @@ def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
     ticks = round(seconds / H)
     busy_before = wait_idle()
     load_before = os.getloadavg()[0]
-    out, _, total = _launch(
-        n, ticks, per_process, workdir, "--clock", "realtime", agent_timeout="5", may_fail=True
-    )
+    with machine_pauses.watching(workdir, f"realtime_n{n}_{time.time_ns()}") as pauses:
+        out, _, total = _launch(
+            n, ticks, per_process, workdir, "--clock", "realtime", agent_timeout="5", may_fail=True
+        )
     rec = read_bag(out / "bag")
     result = rec.result or {}
 
@@ -325,7 +328,37 @@ def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
         ),
         "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
         "cpu_busy_before": busy_before,
+        **_beside_pauses(rec, pauses, 0.0, seconds + H),
     }
+
+
+def _beside_pauses(rec, pauses: dict, begin: float, end: float) -> dict:
+    """The machine's own pauses while the ticks due in [begin, end) simulated seconds ran
+    (bench/machine_pauses.py), and the largest lag they leave unexplained."""
+    start = _start_unix(rec)
+    if start is None:
+        return {"machine_pauses": machine_pauses.summary(pauses)}
+    late = [
+        (start + (k + 1) * H, lag)
+        for k, lag, *_ in _tick_lags(rec)
+        if begin <= (k + 1) * H < end and lag > 0.002  # a pause shorter than 2 ms explains little
+    ]
+    return {
+        "machine_pauses": machine_pauses.summary(pauses, start + begin, start + end),
+        "lag_s_max_beyond_pauses": machine_pauses.beyond_pauses(pauses, late),
+    }
+
+
+def _window(rec, pauses: dict, begin: float, end: float) -> dict | None:
+    """One soak window: its lag figures and events, and the machine's pauses in it."""
+    lags = _window_lags(rec, H, begin, end)
+    return None if lags is None else {**lags, **_beside_pauses(rec, pauses, begin, end)}
+
+
+def _start_unix(rec) -> float | None:
+    """The run's announced t = 0 (the supervisor's tick message; rtf 1 in the benches)."""
+    ticks = rec.messages.get("/etoc/tick") or []
+    return next((m.start_unix for m in ticks if m.start_unix > 0), None)
 
 
 def deployment(
@@ -427,10 +460,9 @@ def _rss_mib(pid: int) -> float | None:
         return None
 
 
-def _window_lags(rec, h: float, begin: float, end: float) -> dict[str, float] | None:
-    """p50/p99/max lag of the ticks due in [begin, end) simulated seconds, every agent."""
-    lags, steps = [], []
-    broadcasts = controls = 0
+def _tick_lags(rec, h: float = H) -> Iterator[tuple[int, float, float, bool, bool]]:
+    """Every agent's every tick from the bag's trajectories: (tick, lag on the agent's own
+    clock, its step's seconds, broadcast?, control update?)."""
     for topic, msgs in rec.messages.items():
         if not topic.endswith("/trajectory"):
             continue
@@ -438,11 +470,19 @@ def _window_lags(rec, h: float, begin: float, end: float) -> dict[str, float] | 
             for k, seen, took, comm, control in zip(
                 m.tick, m.clock_seen, m.compute_seconds, m.comm_fired, m.control_fired, strict=True
             ):
-                if begin <= (k + 1) * h < end:
-                    lags.append(seen - (k + 1) * h)
-                    steps.append(took)
-                    broadcasts += bool(comm)
-                    controls += bool(control)
+                yield k, seen - (k + 1) * h, took, bool(comm), bool(control)
+
+
+def _window_lags(rec, h: float, begin: float, end: float) -> dict[str, float] | None:
+    """p50/p99/max lag of the ticks due in [begin, end) simulated seconds, every agent."""
+    lags, steps = [], []
+    broadcasts = controls = 0
+    for k, lag, took, comm, control in _tick_lags(rec, h):
+        if begin <= (k + 1) * h < end:
+            lags.append(lag)
+            steps.append(took)
+            broadcasts += comm
+            controls += control
     if not lags:
         return None
     lags.sort()
@@ -462,18 +502,22 @@ def _window_lags(rec, h: float, begin: float, end: float) -> dict[str, float] | 
     }
 
 
-def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
-    """A long realtime run (default agent_timeout): RSS of every process and the lag in
-    the first and the last ``window`` simulated seconds; the issue allows 10 % growth."""
-    ticks = round(seconds / H)
-    scenario = workdir / f"soak_n{n}.yaml"
-    scenario.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=ticks * H)))
-    out = workdir / f"soak_n{n}"
-    busy_before = wait_idle()
-    load_before = os.getloadavg()[0]
+# The soak's thresholds reach their floor within 14 s (c1 e^{-0.5 t} = c0 = 1e-3 at 13.8 s),
+# so its load is steady after the warm-up minute: with the other benches' c0 = 0 and
+# gamma = 0.1 the control updates grew from 926 to 1991 a minute over 10 minutes (a soak
+# of an earlier session), the lag with them. In memory (ROS-free, same seed), these give
+# 2131 -> 2367 broadcasts and 1179 -> 1346 control updates a minute from minute 2 to 10.
+SOAK_PARAMS = {"c0": 1e-3, "c0_comm": 1e-3, "gamma": 0.5, "gamma_comm": 0.5}
+
+
+def _run_sampling_rss(
+    scenario: Path, out: Path, agents_per_process: int
+) -> list[tuple[float, dict[int, float]]]:
+    """A realtime launch at the default agent_timeout; every 5 s once the agents are
+    ready, the RSS of each process in the run's pid file (seconds since ready, MiB)."""
     proc = subprocess.Popen(
         ["bash", str(ROOT / "scripts" / "launch.sh"), str(scenario), "--out", str(out),
-         "--agents-per-process", str(per_process(n)), "--clock", "realtime",
+         "--agents-per-process", str(agents_per_process), "--clock", "realtime",
          "--startup-timeout", "600"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
@@ -490,6 +534,22 @@ def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
             if len(rss) == len(pids):
                 samples.append((time.monotonic() - began, rss))
     proc.communicate()
+    return samples
+
+
+def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
+    """A long realtime run (default agent_timeout): RSS of every process and the lag in
+    the first and the last ``window`` simulated seconds; the issue allows 10 % growth."""
+    ticks = round(seconds / H)
+    scenario = workdir / f"soak_n{n}.yaml"
+    scenario.write_text(
+        yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=ticks * H, params=SOAK_PARAMS))
+    )
+    out = workdir / f"soak_n{n}"
+    busy_before = wait_idle()
+    load_before = os.getloadavg()[0]
+    with machine_pauses.watching(workdir, f"soak_n{n}") as pauses:
+        samples = _run_sampling_rss(scenario, out, per_process(n))
     rec = read_bag(out / "bag")
     result = rec.result or {}
     early = [s for t, s in samples if t >= window]  # after the first minute's warm-up
@@ -502,11 +562,18 @@ def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
     if first and last:
         rss["growth"] = total(last) / total(first) - 1
         rss["max_process_growth"] = max(last[p] / first[p] - 1 for p in first if p in last)
+    windows = [
+        _window(rec, pauses, w * window, (w + 1) * window) for w in range(int(seconds // window))
+    ]
     lag_start = _window_lags(rec, H, 0.0, window)
     lag_end = _window_lags(rec, H, seconds - window, seconds + H)
-    growth = None
-    if lag_start and lag_end:
-        growth = {k: lag_end[k] / lag_start[k] - 1 for k in ("p50", "p99", "max", "step_s_p50")}
+    warm = windows[1] if len(windows) > 1 else None  # the first minute after the warm-up
+
+    def growth_to_end(start: dict | None) -> dict | None:
+        if not (start and lag_end):
+            return None
+        return {k: lag_end[k] / start[k] - 1 for k in ("p50", "p99", "max", "step_s_p50")}
+
     return {
         "agents": n,
         "agents_per_process": per_process(n),
@@ -519,12 +586,15 @@ def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
         "rss_samples": len(samples),
         "lag_first_window_s": lag_start,
         "lag_last_window_s": lag_end,
-        "lag_growth": growth,
-        # Every window of the run, to tell a trend from the machine's own swings.
-        "lag_by_window_s": [
-            _window_lags(rec, H, w * window, (w + 1) * window)
-            for w in range(int(seconds // window))
-        ],
+        "lag_growth": growth_to_end(lag_start),
+        # The start as the RSS figures take it: the first window after the warm-up minute
+        # (the first second's 4x broadcasts, the thresholds' decay to their floor).
+        "lag_after_warmup_window_s": warm,
+        "lag_growth_after_warmup": growth_to_end(warm),
+        "params": SOAK_PARAMS,
+        # Every window of the run, to tell a trend from the machine's own swings, with the
+        # machine's own pauses in it (bench/machine_pauses.py).
+        "lag_by_window_s": windows,
         "window_s": window,
         "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
         "cpu_busy_before": busy_before,
