@@ -2,11 +2,12 @@
 
 A realtime agent is late by at least as long as the machine stops running it. On this
 kind of machine (a Firecracker VM on 2 vCPUs) the whole guest stops now and then: a
-SCHED_FIFO thread that sleeps 2 ms at a time, which the guest's scheduler runs ahead of
-every agent, still wakes up to 13 ms late on an idle machine (60 s, 25 wakes later than
-4 ms) and 35 ms late during an N = 64 run, in the same tick the agents were. This probe
-records those pauses, so a lag figure can be read beside what the machine did underneath
-it: ``beyond_pauses`` subtracts, tick by tick, the pauses that overlap the tick's wait.
+SCHED_FIFO thread, which the guest's scheduler runs ahead of every agent, missed its
+1 ms wake-up by up to 12.8 ms on an idle machine (25 times by more than 4 ms in 60 s;
+another hour, 2 times in 68 s), and by 12.8 ms during an N = 64 run in the very tick
+every agent was 13.7 ms late. This probe records those pauses, so a lag figure can be
+read beside what the machine did underneath it: ``beyond_pauses`` subtracts, tick by
+tick, the pauses that overlap the tick's wait.
 
     python bench/machine_pauses.py --out FILE [--period 0.002] [--min-gap 0.004]
 

@@ -395,7 +395,8 @@ def _realtime_table(doc: dict) -> list[str]:
     CPU per agent-tick and the load average (issue 16's targets)."""
 
     def ms(q: dict | None, key: str) -> str:
-        return "-" if not q else f"{q[key] * 1e3:.1f}"
+        digits = 2 if key == "p50" else 1  # a soak's p50 is a few tenths of a ms
+        return "-" if not q else f"{q[key] * 1e3:.{digits}f}"
 
     out = [
         "### Realtime (`realtime.json`)",
@@ -403,20 +404,24 @@ def _realtime_table(doc: dict) -> list[str]:
         "h = 10 ms, real-time factor 1, default agent_timeout; lag of each tick on its agent's "
         "own clock, skew estimate per batch (ms); CPU per agent-tick of the agent processes "
         "and of the supervisor (us); the 1-minute load average of the host before / after "
-        "(2 cores, shared).",
+        "(2 cores, shared). Machine pauses: the longest wake-up a SCHED_FIFO probe "
+        "missed during the run, and how many were over 20 ms (`bench/machine_pauses.py`); "
+        "beyond: the largest lag less the pauses inside it (ms).",
         "",
         "| N | per process | s | ended | lag p50 | lag p99 | lag max | skew p99 | skew max | "
-        "CPU agents | CPU supervisor | load |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "CPU agents | CPU supervisor | load | machine pause max (> 20 ms) | lag max beyond |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in doc.get("realtime", []):
         lag, skew, load = r.get("lag_s"), r.get("skew_s"), r["load_average_1min"]
         cpu, sup = r.get("cpu_s_per_agent_tick"), r.get("supervisor_cpu_s_per_agent_tick")
+        beyond = r.get("lag_s_max_beyond_pauses")
         out.append(
             f"| {r['agents']} | {r['agents_per_process']} | {r['simulated_s']:g} | "
             f"{r['ended']} | {ms(lag, 'p50')} | {ms(lag, 'p99')} | {ms(lag, 'max')} | "
             f"{ms(skew, 'p99')} | {ms(skew, 'max')} | {_fmt(cpu and cpu * 1e6, 0)} | "
-            f"{_fmt(sup and sup * 1e6, 0)} | {load['before']:.1f} / {load['after']:.1f} |"
+            f"{_fmt(sup and sup * 1e6, 0)} | {load['before']:.1f} / {load['after']:.1f} | "
+            f"{_pauses(r.get('machine_pauses'))} | {_fmt(beyond and beyond * 1e3, 1)} |"
         )
     out.append("")
 
@@ -444,7 +449,53 @@ def _realtime_table(doc: dict) -> list[str]:
             f"{soak['load_average_1min']['after']:.1f}.",
             "",
         ]
+        windows = [w for w in soak.get("lag_by_window_s") or [] if w]
+        if len(windows) > 2:
+            p50, p99 = _trend([w["p50"] for w in windows]), _trend([w["p99"] for w in windows])
+            low, high = min(w["p50"] for w in windows), max(w["p50"] for w in windows)
+            out += [
+                f"Trend over all {len(windows)} windows (least squares; the growth its line "
+                f"gives from the first window to the last): lag p50 {100 * p50:+.0f} %, p99 "
+                f"{100 * p99:+.0f} %; per window p50 {low * 1e3:.2f}-{high * 1e3:.2f} ms.",
+                "",
+            ]
+        warm, growth = soak.get("lag_after_warmup_window_s"), soak.get("lag_growth_after_warmup")
+        if warm and growth:
+            w = soak["window_s"]
+            out += [
+                f"From the first {w:g} s after the warm-up ({w:g}-{2 * w:g} s) to the last: lag "
+                f"p50 {ms(warm, 'p50')} -> {ms(last, 'p50')} ms ({100 * growth['p50']:+.0f} %), "
+                f"p99 {ms(warm, 'p99')} -> {ms(last, 'p99')} ms ({100 * growth['p99']:+.0f} %); "
+                f"{_work(warm)} -> {_work(last)} events; step p50 "
+                f"{100 * growth['step_s_p50']:+.0f} %; machine pauses "
+                f"{_pauses(warm.get('machine_pauses'))} -> "
+                f"{_pauses((soak['lag_by_window_s'][-1] or {}).get('machine_pauses'))} "
+                f"(thresholds {soak.get('params')}).",
+                "",
+            ]
     return out
+
+
+def _trend(values: list[float]) -> float:
+    """The least-squares line through ``values`` (one per window): its last point over its
+    first, less 1. Two single windows swing by more than the soak's 10 % limit (the
+    per-minute p50 up to 17 % off its mean in a run with no trend); the line uses every window."""
+    n = len(values)
+    mx, my = (n - 1) / 2, sum(values) / n
+    slope = sum((x - mx) * (y - my) for x, y in enumerate(values)) / sum(
+        (x - mx) ** 2 for x in range(n)
+    )
+    first = my - slope * mx
+    return (first + slope * (n - 1)) / first - 1
+
+
+def _pauses(summary: dict | None) -> str:
+    """A run's machine pauses (bench/machine_pauses.py): the longest, and how many > 20 ms."""
+    if not summary or "max_s" not in summary:
+        return "-"  # a run recorded before the probe, or one whose probe failed
+    if not summary["count"]:
+        return "none over 4 ms"  # the probe's min_gap
+    return f"{summary['max_s'] * 1e3:.1f} ms ({summary['over_20ms']})"
 
 
 def _tuning_random(doc: dict) -> list[str]:
@@ -574,6 +625,19 @@ def headline(results: Path) -> str:
             f"{runs[0]['simulated_s']:g} s (ended: {', '.join(r['ended'] for r in runs)}) | "
             f"{_range([r['lag_s']['p99'] for r in ok], 1e3)} / "
             f"{_range([r['lag_s']['max'] for r in ok], 1e3)} ms | {targets.get(n, '-')} |"
+        )
+    for soak in (rt or {}).get("soak", []):
+        rss, growth = soak["rss_all_processes"], soak.get("lag_growth")
+        windows = [w for w in soak.get("lag_by_window_s") or [] if w]
+        if not (growth and "growth" in rss and len(windows) > 2):
+            continue
+        rows.append(
+            f"| realtime soak, N = {soak['agents']}, {soak['simulated_s']:g} s (ended "
+            f"{soak['ended']}): RSS growth; lag p50 / p99 growth, first minute to last "
+            f"(trend over every minute) | {100 * rss['growth']:+.1f} %; "
+            f"{100 * growth['p50']:+.0f} / {100 * growth['p99']:+.0f} % "
+            f"({100 * _trend([w['p50'] for w in windows]):+.0f} / "
+            f"{100 * _trend([w['p99'] for w in windows]):+.0f} %) | <= 10 % |"
         )
     auth = (_load(results, "auth_cost") or {}).get("auth_cost") or {}
     for r in auth.values():
