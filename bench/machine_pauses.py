@@ -29,7 +29,7 @@ import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-PRIORITY = 50  # below the kernel's own threaded interrupts (50 is their default too)
+PRIORITY = 50  # the kernel's threaded interrupts' default: equal, so it does not preempt them
 
 __all__ = ["beyond_pauses", "probe", "summary", "watching"]
 

@@ -151,7 +151,7 @@ class Inbox:
         link.replay_upto = (link.incarnation, link.last_seq)
 
     def has_first(self) -> bool:
-        return all(1 in self._values[j] for j in self._values)
+        return not self.without_first()
 
     def without_first(self) -> tuple[int, ...]:
         """The in-neighbours whose first broadcast has not come (before the start)."""
