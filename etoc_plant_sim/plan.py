@@ -14,13 +14,14 @@ keep their shapes (a 1 x n ``C`` stays 1 x n, so ``C @ x`` takes the same numpy 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
 from .errors import ScenarioError
 from .expr import compile_expression
+from .external import PLANT_MODES, PlantLink
 from .step import AgentStep
 
 __all__ = ["FORMAT", "AgentPlan", "PlanParams", "RunPlan", "make_step", "plan_from_scenario"]
@@ -62,6 +63,15 @@ class AgentPlan:
     z0: float
     v0: float
     in_weights: dict[int, float]
+    # The continuous model and the plant's link (an external plant: etoc-plant integrates
+    # a, b; the agent checks its samples with them). Empty in plans made before them.
+    a: list = field(default_factory=list)
+    b: list = field(default_factory=list)
+    plant: dict = field(default_factory=dict)
+
+    @property
+    def link(self) -> PlantLink:
+        return PlantLink.from_dict(self.plant)
 
 
 @dataclass(frozen=True)
@@ -75,6 +85,11 @@ class RunPlan:
     @property
     def ids(self) -> list[int]:
         return [a.id for a in self.agents]
+
+    @property
+    def external_ids(self) -> list[int]:
+        """The agents whose plant is outside them (on topics)."""
+        return [a.id for a in self.agents if a.link.external]
 
     def agent(self, agent_id: int) -> AgentPlan:
         for a in self.agents:
@@ -104,8 +119,14 @@ class RunPlan:
                 where = f"agents[{n}]"
                 a = dict(a)
                 a["in_weights"] = {int(j): float(w) for j, w in a["in_weights"]}
-                agents.append(AgentPlan(**a))
+                agent = AgentPlan(**a)
+                agents.append(agent)
                 compile_expression(a["grad"])  # reject a bad gradient before anything runs
+                where = f"agents[{n}].plant"
+                if agent.link.mode not in PLANT_MODES:
+                    raise ValueError(f"mode {agent.link.mode!r}")
+                if agent.link.external and not (agent.a and agent.b):
+                    raise ValueError("an external plant without its model a, b")
             plan = cls(
                 scenario=str(data["scenario"]),
                 y_star=float(data["y_star"]),
@@ -208,6 +229,9 @@ def plan_from_scenario(scenario: Any) -> RunPlan:
                 z0=float(spec.z0),
                 v0=float(spec.v0),
                 in_weights={int(j): float(w) for j, w in scenario.in_weights(spec.id).items()},
+                a=np.asarray(spec.plant.A).tolist(),
+                b=np.asarray(spec.plant.B).reshape(-1).tolist(),
+                plant=spec.link.to_dict() if spec.link.external else {},
             )
         )
     return RunPlan(

@@ -14,6 +14,14 @@ Schema (unknown keys are an error at every level)::
         x0: [...]                   # optional initial plant state
         z0: 0.0                     # optional initial generator state
         v0: 0.0                     # optional
+        plant:                      # optional, default {mode: internal}
+          mode: external            # internal (the agent integrates it) | external
+          state_topic: /etoc/agent_1/plant/joint_states  # sensor_msgs/JointState
+          command_topic: /etoc/agent_1/plant/commands    # std_msgs/Float64MultiArray
+          joints: [agent_1]         # n names (x[k] = position), or 1 for n = 2 (pos, vel)
+          publisher: etoc_plant_1   # the node expected on state_topic
+          sensor_timeout: 0.5       # s without a sample: a fault
+          residual_bound: 0.05      # |x - model prediction|_inf beyond it: counted
     graph:
       edges: ["1 -> 2", [3, 1, 0.5]]   # "j -> i" (weight 1) or [j, i, a_ij]: i receives j
                                        # (a_ij > 0; each edge once, no self-loops)
@@ -62,6 +70,7 @@ import sympy
 
 from .cost import Cost, parse_cost, y_star
 from .errors import EtocError, GraphError, ScenarioError
+from .external import PLANT_MODES, PlantLink
 from .graph import Graph, check_assumption2
 from .plant import Gains, Plant, design_gains
 from .scenario_yaml import (
@@ -90,7 +99,18 @@ __all__ = [
 
 MODES = ("event", "periodic")
 _TOP_KEYS = {"name", "description", "agents", "graph", "params", "initial"}
-_AGENT_KEYS = {"id", "A", "B", "C", "cost", "K1", "x0", "z0", "v0"}
+_AGENT_KEYS = {"id", "A", "B", "C", "cost", "K1", "x0", "z0", "v0", "plant"}
+_PLANT_KEYS = {
+    "mode",
+    "state_topic",
+    "command_topic",
+    "joints",
+    "publisher",
+    "sensor_timeout",
+    "residual_bound",
+}
+_TOPIC_RE = re.compile(r"^/[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$")
+_NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _PARAM_REQUIRED = (
     "alpha",
     "beta",
@@ -153,6 +173,7 @@ class AgentSpec:
     x0: np.ndarray
     z0: float
     v0: float
+    link: PlantLink = dataclasses.field(default_factory=PlantLink)
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,6 +206,16 @@ class Scenario:
         parameters turn into a scenario."""
         changes = {k: float(v) for k, v in (("duration", duration), ("h", h)) if v is not None}
         return self.with_params(**changes) if changes else self
+
+    def with_external_plants(self) -> Scenario:
+        """Every internal plant made external on etoc's default topics (``--external-plants``)."""
+        agents = tuple(
+            a
+            if a.link.external
+            else dataclasses.replace(a, link=PlantLink.default_external(a.id, a.plant.A.shape[0]))
+            for a in self.agents
+        )
+        return dataclasses.replace(self, agents=agents)
 
     def with_params(self, **changes: Any) -> Scenario:
         """Copy with parameters overridden (h, duration, modes ...), checked like the file's.
@@ -315,6 +346,91 @@ def _params(raw: Any, src: str) -> Params:
         eta=eta,
         audit_interval=interval,
     )
+
+
+def _plant_link(raw: Any, src: str, where: str, aid: int, n: int) -> PlantLink:
+    """An agent's ``plant`` mapping (docs/scenario-format.md#external-plants)."""
+    if raw is None:
+        return PlantLink()
+    if not isinstance(raw, dict):
+        raise _error(src, where, "a mapping", raw)
+    _check_keys(raw, _PLANT_KEYS, ("mode",), src, where)
+    mode = raw["mode"]
+    if mode not in PLANT_MODES:
+        raise _error(src, f"{where}.mode", "'internal' or 'external'", mode)
+    if mode == "internal":
+        if len(raw) > 1:
+            raise _error(src, where, "no other key with mode internal", _Shown(str(sorted(raw))))
+        return PlantLink()
+    link = PlantLink.default_external(aid, n)
+    values: dict[str, Any] = {}
+    for key in ("state_topic", "command_topic"):
+        if key in raw:
+            value = raw[key]
+            if not isinstance(value, str) or not _TOPIC_RE.match(value):
+                raise _error(src, f"{where}.{key}", "an absolute ROS topic name", value)
+            values[key] = value
+    if "publisher" in raw:
+        if not isinstance(raw["publisher"], str) or not _NAME_RE.match(raw["publisher"]):
+            raise _error(src, f"{where}.publisher", "a ROS node name", raw["publisher"])
+        values["publisher"] = raw["publisher"]
+    if "joints" in raw:
+        joints = raw["joints"]
+        if not (
+            isinstance(joints, list) and joints and all(isinstance(j, str) and j for j in joints)
+        ):
+            raise _error(src, f"{where}.joints", "a non-empty list of joint names", joints)
+        if len(set(joints)) != len(joints):
+            raise _error(src, f"{where}.joints", "distinct names", joints)
+        if not (len(joints) == n or (n == 2 and len(joints) == 1)):
+            expected = f"{n} names (one per state)" + (
+                " or 1 (position, velocity)" if n == 2 else ""
+            )
+            raise _error(src, f"{where}.joints", expected, _Shown(f"{len(joints)} names"))
+        values["joints"] = tuple(joints)
+    for key in ("sensor_timeout", "residual_bound"):
+        if key in raw:
+            value = _number(raw[key], src, f"{where}.{key}")
+            if not value > 0:
+                raise _error(src, f"{where}.{key}", "a number > 0", raw[key])
+            values[key] = value
+    if values.get("state_topic", link.state_topic) == values.get(
+        "command_topic", link.command_topic
+    ):
+        raise _error(
+            src,
+            f"{where}.command_topic",
+            "another topic than state_topic",
+            raw.get("command_topic"),
+        )
+    return dataclasses.replace(link, **values)
+
+
+def _check_plant_topics(agents: Sequence[AgentSpec], fields: dict[int, str], src: str) -> None:
+    """Each joint of a sensor topic read by one agent, each command topic written by one."""
+    joints: dict[tuple[str, str], int] = {}
+    commands: dict[str, int] = {}
+    for spec in agents:
+        link, where = spec.link, f"{fields[spec.id]}.plant"
+        if not link.external:
+            continue
+        for joint in link.joints:
+            other = joints.setdefault((link.state_topic, joint), spec.id)
+            if other != spec.id:
+                raise _error(
+                    src,
+                    f"{where}.joints",
+                    f"joints of its own (agent {other} reads {joint!r} there)",
+                    joint,
+                )
+        other = commands.setdefault(link.command_topic, spec.id)
+        if other != spec.id:
+            raise _error(
+                src,
+                f"{where}.command_topic",
+                f"a topic of its own (agent {other} writes it)",
+                link.command_topic,
+            )
 
 
 def _edges(raw: Any, src: str, ids: Sequence[int]) -> list[tuple[int, int, float]]:
@@ -519,7 +635,8 @@ def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
             if ra.get("v0") is not None
             else float(rng.uniform(lo, hi))
         )
-        agents.append(AgentSpec(aid, plant, gains, cost, x0, z0, v0))
+        link = _plant_link(ra.get("plant"), src, f"{where}.plant", aid, n)
+        agents.append(AgentSpec(aid, plant, gains, cost, x0, z0, v0, link))
     s_lo, s_hi = _sample_interval(params, init_range, agents, src)
     grid = np.linspace(s_lo, s_hi, COST_SAMPLES)
     hess_sum = sum(_check_cost(s.cost, grid, src, f"{fields[s.id]}.cost") for s in agents)
@@ -531,6 +648,7 @@ def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
             _Shown("sum f'' = 0 there (all costs affine)"),
         )
     agents.sort(key=lambda s: s.id)
+    _check_plant_topics(agents, fields, src)
     ids = [s.id for s in agents]
     edges = _edges(data["graph"], src, ids)
     try:

@@ -16,7 +16,7 @@ import yaml
 
 from .errors import ScenarioError, scenario_error
 
-__all__ = ["MAX_FILE_BYTES", "MAX_YAML_DEPTH", "agent_ids", "read_yaml"]
+__all__ = ["MAX_FILE_BYTES", "MAX_YAML_DEPTH", "agent_ids", "external_agent_ids", "read_yaml"]
 
 MAX_FILE_BYTES = 1 << 20  # 1 MiB; a scenario of 1000 third-order agents is about 200 kB
 MAX_YAML_DEPTH = 16  # the schema nests 5 deep (agents[k].A[r][c])
@@ -197,3 +197,15 @@ def agent_ids(path: str | Path) -> list[int]:
             raise _error(src, f"agents[{k}].id", "a positive integer", aid)
         ids.append(aid)
     return ids
+
+
+def external_agent_ids(path: str | Path) -> list[int]:
+    """The ids of the agents whose ``plant.mode`` is ``external`` (read as ``agent_ids``;
+    the supervisor validates the rest)."""
+    data = _read_yaml(Path(path))
+    found = []
+    for agent, aid in zip(data.get("agents") or [], agent_ids(path), strict=False):
+        plant = agent.get("plant") if isinstance(agent, dict) else None
+        if isinstance(plant, dict) and plant.get("mode") == "external":
+            found.append(aid)
+    return found

@@ -13,7 +13,15 @@ from __future__ import annotations
 from typing import Any
 
 from .cost import MAX_COST_LENGTH
-from .scenario import _AGENT_KEYS, _PARAM_OPTIONAL, _PARAM_REQUIRED, _TOP_KEYS, MODES
+from .external import PLANT_MODES, RESIDUAL_BOUND, SENSOR_TIMEOUT_S
+from .scenario import (
+    _AGENT_KEYS,
+    _PARAM_OPTIONAL,
+    _PARAM_REQUIRED,
+    _PLANT_KEYS,
+    _TOP_KEYS,
+    MODES,
+)
 
 __all__ = ["SCENARIO_SCHEMA"]
 
@@ -86,6 +94,57 @@ _PARAMS: dict[str, Any] = {
 }
 assert set(_PARAMS["properties"]) == set(_PARAM_REQUIRED) | set(_PARAM_OPTIONAL)
 
+_TOPIC = {"type": "string", "pattern": r"^/[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$"}
+_PLANT: dict[str, Any] = {
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["mode"],
+    "description": "where the plant is (docs/scenario-format.md#external-plants); "
+    "default internal: the agent integrates it",
+    "properties": {
+        "mode": {"enum": list(PLANT_MODES)},
+        "state_topic": {
+            **_TOPIC,
+            "description": "sensor_msgs/JointState with the measured state; header.stamp = "
+            "the measurement's time (Unix, synchronised clocks across hosts); "
+            "default /etoc/agent_<i>/plant/joint_states (etoc's own convention)",
+        },
+        "command_topic": {
+            **_TOPIC,
+            "description": "std_msgs/Float64MultiArray, data = [u], on control events only; "
+            "default /etoc/agent_<i>/plant/commands",
+        },
+        "joints": {
+            "type": "array",
+            "minItems": 1,
+            "uniqueItems": True,
+            "items": {"type": "string", "minLength": 1},
+            "description": "n joint names, x[k] = position of joints[k] (state units); or, "
+            "for n = 2, one joint with x = (position, velocity); default [agent_<i>] for "
+            "n = 2, else [agent_<i>/x0, ...]",
+        },
+        "publisher": {
+            "type": "string",
+            "pattern": r"^[A-Za-z][A-Za-z0-9_]*$",
+            "description": "the node that publishes state_topic (the graph check names any "
+            "other); default etoc_plant_<i>, the stand-in",
+        },
+        "sensor_timeout": {
+            "type": "number",
+            "exclusiveMinimum": 0,
+            "description": f"wall seconds without a sample that end the run (default "
+            f"{SENSOR_TIMEOUT_S})",
+        },
+        "residual_bound": {
+            "type": "number",
+            "exclusiveMinimum": 0,
+            "description": f"|x - model prediction| (infinity norm, state units) beyond which "
+            f"a sample is counted and the run not clean (default {RESIDUAL_BOUND})",
+        },
+    },
+}
+assert set(_PLANT["properties"]) == _PLANT_KEYS
+
 _AGENT: dict[str, Any] = {
     "type": "object",
     "additionalProperties": False,
@@ -106,6 +165,7 @@ _AGENT: dict[str, Any] = {
         "x0": {"anyOf": [_VECTOR, {"type": "null"}], "description": "default: drawn"},
         "z0": {"anyOf": [_NUMBER, {"type": "null"}], "description": "default: drawn"},
         "v0": {"anyOf": [_NUMBER, {"type": "null"}], "description": "default: drawn"},
+        "plant": _PLANT,
     },
 }
 assert set(_AGENT["properties"]) == _AGENT_KEYS

@@ -304,11 +304,17 @@ class AgentStep:
             ),
         )
 
-    def advance(self, k: int, neighbours: Mapping[int, tuple[float, float]]) -> StepOutput:
+    def advance(
+        self,
+        k: int,
+        neighbours: Mapping[int, tuple[float, float]],
+        x_measured: np.ndarray | None = None,
+    ) -> StepOutput:
         """Integrate over ``[t_k, t_k+1]`` with held broadcasts, then check both triggers.
 
         ``neighbours`` maps every in-neighbour j (exactly those) to its broadcast in effect
-        on ``[t_k, t_k+1)``. Returns the output for tick ``k + 1``.
+        on ``[t_k, t_k+1)``. ``x_measured``: an external plant's newest sample, taken as
+        ``x(t_k+1)`` instead of the model's. Returns the output for tick ``k + 1``.
         """
         if k != self.tick:
             raise StepError(f"agent {self.id}: advance({k}) but the agent is at tick {self.tick}")
@@ -326,7 +332,10 @@ class AgentStep:
             cz += a * (zt - zj)
             cv += a * (vt - vj)
         drive, v_next = generator_update(p.beta, self._ab, p.h, self.v, cz, cv)
-        self.x = plant_step(self._ad, self._bd, self.x, self.u)
+        if x_measured is None:
+            self.x = plant_step(self._ad, self._bd, self.x, self.u)
+        else:
+            self.x = x_measured
         self.z, self._dt = integrate_z(self._grad, p.alpha, drive, self.z, p.h, self._dt)
         self.v = v_next
         self.tick = k + 1

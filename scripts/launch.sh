@@ -8,7 +8,8 @@
 #                     [--real-time-factor F] [--agent-timeout S] [--startup-timeout S]
 #                     [--clock-tolerance S] [--fault SPEC] [--record-acks] [--respawn]
 #                     [--keys DIR] [--keys-for WHO=DIR]... [--run-id ID] [--no-auth]
-#                     [--netns WHO=NAMESPACE]...
+#                     [--netns WHO=NAMESPACE]... [--external-plants] [--no-plant-standins]
+#                     [--sensing-rate HZ] [--sensor-noise SD] [--sensor-latency S]
 #
 # Every message is authenticated (docs/security.md). --keys names a keystore made by
 # `etoc keys`; without it, a fresh one is made in the run folder for this run only and
@@ -23,6 +24,14 @@
 # --netns starts the supervisor (WHO = supervisor) or agents (WHO = 1,2,...) inside an
 # existing network namespace (as root), as stand-ins for separate hosts; DDS then runs over
 # UDP only (FASTDDS_BUILTIN_TRANSPORTS=UDPv4) with discovery range SUBNET unless set.
+# --external-plants makes every agent's plant external, on etoc's default topics (a
+# scenario may also say so per agent: docs/scenario-format.md#external-plants); realtime at
+# a real-time factor of 1 only. For each agent process with an external plant, one
+# etoc-plant process stands in for the hardware (--sensing-rate, default 100 Hz; noise and
+# latency for experiments), unless --no-plant-standins says real drivers are there. A
+# stand-in is hardware: --respawn does not restart it, and one that dies ends the run
+# once its sensor is silent for the plant's sensor_timeout (exit 1). --netns pN=NAMESPACE
+# starts the stand-in of agent N's plant in a namespace of its own.
 # --fault injects a fault for an experiment (see README, "Faults"); it is announced and
 # recorded in the bag, and never read from a scenario file.
 set -euo pipefail
@@ -35,13 +44,18 @@ scenario="$1"; shift
 [ -f "$scenario" ] || die "$scenario: no such scenario file"
 # Defaults are the nodes' own (etoc_agent/runtime/contracts.py): an option not given is not passed.
 out="" clock=lockstep domain="" per_process=1 fault="" keys="" run_id="" auth=1 respawn=0
-run_params=() supervisor_params=()
+external=scenario standins=1 rtf=1
+run_params=() supervisor_params=() plant_params=()
 declare -A netns_of=() keys_of=()
 keys_for=()
 while [ $# -gt 0 ]; do
   if [ "$1" = --record-acks ]; then run_params+=(-p "record_acks:=true"); shift; continue; fi
   if [ "$1" = --no-auth ]; then auth=0; shift; continue; fi
   if [ "$1" = --respawn ]; then respawn=1; supervisor_params+=(-p "respawn:=true"); shift; continue; fi
+  if [ "$1" = --external-plants ]; then
+    external=all; supervisor_params+=(-p "external_plants:=true"); shift; continue
+  fi
+  if [ "$1" = --no-plant-standins ]; then standins=0; shift; continue; fi
   [ $# -ge 2 ] || die "$1: needs a value"
   case "$1" in
     --out) out="$2" ;;
@@ -50,7 +64,10 @@ while [ $# -gt 0 ]; do
     --h) supervisor_params+=(-p "h:=$2") ;;
     --domain-id) domain="$2" ;;
     --agents-per-process) per_process="$2" ;;
-    --real-time-factor) run_params+=(-p "real_time_factor:=$2") ;;
+    --real-time-factor) rtf="$2"; run_params+=(-p "real_time_factor:=$2") ;;
+    --sensing-rate) plant_params+=(-p "sensing_rate:=$2") ;;
+    --sensor-noise) plant_params+=(-p "noise:=$2") ;;
+    --sensor-latency) plant_params+=(-p "latency:=$2") ;;
     --agent-timeout) run_params+=(-p "agent_timeout:=$2") ;;
     --fault) fault="$2" ;;
     --keys) keys="$2" ;;
@@ -102,6 +119,12 @@ fi
 # shellcheck disable=SC1091
 source "$root/scripts/env.sh"
 scenario="$(cd "$(dirname "$scenario")" && pwd)/$(basename "$scenario")"
+
+# The external plants' stand-in processes (one per agent process that has one); external
+# plants with lockstep or another real-time factor are refused here (one line, exit 2).
+mapfile -t plant_groups < <(python -m etoc_agent.cli.launch_plan "$scenario" "$per_process" \
+  plants "$external" "$clock" "$rtf") || exit 2
+[ "$standins" = 1 ] || plant_groups=()
 
 if [ -z "$out" ]; then
   out="$root/runs/$(basename "$scenario" .yaml)-$(date +%Y%m%d-%H%M%S)-$$"
@@ -160,20 +183,23 @@ in_netns() {  # the command prefix that enters WHO's namespace, if it has one
   local ns="${netns_of[$1]:-}"
   if [ -n "$ns" ]; then echo "ip netns exec $ns"; fi
 }
-pids=()
+pids=()        # the supervisor, then one per agent process (the respawn loop's index)
+plant_pids=()  # the plant stand-ins
 children_alive() {
   local pid
-  for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && return 0; done
+  for pid in "${pids[@]}" "${plant_pids[@]}"; do
+    [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null && return 0
+  done
   return 1
 }
 stop_children() {  # [GRACE]: tenths of a second they get to leave on their own first
   local pid
   for _ in $(seq "${1:-0}"); do children_alive || break; sleep 0.1; done
-  for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
+  for pid in "${pids[@]}" "${plant_pids[@]}"; do [ -n "$pid" ] && kill -TERM "$pid" 2>/dev/null || true; done
   for _ in $(seq 50); do children_alive || break; sleep 0.1; done
-  for pid in "${pids[@]}"; do kill -KILL "$pid" 2>/dev/null || true; done
-  for pid in "${pids[@]}"; do wait "$pid" 2>/dev/null || true; done
-  pids=()
+  for pid in "${pids[@]}" "${plant_pids[@]}"; do [ -n "$pid" ] && kill -KILL "$pid" 2>/dev/null || true; done
+  for pid in "${pids[@]}" "${plant_pids[@]}"; do [ -n "$pid" ] && wait "$pid" 2>/dev/null || true; done
+  pids=() plant_pids=()
 }
 on_signal() {
   echo "launch.sh: $1: stopping the run" >&2
@@ -217,17 +243,27 @@ start_agents() {  # start_agents GROUP INCARNATION: one agent process; its pid i
   $(in_netns "$1") etoc-agent --agent-ids "$1" ${all[@]+--ros-args "${all[@]}"} \
     >>"$out/logs/agent_${1//,/_}.log" 2>&1 &
 }
+for group in ${plant_groups[@]+"${plant_groups[@]}"}; do  # before their agents: x(0) is theirs
+  mapfile -t own_keys < <(keystore_of "${group%%,*}")
+  first="${group%%,*}"  # a stand-in runs beside its agent unless --netns pN=... says otherwise
+  $(in_netns "${netns_of[p$first]+p$first}${netns_of[p$first]-$first}") etoc-plant --agent-ids "$group" --ros-args "${params[@]}" \
+    ${own_keys[@]+"${own_keys[@]}"} ${plant_params[@]+"${plant_params[@]}"} \
+    >>"$out/logs/plant_${group//,/_}.log" 2>&1 &
+  plant_pids+=("$!")
+done
 for group in "${groups[@]}"; do
   start_agents "$group" 0
   pids+=("$!")
 done
-echo "launch.sh: ${#groups[@]} agent processes and the supervisor on ROS_DOMAIN_ID=$domain ($clock); logs in $out/logs" >&2
+echo "launch.sh: ${#groups[@]} agent processes${plant_groups[0]:+, ${#plant_groups[@]} plant stand-ins} and the supervisor on ROS_DOMAIN_ID=$domain ($clock); logs in $out/logs" >&2
 if [ "$auth" = 1 ]; then
   echo "launch.sh: authenticated: keystore $keys${ephemeral_keys:+ (for this run only)}, run id $run_id" >&2
 else
   echo "launch.sh: WARNING: --no-auth: messages are neither tagged nor checked" >&2
 fi
-write_pids() { echo "$supervisor ${pids[*]:1}" >"$out/pids.tmp" && mv "$out/pids.tmp" "$out/pids"; }
+write_pids() {  # the supervisor, the agent processes, then the plant stand-ins
+  echo "$supervisor ${pids[*]:1} ${plant_pids[*]}" >"$out/pids.tmp" && mv "$out/pids.tmp" "$out/pids"
+}
 write_pids
 
 status=0

@@ -140,6 +140,8 @@ class ResultRecord(TypedDict, total=False):
     clock_skew_seconds: dict[str, dict[str, float]]
     realtime: dict[str, dict[str, float] | None]
     restarts: list[dict[str, Any]]  # realtime, launch.sh --respawn: one per agent restart
+    # Per agent with an external plant (runtime/plant_watch.py; absent: internal only).
+    plants: dict[str, dict[str, Any]]
 
 
 @dataclass(frozen=True)
@@ -173,6 +175,7 @@ class RunEnding:
     rejected_messages: Mapping[str, dict[str, Any]] = field(default_factory=dict)
     # The exit status of a completed run that is not clean (the runtime's EXIT_SUSPECT).
     suspect_code: int = 3
+    plants: Mapping[str, dict[str, Any]] = field(default_factory=dict)
 
     def record(self) -> ResultRecord:
         """The record; a completed run with :func:`suspicions` is "suspect", not "normal"."""
@@ -196,6 +199,8 @@ class RunEnding:
             "authenticated": self.authenticated,
             "rejected_messages": {k: dict(v) for k, v in self.rejected_messages.items()},
         }
+        if self.plants:
+            result["plants"] = dict(self.plants)
         if self.realtime is not None:
             result.update(self.realtime)  # type: ignore[typeddict-item]
             result["restarts"] = list(self.restarts or [])
@@ -277,6 +282,13 @@ def suspicions(result: Mapping[str, Any]) -> list[str]:
             found.append(f"link {link['from']} -> {link['to']}: not accounted")
     for topic, names in sorted((result.get("unexpected_publishers") or {}).items()):
         found.append(f"unexpected publisher(s) {names} on {topic}")
+    for agent, plant in sorted((result.get("plants") or {}).items(), key=lambda kv: int(kv[0])):
+        r = plant.get("residual") or {}
+        if r.get("over_bound"):
+            found.append(
+                f"agent {agent}'s plant: {r['over_bound']} of {r.get('samples')} samples beyond "
+                f"the residual bound {r.get('bound'):g} (max {r.get('max'):.3g})"
+            )
     return found
 
 

@@ -18,10 +18,11 @@ from etoc_msgs.msg import Ack, ControlUpdate, StateBroadcast, Telemetry, Traject
 from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
 
 from etoc_agent.ros.auth import load_auth
 from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_bytes, trajectory_msg
-from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS
+from etoc_agent.ros.qos import ACK_QOS, COMMAND_QOS, EVENT_QOS
 from etoc_agent.runtime.checkpoint import CheckpointWriter
 from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.local_bus import LocalAck, LocalBus
@@ -78,6 +79,11 @@ class AgentIO:
             kind: node.create_publisher(types[kind], topic, ACK_QOS if kind == "ack" else EVENT_QOS)
             for kind, topic in self._topics.items()
         }
+        self._command_pub: Any = None  # an external plant's actuator (plant_commands)
+
+    def plant_commands(self, topic: str) -> None:
+        """Publish this agent's inputs on ``topic`` too (Float64MultiArray, data = [u])."""
+        self._command_pub = self.node.create_publisher(Float64MultiArray, topic, COMMAND_QOS)
 
     def settle(self, deadline: float) -> list[str]:
         """Before the node goes: wait (until monotonic ``deadline``) for every reader to
@@ -161,13 +167,15 @@ class AgentIO:
                 if self._local_out:
                     self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
             elif kind == "batch":
-                msg = trajectory_msg(i, data)
+                msg = trajectory_msg(i, data, self._command_pub is not None)
                 msg.incarnation = incarnation
                 self._pubs["batch"].publish(self._to_supervisor(self._topics["batch"], msg))
             elif kind == "report":
                 msg = report_msg(i, data)
                 msg.incarnation = incarnation
                 self._pubs["report"].publish(self._to_supervisor(self._topics["report"], msg))
+            elif kind == "command":
+                self._command_pub.publish(Float64MultiArray(data=[float(data)]))
             elif kind == "dropped":
                 self.node.get_logger().warning(str(data))
             else:

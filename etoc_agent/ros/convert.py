@@ -8,7 +8,7 @@ from array import array
 from builtin_interfaces.msg import Time
 from etoc_msgs.msg import ControlUpdate, RunStatus, StateBroadcast, Telemetry, Tick, Trajectory
 
-from etoc_agent.runtime.protocol import Batch, Report
+from etoc_agent.runtime.protocol import Batch, Report, Row
 from etoc_agent.runtime.supervision import RunClock
 from etoc_msgs_schema import encode
 from etoc_msgs_schema.encode import ack_bytes  # packed by the byte: one per agent and tick
@@ -94,8 +94,9 @@ def report_msg(agent_id: int, report: Report) -> Telemetry:
     )
 
 
-def trajectory_msg(agent_id: int, batch: Batch) -> Trajectory:
-    """Many tick reports in one message, column by column."""
+def trajectory_msg(agent_id: int, batch: Batch, sensed: bool = False) -> Trajectory:
+    """Many tick reports in one message, column by column (``sensed``: an external plant's
+    columns too)."""
     rows = batch.rows
     outs = [r.out for r in rows]
     return Trajectory(
@@ -119,7 +120,18 @@ def trajectory_msg(agent_id: int, batch: Batch) -> Trajectory:
         comm_events=[r.comm_events for r in rows],
         control_events=[r.control_events for r in rows],
         compute_seconds=[r.compute_seconds for r in rows],
+        **(_sensed(rows) if sensed else {}),
     )
+
+
+def _sensed(rows: tuple[Row, ...]) -> dict[str, list]:
+    """An external plant's per-tick columns (Trajectory.msg)."""
+    return {
+        "sample_age": [r.sample_age for r in rows],
+        "residual": [r.residual for r in rows],
+        "samples": [r.samples for r in rows],
+        "residual_over": [r.residual_over for r in rows],
+    }
 
 
 def tick_msg(clock: RunClock, stop: bool) -> Tick:

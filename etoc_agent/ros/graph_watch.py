@@ -1,5 +1,6 @@
-"""The intruder check: any publisher on an /etoc topic that the scenario does not account
-for is named once (a warning and a RUNNING status note) and kept for the result record.
+"""The intruder check: any publisher on an /etoc topic, or on an external plant's sensor
+or command topic wherever it lives, that the scenario does not account for is named once
+(a warning and a RUNNING status note) and kept for the result record.
 
 Apart from the supervisor node because it is its own concern (the ROS graph, not the
 messages), with its own pacing (a slice of the topics per second).
@@ -24,8 +25,9 @@ from etoc_msgs_schema import (
     telemetry_topic,
     trajectory_topic,
 )
+from etoc_plant_sim.plan import RunPlan
 
-__all__ = ["GRAPH_CHECK_TOPICS", "GraphWatch"]
+__all__ = ["GRAPH_CHECK_TOPICS", "GraphWatch", "plant_publishers"]
 
 # Topics whose publishers one graph check (once a second) looks at: all of them up to
 # N = 12 (5 per agent and 3 of the supervisor's), each within 10 s at N = 128.
@@ -39,6 +41,18 @@ GRAPH_CHECK_TOPICS = 64
 # unknown and is named then.
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 UNKNOWN_GRACE_S = 5.0
+
+
+def plant_publishers(plan: RunPlan) -> dict[str, set[str]]:
+    """External plants' topics -> who may publish: the plant's node (the stand-in's, or the
+    driver the scenario names) on the sensor topic, the agent's node on the command topic."""
+    expected: dict[str, set[str]] = {}
+    for a in plan.agents:
+        link = a.link
+        if link.external:
+            expected.setdefault(link.state_topic, set()).add(link.publisher)
+            expected.setdefault(link.command_topic, set()).add(agent_node_name(a.id))
+    return expected
 
 
 def expected_publishers(ids: list[int]) -> dict[str, set[str]]:
@@ -56,8 +70,16 @@ def expected_publishers(ids: list[int]) -> dict[str, set[str]]:
 class GraphWatch:
     """``intruders``: topic -> the unexpected publishers seen on it; ``note`` is told each."""
 
-    def __init__(self, node: Node, ids: list[int], note: Callable[[str], None]) -> None:
+    def __init__(
+        self,
+        node: Node,
+        ids: list[int],
+        note: Callable[[str], None],
+        plants: dict[str, set[str]] | None = None,
+    ) -> None:
         self.node, self.ids, self.note = node, ids, note
+        self.expected = {**expected_publishers(ids), **(plants or {})}
+        self._plant_topics = frozenset(plants or ())
         self.intruders: dict[str, list[str]] = {}
         self._last_check = 0.0
         self._turn = 0  # where the next graph check starts in the list of topics
@@ -75,10 +97,11 @@ class GraphWatch:
         At most ``GRAPH_CHECK_TOPICS`` topics per call, in turn (all of them when
         ``every_topic``, at the end): py-spy showed asking for every topic's publishers
         each second was half the supervisor's CPU at N = 128 (640 topics)."""
-        expected = expected_publishers(self.ids)
+        expected = self.expected
         now = time.monotonic()
         topics = sorted(t for t, _ in self.node.get_topic_names_and_types())
-        topics = [t for t in topics if t.startswith(TOPIC_PREFIX + "/")]
+        plants = self._plant_topics
+        topics = [t for t in topics if t.startswith(TOPIC_PREFIX + "/") or t in plants]
         if not every_topic and len(topics) > GRAPH_CHECK_TOPICS:
             first = self._turn % len(topics)
             self._turn = first + GRAPH_CHECK_TOPICS

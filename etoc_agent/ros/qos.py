@@ -23,9 +23,13 @@ from rclpy.qos import (
 __all__ = [
     "ACK_QOS",
     "CLOCK_QOS",
+    "COMMAND_QOS",
     "EVENT_QOS",
     "PLAN_QOS",
     "PLAN_READER_QOS",
+    "RECORDER_SENSOR_QOS",
+    "SENSOR_READER_QOS",
+    "SENSOR_WRITER_QOS",
     "TICK_QOS",
     "qos_dict",
 ]
@@ -92,3 +96,41 @@ forged one (latched first, or many) does not push the supervisor's out before it
 ACK_QOS = EVENT_QOS
 """Lockstep acknowledgements: reliable and latched like the state, so a neighbour whose
 subscription matches late still gets every acknowledgement it must wait for."""
+
+# -- an external plant's topics (docs/scenario-format.md#external-plants) ---------------
+SENSOR_DEPTH = 10
+SENSOR_READER_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=SENSOR_DEPTH,
+    reliability=QoSReliabilityPolicy.BEST_EFFORT,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+"""An agent's reader of its plant's JointState: best effort matches a driver's writer of
+either reliability (``qos_profile_sensor_data`` is best effort); only the newest sample
+counts, 10 deep absorbs a burst between two spins."""
+
+SENSOR_WRITER_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=5,
+    reliability=QoSReliabilityPolicy.BEST_EFFORT,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+"""``etoc-plant``'s JointState writer: rclpy's ``qos_profile_sensor_data``, as drivers do."""
+
+RECORDER_SENSOR_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=HISTORY_DEPTH,
+    reliability=QoSReliabilityPolicy.BEST_EFFORT,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+"""The recorder's reader of the sensor topics: best effort (matches any writer), 100 deep."""
+
+COMMAND_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""The actuator commands: reliable (a lost command is a wrong input held until the next
+control event) and latched, so a plant that (re)starts takes the input in effect. A
+forward command controller's reader (reliable, volatile) matches it."""

@@ -7,6 +7,7 @@ and the checks of what goes into it live here, with the channel list the bag is 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -26,14 +27,25 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from etoc_agent.records.model import RUN_METADATA
 from etoc_agent.records.writer import BagWriter
 from etoc_agent.ros.auth import Auth
 from etoc_agent.ros.convert import time_msg
-from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_READER_QOS, TICK_QOS, qos_dict
+from etoc_agent.ros.qos import (
+    ACK_QOS,
+    COMMAND_QOS,
+    EVENT_QOS,
+    PLAN_READER_QOS,
+    RECORDER_SENSOR_QOS,
+    TICK_QOS,
+    qos_dict,
+)
 from etoc_agent.runtime.inbox import Inbox
 from etoc_agent.runtime.keys import SUPERVISOR_ID
+from etoc_agent.runtime.plant_watch import PlantWatch
 from etoc_agent.runtime.supervision import RunClock
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
@@ -48,6 +60,7 @@ from etoc_msgs_schema import (
     telemetry_topic,
     trajectory_topic,
 )
+from etoc_plant_sim.external import state_from_joints
 
 __all__ = ["Recorder", "type_name"]
 
@@ -167,6 +180,65 @@ class Recorder:
         # Also without keys: malformed bytes on an agent's topic are rejected too.
         self.channels.append((REJECTED_TOPIC, type_name(Rejected), EVENT_QOS))
         return batch_subs
+
+    def record_plants(self, watch: PlantWatch, orders: dict[int, int]) -> None:
+        """Every external plant's sensor and command topic, checked as its agent checks
+        them (the JointState mapping; a command holds one finite input). A sensor topic
+        that several agents read (one /joint_states) is one channel, checked for each."""
+        readers: dict[str, list[int]] = {}
+        for i, p in watch.plants.items():
+            readers.setdefault(p.link.state_topic, []).append(i)
+        for topic, agents in readers.items():
+            self._record_sensor(topic, agents, watch, orders)
+        for i, p in watch.plants.items():
+            self._record_commands(p.link.command_topic, i, watch)
+
+    def _record_sensor(
+        self, topic: str, agents: list[int], watch: PlantWatch, orders: dict[int, int]
+    ) -> None:
+        name = type_name(JointState)
+        self.channels.append((topic, name, RECORDER_SENSOR_QOS))
+        decode = cdr.decoder(name)
+
+        def receive(data: bytes) -> None:
+            try:
+                msg = decode(data)
+            except ValueError as exc:
+                self.reject(topic, name, f"malformed: {exc}", data)
+                return
+            for i in agents:
+                link = watch.plants[i].link
+                _, why = state_from_joints(
+                    msg.name, msg.position, msg.velocity, link.joints, orders[i]
+                )
+                if why is not None:
+                    self.reject(topic, name, f"agent {i}'s plant: {why}", data)
+                    return
+            now = time.monotonic()
+            self.bag.write(topic, data)
+            for i in agents:
+                watch.on_sample(i, now)
+
+        self.node.create_subscription(JointState, topic, receive, RECORDER_SENSOR_QOS, raw=True)
+
+    def _record_commands(self, topic: str, agent_id: int, watch: PlantWatch) -> None:
+        name = type_name(Float64MultiArray)
+        self.channels.append((topic, name, COMMAND_QOS))
+        decode = cdr.decoder(name)
+
+        def receive(data: bytes) -> None:
+            try:
+                msg = decode(data)
+            except ValueError as exc:
+                self.reject(topic, name, f"malformed: {exc}", data)
+                return
+            if len(msg.data) != 1 or not all(map(math.isfinite, msg.data)):
+                self.reject(topic, name, f"not one finite input: {list(msg.data)[:4]}", data)
+                return
+            self.bag.write(topic, data)
+            watch.on_command(agent_id)
+
+        self.node.create_subscription(Float64MultiArray, topic, receive, COMMAND_QOS, raw=True)
 
     def _named(self, agent_id: int, topic: str, handler: Handler) -> Handler:
         """A report or batch that names another agent than its topic's: dropped, named."""

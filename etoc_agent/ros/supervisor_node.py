@@ -34,12 +34,13 @@ from etoc_agent.records.model import RESULT_METADATA, RunEnding, run_record
 from etoc_agent.ros.auth import load_auth
 from etoc_agent.ros.convert import status_msg, tick_msg
 from etoc_agent.ros.executor import RunCosts
-from etoc_agent.ros.graph_watch import GraphWatch
+from etoc_agent.ros.graph_watch import GraphWatch, plant_publishers
 from etoc_agent.ros.params import declare
 from etoc_agent.ros.qos import CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
 from etoc_agent.ros.recorder import Recorder
 from etoc_agent.ros.supervisor_loop import run_supervisor
 from etoc_agent.runtime.contracts import (
+    EXIT_FAULT,
     EXIT_INTERRUPTED,
     EXIT_SUSPECT,
     RUN_DEFAULTS,
@@ -48,6 +49,7 @@ from etoc_agent.runtime.contracts import (
 )
 from etoc_agent.runtime.faults import parse_fault
 from etoc_agent.runtime.keys import SUPERVISOR_ID
+from etoc_agent.runtime.plant_watch import PlantWatch
 from etoc_agent.runtime.progress import Progress
 from etoc_agent.runtime.run_setup import run_clock, run_plan, supervisor_paths
 from etoc_agent.runtime.supervision import ClockTo, Order, RunEnd, Running, SendTick
@@ -82,11 +84,18 @@ class SupervisorNode(Node):
         )
         self._endpoints()
         self.plan = run_plan(scenario_file, run, self.ids)
+        self.plants = PlantWatch((a.id, a.link) for a in self.plan.agents)
+        self.rec.record_plants(self.plants, {a.id: len(a.x0) for a in self.plan.agents})
         self.h, self.n_ticks = self.plan.params.h, self.plan.params.n_ticks
         self.clock = run_clock(self.plan, run, self.costs.started)
         self.agents = self.clock.agents
         self.progress = Progress(str(run["progress_file"]), self.clock, self.h, self.n_ticks)
-        self.graph = GraphWatch(self, self.ids, lambda note: self._status(RunStatus.RUNNING, note))
+        self.graph = GraphWatch(
+            self,
+            self.ids,
+            lambda note: self._status(RunStatus.RUNNING, note),
+            plant_publishers(self.plan),
+        )
         self.fault = parse_fault(str(run["fault"]), set(self.ids))
         self._start(scenario_file, bag_dir)
 
@@ -153,6 +162,7 @@ class SupervisorNode(Node):
 
     def _on_trajectory(self, agent_id: int):
         def handle(msg: Trajectory) -> None:
+            self.plants.on_batch(agent_id, msg)
             self._do(self.clock.on_batch(agent_id, msg, time.monotonic(), time.time()))
 
         return handle
@@ -197,7 +207,18 @@ class SupervisorNode(Node):
         if self.clock.tick >= 0:
             self.progress.update(now, time.time())
             self.graph.maybe_check(now)
+            if silent := self._plant_silent(now):
+                self.get_logger().error(silent)
+                self._finish(EXIT_FAULT, silent)
+                return
         self._do(self.clock.on_watchdog(now, time.time(), self._matched()))
+
+    def _plant_silent(self, now: float) -> str | None:
+        """While the run runs: the first external plant whose sensor fell silent."""
+        running = self.clock.running_since
+        if not self.plants.plants or running is None or self.clock.stopping_since is not None:
+            return None
+        return self.plants.silent(now, running)
 
     def _finish(self, code: int, detail: str) -> None:
         """End the run: stop the agents, write the result, finish the bag."""
@@ -226,6 +247,7 @@ class SupervisorNode(Node):
             realtime=realtime_figures(self.agents) if self.clock_mode == "realtime" else None,
             restarts=c.restarts,
             suspect_code=EXIT_SUSPECT,
+            plants=self.plants.figures(),
             **self.rec.ending(),
         ).record()
         if result["ended"] == "suspect":

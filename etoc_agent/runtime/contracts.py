@@ -18,9 +18,11 @@ __all__ = [
     "EXIT_INTERRUPTED",
     "EXIT_OK",
     "EXIT_SUSPECT",
+    "EXTERNAL_RTF",
     "FINAL_WAIT_S",
     "HEARTBEAT_S",
     "LOCKSTEP_BATCH_TICKS",
+    "LOCKSTEP_EXTERNAL",
     "LOCKSTEP_LEAD_TICKS",
     "REALTIME_HEARTBEAT",
     "RESPAWN_GRACE_S",
@@ -50,6 +52,12 @@ EXIT_SUSPECT = 3
 EXIT_INTERRUPTED = 130
 
 CLOCK_MODES = ("lockstep", "realtime")
+# Why a lockstep run refuses external plants (exit 2): docs/design.md#external-plants.
+LOCKSTEP_EXTERNAL = (
+    "external plants need --clock realtime: a plant runs in wall time and cannot wait at "
+    "the lockstep barrier, where agents run up to 64 ticks apart"
+)
+EXTERNAL_RTF = "external plants need --real-time-factor 1: a plant runs in wall time, not faster"
 
 # Shared by the supervisor and every agent node (read-only ROS parameters).
 RUN_DEFAULTS: dict[str, object] = {
@@ -86,6 +94,9 @@ SUPERVISOR_DEFAULTS: dict[str, object] = {
     # Realtime, launch.sh --respawn: a silent agent may be restarting, so it is named
     # only after agent_timeout + RESPAWN_GRACE_S.
     "respawn": False,
+    # launch.sh --external-plants: every agent's plant outside it, on etoc's default
+    # topics (docs/scenario-format.md#external-plants); realtime only.
+    "external_plants": False,
 }
 AGENT_DEFAULTS: dict[str, object] = {
     "agent_id": 0,

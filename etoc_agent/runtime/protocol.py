@@ -43,6 +43,7 @@ from etoc_agent.runtime.contracts import (
 )
 from etoc_agent.runtime.faults import Fault
 from etoc_agent.runtime.inbox import Inbox, LinkCounters
+from etoc_agent.runtime.sensing import Sensing
 from etoc_plant_sim.step import AgentStep, StepOutput, threshold
 
 __all__ = [
@@ -71,6 +72,11 @@ class Row:
     compute_seconds: float
     comm_events: int
     control_events: int
+    # An external plant (runtime/sensing.py): the sample this tick used and what came.
+    sample_age: float = math.nan
+    residual: float = math.nan
+    samples: int = 0
+    residual_over: int = 0
 
 
 @dataclass(frozen=True)
@@ -93,9 +99,12 @@ class Report:
 # What an agent publishes, and what ``data`` then is: "state" a StepOutput (a broadcast),
 # "control" (control events so far, StepOutput), "ack" (tick, seq), "report" a Report,
 # "batch" a Batch, "checkpoint" what a respawned agent resumes from (written to a file,
-# not published), "dropped" a line naming an invalid message (logged, not published).
+# not published), "dropped" a line naming an invalid message (logged, not published),
+# "command" the input u (a float) for an external plant's actuator topic.
 # A closed set: the agent node matches every kind, so a new one fails the type check.
-PublishKind = Literal["state", "control", "ack", "report", "batch", "checkpoint", "dropped"]
+PublishKind = Literal[
+    "state", "control", "ack", "report", "batch", "checkpoint", "dropped", "command"
+]
 
 
 @dataclass(frozen=True)
@@ -126,6 +135,7 @@ class AgentProtocol:
     control_events: int = 0
     incarnation: int = 0  # 0 at the first start, one more per respawn (launch.sh --respawn)
     checkpointing: bool = False  # realtime: a checkpoint with every batch (checkpoint.py)
+    sensing: Sensing | None = None  # an external plant: x from its samples (sensing.py)
     _rows: list[Row] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -169,6 +179,10 @@ class AgentProtocol:
         self._fresh_join = False  # respawned without a checkpoint: join at the current tick
         self._hold_flush = False  # realtime: a catch-up in progress flushes once at its end
         self._flush_due = False
+        # An external plant gets its t = 0 input at t = 0 of the run, not when the agent
+        # starts (seconds earlier, while the others start): it would run on it meanwhile.
+        self._command_pending = False
+        self._sensor_named = False
 
     @property
     def frozen(self) -> bool:
@@ -183,6 +197,10 @@ class AgentProtocol:
     def start(self, now: float) -> list[Publish]:
         """t = 0: broadcast, first control, and READY if the neighbours' firsts are in."""
         self.now = self._last_heard = self._last_flush = now
+        if self.sensing is not None:
+            assert self.sensing.newest is not None, "an external plant starts on its first sample"
+            self.step.x = self.sensing.newest.x.copy()
+            self._command_pending = True
         return self._events(self.step.start()) + self._maybe_ready()
 
     def resume(self, now: float, checkpoint: dict[str, Any] | None) -> list[Publish]:
@@ -196,6 +214,8 @@ class AgentProtocol:
         self.now = self._last_heard = self._last_flush = now
         self._ready_sent = True  # the run is under way: no start handshake
         s = self.step
+        if self.sensing is not None:  # the plant kept running: its held input is unknown
+            self.sensing.residuals.reset()
         if checkpoint is None:
             out = self._events(s.start())
             self._fresh_join = True
@@ -262,6 +282,9 @@ class AgentProtocol:
         if self._realtime is None or self.done or self._stop is not None:
             return []
         out: list[Publish] = []
+        if self._command_pending and self.clock(wall) >= 0.0:
+            self._command_pending = False
+            out += self._command(self.step.u, wall)
         if self._fresh_join:  # no checkpoint: skip what was missed, from the initial state
             self._fresh_join = False
             self.step.tick = min(self.n_ticks, max(0, int(self.clock(wall) / self.h + 1e-9)))
@@ -293,6 +316,8 @@ class AgentProtocol:
             return None
         if self.frozen:
             return None
+        if self._command_pending:
+            return rt.start_unix - self.clock_offset / rt.rtf
         return rt.start_unix + ((self.step.tick + 1) * self.h - self.clock_offset) / rt.rtf
 
     def on_heartbeat(self, now: float, wall: float) -> list[Publish]:
@@ -308,7 +333,7 @@ class AgentProtocol:
             return []
         if self._stop is not None:
             return self._try_final()
-        out = self._start_report(now)
+        out = self._start_report(now) + self._sensor_silence(wall)
         if self._rows and now - self._last_flush >= self.batch_wall:
             out += self._flush(wall)
         since = self._waiting_since
@@ -400,8 +425,15 @@ class AgentProtocol:
         from time import perf_counter
 
         began = perf_counter()
-        out = self.step.advance(k, values)
+        sensed: tuple = ()
+        if self.sensing is not None:
+            sensed = self.sensing.take(wall)
+            out = self.step.advance(k, values, sensed[0])
+        else:
+            out = self.step.advance(k, values)
         events = self._events(out)
+        if sensed and out.control:
+            events += self._command(out.u, wall)
         row = Row(
             k,
             out,
@@ -409,6 +441,7 @@ class AgentProtocol:
             perf_counter() - began,
             self.comm_events,
             self.control_events,
+            *sensed[1:],
         )
         self._rows.append(row)
         phase = self._flush_phase  # realtime only: lockstep batches as before
@@ -420,6 +453,28 @@ class AgentProtocol:
             else:
                 events += self._flush(wall)
         return events
+
+    def _command(self, u: float, wall: float) -> list[Publish]:
+        """The input for an external plant's actuator: only on a control event."""
+        assert self.sensing is not None
+        self.sensing.command(wall, u)
+        return [Publish("command", u)]
+
+    def _sensor_silence(self, wall: float) -> list[Publish]:
+        """Logged once: the supervisor, which records the sensor too, ends the run on it."""
+        s = self.sensing
+        if s is None or self._sensor_named or self._realtime is None:
+            return []
+        silent = s.silent_for(wall)
+        if silent <= s.link.sensor_timeout:
+            return []
+        self._sensor_named = True
+        return [
+            Publish(
+                "dropped",
+                f"agent {self.id}'s plant: no state for {silent:.2f} s on {s.link.state_topic}",
+            )
+        ]
 
     def _events(self, out: StepOutput) -> list[Publish]:
         self._last_out = out

@@ -11,12 +11,17 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from etoc_agent.runtime.contracts import RESPAWN_GRACE_S, SUPERVISOR_NODE
+from etoc_agent.runtime.contracts import (
+    EXTERNAL_RTF,
+    LOCKSTEP_EXTERNAL,
+    RESPAWN_GRACE_S,
+    SUPERVISOR_NODE,
+)
 from etoc_agent.runtime.supervision import RunClock
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.plan import RunPlan
 
-__all__ = ["resolve_plan", "run_clock", "run_plan", "supervisor_paths"]
+__all__ = ["check_external", "resolve_plan", "run_clock", "run_plan", "supervisor_paths"]
 
 
 def supervisor_paths(run: Mapping[str, Any]) -> tuple[str, str]:
@@ -30,20 +35,38 @@ def supervisor_paths(run: Mapping[str, Any]) -> tuple[str, str]:
     return str(Path(str(run["scenario_file"])).resolve()), bag_dir
 
 
-def resolve_plan(scenario_file: str, duration: float | None, h: float | None) -> RunPlan:
+def resolve_plan(
+    scenario_file: str, duration: float | None, h: float | None, external_plants: bool = False
+) -> RunPlan:
     """The scenario with the run's overrides (``None``: not given), resolved into the numeric
     plan (heavy imports: sympy, scipy, networkx, in this process only)."""
     from etoc_plant_sim.plan import plan_from_scenario
     from etoc_plant_sim.scenario import load_scenario
 
-    return plan_from_scenario(load_scenario(scenario_file).with_overrides(duration, h))
+    scenario = load_scenario(scenario_file).with_overrides(duration, h)
+    if external_plants:
+        scenario = scenario.with_external_plants()
+    return plan_from_scenario(scenario)
+
+
+def check_external(plan: RunPlan, clock_mode: str, rtf: float) -> None:
+    """External plants run in wall time: realtime at a real-time factor of 1 only."""
+    if not plan.external_ids:
+        return
+    if clock_mode != "realtime":
+        raise EtocError(f"{plan.scenario}: agents {plan.external_ids}: {LOCKSTEP_EXTERNAL}")
+    if rtf != 1.0:
+        raise EtocError(f"{plan.scenario}: agents {plan.external_ids}: {EXTERNAL_RTF}")
 
 
 def run_plan(scenario_file: str, run: Mapping[str, Any], ids: list[int]) -> RunPlan:
     """The run's plan; ``ids``: the agents whose endpoints were made from the same file."""
     # A ROS parameter cannot be None: its 0 default means "not given".
     given = {k: float(run[k]) or None for k in ("duration", "h")}
-    plan = resolve_plan(scenario_file, given["duration"], given["h"])
+    plan = resolve_plan(
+        scenario_file, given["duration"], given["h"], bool(run.get("external_plants", False))
+    )
+    check_external(plan, str(run["clock_mode"]), float(run["real_time_factor"]))
     if plan.ids != ids:  # the same file read twice: only if it changed
         raise EtocError(f"{scenario_file}: agents: changed while the supervisor read it")
     return plan

@@ -25,6 +25,15 @@ float64[] control_threshold
 uint64[] comm_events
 uint64[] control_events
 float64[] compute_seconds
+# An external plant (docs/scenario-format.md#external-plants), per tick; empty for an
+# internal one. The age of the sample the tick used (the agent's clock minus the sample's
+# header.stamp, seconds), the largest model residual of the samples that came since the
+# previous tick (nan: none came), how many came, and how many of them were beyond the
+# residual bound.
+float64[] sample_age
+float64[] residual
+uint32[] samples
+uint32[] residual_over
 # The sender's incarnation: 0 at its first start, one more each time it is restarted
 # (launch.sh --respawn). A receiver orders (incarnation, seq), so a restarted agent's
 # sequence numbers are accepted without a false gap or a false "invalid".

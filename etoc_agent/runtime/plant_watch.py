@@ -1,0 +1,88 @@
+"""The supervisor's watch on external plants, ROS-free: a sensor silent for longer than
+its timeout is a fault, and what the agents report of their model residuals goes into the
+result record (beyond the bound: the run is not clean).
+
+The recorder tells it of every sample and command it records, the node of every batch;
+the watchdog asks :meth:`PlantWatch.silent` ten times a second once the run is running.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from etoc_plant_sim.external import PlantLink
+
+__all__ = ["PlantWatch"]
+
+
+@dataclass
+class _Plant:
+    link: PlantLink
+    samples: int = 0  # recorded (checked) samples
+    rejected: int = 0
+    commands: int = 0
+    heard_at: float = math.nan  # monotonic time of the last recorded sample
+    residual_samples: int = 0  # the agent's own counts, from its batches
+    residual_over: int = 0
+    residual_max: float = 0.0
+    ages: list[float] = field(default_factory=list)
+
+
+class PlantWatch:
+    """The external plants of a run (agent id -> link); empty for internal plants only."""
+
+    def __init__(self, links: Iterable[tuple[int, PlantLink]]) -> None:
+        self.plants = {i: _Plant(link) for i, link in links if link.external}
+
+    def on_sample(self, agent_id: int, now: float) -> None:
+        p = self.plants[agent_id]
+        p.samples += 1
+        p.heard_at = now
+
+    def on_command(self, agent_id: int) -> None:
+        self.plants[agent_id].commands += 1
+
+    def on_batch(self, agent_id: int, batch: Any) -> None:
+        """An agent's residual counts (Trajectory.msg's per-tick plant columns)."""
+        p = self.plants.get(agent_id)
+        if p is None:
+            return
+        p.residual_samples += sum(getattr(batch, "samples", ()))
+        p.residual_over += sum(getattr(batch, "residual_over", ()))
+        finite = [r for r in getattr(batch, "residual", ()) if math.isfinite(r)]
+        if finite:
+            p.residual_max = max(p.residual_max, max(finite))
+
+    def silent(self, now: float, since: float) -> str | None:
+        """The fault of the first sensor silent beyond its timeout (``since``: monotonic
+        start of ticking, the clock of a sensor not heard yet), or None."""
+        for i, p in sorted(self.plants.items()):
+            heard = since if math.isnan(p.heard_at) else max(p.heard_at, since)
+            if now - heard > p.link.sensor_timeout:
+                return (
+                    f"agent {i}'s plant: no state for {now - heard:.2f} s on "
+                    f"{p.link.state_topic} (sensor_timeout {p.link.sensor_timeout:g} s)"
+                )
+        return None
+
+    def figures(self) -> dict[str, dict[str, Any]]:
+        """The result record's ``plants``: per external plant, its link and counts."""
+        return {
+            str(i): {
+                "mode": "external",
+                "state_topic": p.link.state_topic,
+                "command_topic": p.link.command_topic,
+                "samples_recorded": p.samples,
+                "commands_recorded": p.commands,
+                "residual": {
+                    "bound": p.link.residual_bound,
+                    "samples": p.residual_samples,
+                    "over_bound": p.residual_over,
+                    "max": p.residual_max,
+                },
+            }
+            for i, p in sorted(self.plants.items())
+        }
