@@ -224,6 +224,7 @@ def _print_event_rate(rate: dict) -> None:
 @_command("inspect")
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from etoc_agent.records.inspect import inspect_summary, realtime_line, restart_lines
+    from etoc_agent.records.plants import plant_lines
     from etoc_agent.records.reader import read_bag
 
     rec = read_bag(args.bag)
@@ -283,6 +284,9 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
             f"{max(share['comm_events']):.1f} %, control updates "
             f"{min(share['control_events']):.1f}-{max(share['control_events']):.1f} %"
         )
+    controls = {a["id"]: a["control_events"] for a in summary["agents"]}
+    for line in plant_lines({a["id"]: a["plant"] for a in summary["agents"]}, controls):
+        print(line)
     line = realtime_line(summary["realtime"])
     if line:
         print(line)

@@ -166,8 +166,27 @@ def _intervals(run: RunData, tmp: Path) -> Path:
     return _save(fig, tmp / "intervals.png")
 
 
+def _plant(run: RunData, agent_id: int, tmp: Path) -> Path:
+    """An external plant: the commanded input (held) against the measured output."""
+    s = run.plants[agent_id]
+    fig, ax = _figure()
+    t_end = run.last_tick * run.h
+    if len(s["u"]):
+        t_u = np.append(s["t_u"], t_end)
+        ax.plot(t_u, np.append(s["u"], s["u"][-1]), drawstyle="steps-post", color="black")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(rf"commanded $u_{{{agent_id}}}$")
+    right = ax.twinx()
+    right.plot(s["t"], s["y"], color=COMM_COLOUR, linewidth=0.7)
+    right.axhline(run.y_star, color=COMM_COLOUR, linestyle="--", linewidth=0.6)
+    right.set_ylabel(rf"measured $y_{{{agent_id}}} = C x$ (dashed: y*)", color=COMM_COLOUR)
+    ax.grid(alpha=0.3, linewidth=0.4)
+    return _save(fig, tmp / f"plant_{agent_id}.png")
+
+
 def write_plots(run: RunData, directory: Path) -> list[Path]:
-    """Write ``FIGURES`` into an existing directory (not atomic: see ``plot``)."""
+    """Write ``FIGURES`` (and one ``plant_<i>.png`` per external plant) into an existing
+    directory (not atomic: see ``plot``)."""
     with matplotlib.rc_context(_STYLE):
         return [
             _series(run, "z", directory, "z.png", r"$z_i$"),
@@ -175,6 +194,7 @@ def write_plots(run: RunData, directory: Path) -> list[Path]:
             _staircase(run, directory),
             _raster(run, directory),
             _intervals(run, directory),
+            *(_plant(run, i, directory) for i in sorted(run.plants)),
         ]
 
 
@@ -492,7 +512,10 @@ def report_markdown(n: dict[str, Any], figures: list[str], csv_dir: str) -> str:
         "intervals.png": "inter-event times (solid: communication, dotted: control)",
     }
     for f in figures:
-        lines += [f"![{captions.get(f, f)}]({f})", ""]
+        caption = captions.get(f, f)
+        if f.startswith("plant_"):
+            caption = f"agent {f[6:-4]}'s external plant: commanded input and measured output"
+        lines += [f"![{caption}]({f})", ""]
     lines += [
         f"Per-topic CSV export in `{csv_dir}/`; the same numbers as JSON in `report.json`.",
         "",

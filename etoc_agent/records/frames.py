@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from etoc_agent.atomic import atomic_dir
+from etoc_agent.records.plants import plant_series
 from etoc_agent.records.reader import Recording, expand_trajectory, read_bag
 from etoc_agent.records.twin_folder import TWIN_FILES, is_twin_folder, read_twin_folder
 from etoc_msgs_schema import agent_topic_id
@@ -52,6 +53,8 @@ class RunData:
     trajectory: pd.DataFrame
     topics: dict[str, pd.DataFrame] = field(default_factory=dict)
     run: dict[str, Any] = field(default_factory=dict)
+    # External plants (records/plants.py): measured y and commanded u per agent.
+    plants: dict[int, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def telemetry(self) -> pd.DataFrame:
@@ -249,6 +252,7 @@ def from_recording(rec: Recording) -> RunData:
         trajectory=traj,
         topics=topics,
         run={**run, "result": rec.result, "file_complete": rec.complete},
+        plants=plant_series(rec),
     )
 
 

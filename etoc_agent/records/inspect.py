@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from etoc_agent.records.model import link_totals, suspicions
+from etoc_agent.records.plants import plant_summary
 from etoc_agent.records.reader import Recording
 from etoc_msgs_schema import agent_topic_id
 from etoc_plant_sim.summary import agent_summary, event_rate, min_interval, run_summary
@@ -46,6 +47,9 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         for tick in (-1, last_tick - 1)
     ]
     summary = run_summary(rec.run["scenario"], float(rec.run["y_star"]), last_tick * h, agents)
+    plants = plant_summary(rec)
+    for agent in summary["agents"]:
+        agent["plant"] = plants[agent["id"]]
     return {
         **summary,
         "topics": {topic: len(msgs) for topic, msgs in sorted(rec.messages.items())},
