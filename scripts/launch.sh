@@ -122,9 +122,10 @@ scenario="$(cd "$(dirname "$scenario")" && pwd)/$(basename "$scenario")"
 
 # The external plants' stand-in processes (one per agent process that has one); external
 # plants with lockstep or another real-time factor are refused here (one line, exit 2).
-mapfile -t plant_groups < <(python -m etoc_agent.cli.launch_plan "$scenario" "$per_process" \
+plant_list=$(python -m etoc_agent.cli.launch_plan "$scenario" "$per_process" \
   plants "$external" "$clock" "$rtf") || exit 2
-[ "$standins" = 1 ] || plant_groups=()
+plant_groups=()
+if [ "$standins" = 1 ] && [ -n "$plant_list" ]; then mapfile -t plant_groups <<<"$plant_list"; fi
 
 if [ -z "$out" ]; then
   out="$root/runs/$(basename "$scenario" .yaml)-$(date +%Y%m%d-%H%M%S)-$$"
@@ -245,8 +246,9 @@ start_agents() {  # start_agents GROUP INCARNATION: one agent process; its pid i
 }
 for group in ${plant_groups[@]+"${plant_groups[@]}"}; do  # before their agents: x(0) is theirs
   mapfile -t own_keys < <(keystore_of "${group%%,*}")
-  first="${group%%,*}"  # a stand-in runs beside its agent unless --netns pN=... says otherwise
-  $(in_netns "${netns_of[p$first]+p$first}${netns_of[p$first]-$first}") etoc-plant --agent-ids "$group" --ros-args "${params[@]}" \
+  host="${group%%,*}"  # a stand-in runs beside its agent unless --netns pN=... says otherwise
+  [ -z "${netns_of[p$host]:-}" ] || host="p$host"
+  $(in_netns "$host") etoc-plant --agent-ids "$group" --ros-args "${params[@]}" \
     ${own_keys[@]+"${own_keys[@]}"} ${plant_params[@]+"${plant_params[@]}"} \
     >>"$out/logs/plant_${group//,/_}.log" 2>&1 &
   plant_pids+=("$!")

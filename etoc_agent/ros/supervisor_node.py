@@ -88,6 +88,7 @@ class SupervisorNode(Node):
         self.rec.record_plants(self.plants, {a.id: len(a.x0) for a in self.plan.agents})
         self.h, self.n_ticks = self.plan.params.h, self.plan.params.n_ticks
         self.clock = run_clock(self.plan, run, self.costs.started)
+        self.clock.lacks = self.plants.unheard
         self.agents = self.clock.agents
         self.progress = Progress(str(run["progress_file"]), self.clock, self.h, self.n_ticks)
         self.graph = GraphWatch(

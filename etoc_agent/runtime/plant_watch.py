@@ -68,6 +68,15 @@ class PlantWatch:
                 )
         return None
 
+    def unheard(self, ids: list[int]) -> str:
+        """The start-up fault's note on agents ``ids`` whose plant has sent no state: an
+        agent starts on its plant's first sample."""
+        return "".join(
+            f"; agent {i}'s plant: no state yet on {self.plants[i].link.state_topic}"
+            for i in ids
+            if i in self.plants and self.plants[i].samples == 0
+        )
+
     def figures(self) -> dict[str, dict[str, Any]]:
         """The result record's ``plants``: per external plant, its link and counts."""
         return {

@@ -22,7 +22,7 @@ agent's FINAL report.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeAlias
 
@@ -96,6 +96,8 @@ class RunClock:
     ended: bool = False
     # Realtime, launch.sh --respawn: extra seconds a silent agent has to come back.
     respawn_grace: float = 0.0
+    # What else the start-up fault names of agents not ready (their plants: plant_watch.py).
+    lacks: Callable[[list[int]], str] = lambda missing: ""
     # One record per agent restart: agent, incarnation, ticks out, checkpoint resumed from.
     restarts: list[dict[str, Any]] = field(default_factory=list)
 
@@ -282,7 +284,7 @@ class RunClock:
                 )
                 return self._fault(
                     f"agents {missing} not ready within the start-up timeout of "
-                    f"{self.startup_timeout:.0f} s{lacking}"
+                    f"{self.startup_timeout:.0f} s{lacking}{self.lacks(missing)}"
                     if missing
                     else "agents do not all subscribe to the tick topic"
                 )
