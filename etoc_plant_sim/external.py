@@ -159,7 +159,8 @@ def joints_from_state(
 def _expm(m: np.ndarray) -> np.ndarray:
     """``exp(m)`` by scaling and squaring a Taylor series (numpy only; agents have no scipy).
 
-    Scaled to norm <= 1/2, 20 terms leave a truncation below 1e-19 relative; the squarings
+    Scaled to norm <= 1/2, 20 terms leave a truncation below 1e-19 relative (a sample
+    interval's norm of about 0.05 needs 9: the terms below 1e-18 are left out); the squarings
     keep it near machine precision for the norms of one sample interval
     (``tests/unit/test_external.py`` compares with ``scipy.linalg.expm``)."""
     norm = float(np.abs(m).sum(axis=1).max()) if m.size else 0.0
@@ -167,7 +168,10 @@ def _expm(m: np.ndarray) -> np.ndarray:
     a = m / (2**squarings)
     term = np.eye(m.shape[0])
     total = term.copy()
-    for k in range(1, 21):
+    scaled, terms = norm / 2**squarings, 20
+    while terms > 1 and scaled ** (terms - 1) / math.factorial(terms - 1) < 1e-18:
+        terms -= 1  # the remaining terms are below rounding
+    for k in range(1, terms + 1):
         term = term @ a / k
         total = total + term
     for _ in range(squarings):
