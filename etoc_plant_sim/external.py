@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "NOT_MINE",
     "PLANT_MODES",
     "SENSOR_TIMEOUT_S",
     "PlantLink",
@@ -42,6 +43,8 @@ PLANT_MODES = ("internal", "external")
 # At the stand-in's 100 Hz that is 50 missed samples; a driver that stalls for half a
 # second has stopped closing the loop at the run's h = 10 ms.
 SENSOR_TIMEOUT_S = 0.5
+# The reason a JointState holds none of an agent's joints (on a shared topic, not a fault).
+NOT_MINE = "none of its joints"
 # The residual bound, in the state's units (infinity norm): see docs/scenario-format.md.
 RESIDUAL_BOUND = 0.05
 
@@ -128,6 +131,8 @@ def state_from_joints(
     for k, name in enumerate(names):
         index.setdefault(name, k)
     missing = [j for j in joints if j not in index]
+    if len(missing) == len(joints):  # on a shared topic: another agent's message
+        return None, f"{NOT_MINE}: no joint {missing[0]!r}"
     if missing:
         return None, f"no joint {missing[0]!r}"
     if len(joints) == order:

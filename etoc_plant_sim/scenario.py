@@ -407,9 +407,17 @@ def _plant_link(raw: Any, src: str, where: str, aid: int, n: int) -> PlantLink:
 
 
 def _check_plant_topics(agents: Sequence[AgentSpec], fields: dict[int, str], src: str) -> None:
-    """Each joint of a sensor topic read by one agent, each command topic written by one."""
+    """Each joint of a sensor topic read by one agent, each command topic written by one,
+    no topic both, and none of etoc's own topics (but an agent's own /etoc/agent_<i>/plant/)."""
     joints: dict[tuple[str, str], int] = {}
     commands: dict[str, int] = {}
+    sensors = {a.link.state_topic for a in agents if a.link.external}
+    for spec in agents:
+        if spec.link.external and spec.link.command_topic in sensors:
+            where = f"{fields[spec.id]}.plant.command_topic"
+            raise _error(
+                src, where, "a topic no agent reads its state from", spec.link.command_topic
+            )
     for spec in agents:
         link, where = spec.link, f"{fields[spec.id]}.plant"
         if not link.external:
@@ -423,6 +431,15 @@ def _check_plant_topics(agents: Sequence[AgentSpec], fields: dict[int, str], src
                     f"joints of its own (agent {other} reads {joint!r} there)",
                     joint,
                 )
+        for key, topic in (
+            ("state_topic", link.state_topic),
+            ("command_topic", link.command_topic),
+        ):
+            owned = topic.startswith("/etoc/") and not topic.startswith(
+                f"/etoc/agent_{spec.id}/plant/"
+            )
+            if owned or topic == "/clock":
+                raise _error(src, f"{where}.{key}", "a topic outside etoc's own (/etoc/...)", topic)
         other = commands.setdefault(link.command_topic, spec.id)
         if other != spec.id:
             raise _error(

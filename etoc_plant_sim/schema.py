@@ -165,7 +165,7 @@ _AGENT: dict[str, Any] = {
         "x0": {"anyOf": [_VECTOR, {"type": "null"}], "description": "default: drawn"},
         "z0": {"anyOf": [_NUMBER, {"type": "null"}], "description": "default: drawn"},
         "v0": {"anyOf": [_NUMBER, {"type": "null"}], "description": "default: drawn"},
-        "plant": _PLANT,
+        "plant": {"anyOf": [_PLANT, {"type": "null"}]},
     },
 }
 assert set(_AGENT["properties"]) == _AGENT_KEYS

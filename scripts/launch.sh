@@ -65,9 +65,12 @@ while [ $# -gt 0 ]; do
     --domain-id) domain="$2" ;;
     --agents-per-process) per_process="$2" ;;
     --real-time-factor) rtf="$2"; run_params+=(-p "real_time_factor:=$2") ;;
-    --sensing-rate) plant_params+=(-p "sensing_rate:=$2") ;;
-    --sensor-noise) plant_params+=(-p "noise:=$2") ;;
-    --sensor-latency) plant_params+=(-p "latency:=$2") ;;
+    --sensing-rate)
+      awk -v v="$2" 'BEGIN { exit !(v ~ /^[0-9.eE+-]+$/ && v + 0 > 0) }' || die "--sensing-rate: expected a number > 0, got $2"
+      plant_params+=(-p "sensing_rate:=$2") ;;
+    --sensor-noise | --sensor-latency)
+      awk -v v="$2" 'BEGIN { exit !(v ~ /^[0-9.eE+-]+$/ && v + 0 >= 0) }' || die "$1: expected a number >= 0, got $2"
+      plant_params+=(-p "$([ "$1" = --sensor-noise ] && echo noise || echo latency):=$2") ;;
     --agent-timeout) run_params+=(-p "agent_timeout:=$2") ;;
     --fault) fault="$2" ;;
     --keys) keys="$2" ;;

@@ -27,25 +27,23 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import numpy as np
 from etoc_msgs.msg import Ack, Plan, StateBroadcast, Tick
 from rclpy.clock import Clock as RclClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
 
 from etoc_agent.ros.agent_io import AgentIO
 from etoc_agent.ros.agent_loop import run_agents
 from etoc_agent.ros.executor import cpu_seconds
 from etoc_agent.ros.params import declare
-from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_READER_QOS, SENSOR_READER_QOS, TICK_QOS
+from etoc_agent.ros.plant_io import plant_sensing, subscribe_sensor
+from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_READER_QOS, TICK_QOS
 from etoc_agent.runtime.checkpoint import checkpoint_path
 from etoc_agent.runtime.checkpoint import read as read_checkpoint
 from etoc_agent.runtime.contracts import (
     AGENT_DEFAULTS,
     HEARTBEAT_S,
-    LOCKSTEP_EXTERNAL,
     RUN_DEFAULTS,
     agent_node_name,
 )
@@ -53,7 +51,6 @@ from etoc_agent.runtime.faults import parse_fault
 from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.local_bus import LocalBus
 from etoc_agent.runtime.protocol import AgentProtocol
-from etoc_agent.runtime.sensing import Sensing
 from etoc_msgs_schema import PLAN_TOPIC, TICK_TOPIC, ack_topic, cdr, state_topic
 from etoc_msgs_schema.encode import read_ack, read_state
 from etoc_plant_sim.errors import EtocError
@@ -114,7 +111,7 @@ class AgentNode(Node):
             plan = RunPlan.from_json(msg.plan, PLAN_TOPIC)
             step = make_step(plan, self.agent_id)
             fault = parse_fault(str(self.run["fault"]), set(plan.ids))
-            sensing = self._sensing(plan)
+            sensing = plant_sensing(plan, self.agent_id, str(self.run["clock_mode"]))
         except EtocError as exc:
             self.error = f"{self.get_name()}: {exc}"
             return
@@ -139,44 +136,9 @@ class AgentNode(Node):
         self._plan = plan
         if sensing is None:
             self._begin(plan, p)
-        else:  # x(0) is the plant's: the run starts on the first sample (_on_sample)
+        else:  # x(0) is the plant's: the run starts on its first sample
             io.plant_commands(sensing.link.command_topic)
-            self._subscribe_sensor(sensing)
-
-    def _sensing(self, plan: RunPlan) -> Sensing | None:
-        a = plan.agent(self.agent_id)
-        link = a.link
-        if not link.external:
-            return None
-        if self.run["clock_mode"] != "realtime":
-            raise EtocError(f"agent {self.agent_id}: {LOCKSTEP_EXTERNAL}")
-        return Sensing(self.agent_id, link, len(a.x0), np.array(a.a), np.array(a.b))
-
-    def _subscribe_sensor(self, sensing: Sensing) -> None:
-        """The plant's JointState (best effort: it matches what a driver offers)."""
-        decode = cdr.decoder("sensor_msgs/msg/JointState")
-        topic = sensing.link.state_topic
-        waiting = time.monotonic()
-
-        def on_sample(data: bytes) -> None:
-            wall = time.time()
-            try:
-                msg = decode(data)
-            except ValueError as exc:
-                self.io.reject(topic, -1, f"malformed: {exc}")
-                return
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            why = sensing.offer(stamp, msg.name, msg.position, msg.velocity, wall)
-            if why is not None:
-                self.io.reject(topic, -1, why)
-            elif sensing.received == 1:
-                self.get_logger().info(
-                    f"first state of its plant on {topic} after {time.monotonic() - waiting:.2f} s"
-                )
-                assert self.protocol is not None
-                self._begin(self._plan, self.protocol)
-
-        self.create_subscription(JointState, topic, on_sample, SENSOR_READER_QOS, raw=True)
+            subscribe_sensor(self, io, sensing, lambda: self._begin(plan, p))
 
     def _subscribe(self, remote: list[int], p: AgentProtocol) -> None:
         """The remote in-neighbours' broadcasts and acks, the ticks, and the heartbeat."""

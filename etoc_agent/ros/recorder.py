@@ -60,7 +60,8 @@ from etoc_msgs_schema import (
     telemetry_topic,
     trajectory_topic,
 )
-from etoc_plant_sim.external import state_from_joints
+from etoc_plant_sim.external import NOT_MINE, state_from_joints
+from etoc_plant_sim.plan import RunPlan
 
 __all__ = ["Recorder", "type_name"]
 
@@ -92,6 +93,7 @@ class Recorder:
         # The supervisor validates what it records with the same checks as the agents.
         self.checks = Inbox(tuple(ids), keep_values=False)
         self.bag: BagWriter  # opened last (:meth:`open`): bad input leaves nothing behind
+        self.plants = PlantWatch(())  # the external plants, once the plan names them
 
     def open(self, bag_dir: str, run_metadata: dict[str, Any]) -> None:
         """The bag, with every channel made so far and the run's record."""
@@ -181,10 +183,13 @@ class Recorder:
         self.channels.append((REJECTED_TOPIC, type_name(Rejected), EVENT_QOS))
         return batch_subs
 
-    def record_plants(self, watch: PlantWatch, orders: dict[int, int]) -> None:
+    def record_plants(self, plan: RunPlan) -> PlantWatch:
         """Every external plant's sensor and command topic, checked as its agent checks
         them (the JointState mapping; a command holds one finite input). A sensor topic
-        that several agents read (one /joint_states) is one channel, checked for each."""
+        that several agents read (one /joint_states) is one channel, checked for each.
+        Returns the watch on them (``plants``) that the recording and the batches feed."""
+        watch = self.plants = PlantWatch((a.id, a.link) for a in plan.agents)
+        orders = {a.id: len(a.x0) for a in plan.agents}
         readers: dict[str, list[int]] = {}
         for i, p in watch.plants.items():
             readers.setdefault(p.link.state_topic, []).append(i)
@@ -192,6 +197,7 @@ class Recorder:
             self._record_sensor(topic, agents, watch, orders)
         for i, p in watch.plants.items():
             self._record_commands(p.link.command_topic, i, watch)
+        return watch
 
     def _record_sensor(
         self, topic: str, agents: list[int], watch: PlantWatch, orders: dict[int, int]
@@ -206,17 +212,23 @@ class Recorder:
             except ValueError as exc:
                 self.reject(topic, name, f"malformed: {exc}", data)
                 return
+            mine = []
             for i in agents:
                 link = watch.plants[i].link
                 _, why = state_from_joints(
                     msg.name, msg.position, msg.velocity, link.joints, orders[i]
                 )
-                if why is not None:
+                if why is not None and not why.startswith(NOT_MINE):
                     self.reject(topic, name, f"agent {i}'s plant: {why}", data)
                     return
+                if why is None:
+                    mine.append(i)
+            if not mine:  # none of the readers' joints: nobody's sample
+                self.reject(topic, name, f"{NOT_MINE} of agents {agents}", data)
+                return
             now = time.monotonic()
             self.bag.write(topic, data)
-            for i in agents:
+            for i in mine:
                 watch.on_sample(i, now)
 
         self.node.create_subscription(JointState, topic, receive, RECORDER_SENSOR_QOS, raw=True)
@@ -241,12 +253,15 @@ class Recorder:
         self.node.create_subscription(Float64MultiArray, topic, receive, COMMAND_QOS, raw=True)
 
     def _named(self, agent_id: int, topic: str, handler: Handler) -> Handler:
-        """A report or batch that names another agent than its topic's: dropped, named."""
+        """A report or batch that names another agent than its topic's: dropped, named.
+        A batch's plant columns go to the plant watch."""
 
         def handle(msg: Any) -> None:
             if msg.agent_id != agent_id:
                 self.invalid_message(topic, f"agent id {msg.agent_id}")
                 return
+            if topic.endswith("/trajectory"):
+                self.plants.on_batch(agent_id, msg)
             handler(msg)
 
         return handle
@@ -329,4 +344,5 @@ class Recorder:
             },
             "authenticated": self.auth.on,
             "rejected_messages": self.rejected,
+            "plants": self.plants.figures(),
         }

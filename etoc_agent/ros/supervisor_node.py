@@ -23,6 +23,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Sequence
+from functools import partial
 from typing import assert_never
 
 from etoc_msgs.msg import Plan, RunStatus, StateBroadcast, Telemetry, Tick, Trajectory
@@ -40,7 +41,6 @@ from etoc_agent.ros.qos import CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
 from etoc_agent.ros.recorder import Recorder
 from etoc_agent.ros.supervisor_loop import run_supervisor
 from etoc_agent.runtime.contracts import (
-    EXIT_FAULT,
     EXIT_INTERRUPTED,
     EXIT_SUSPECT,
     RUN_DEFAULTS,
@@ -49,7 +49,6 @@ from etoc_agent.runtime.contracts import (
 )
 from etoc_agent.runtime.faults import parse_fault
 from etoc_agent.runtime.keys import SUPERVISOR_ID
-from etoc_agent.runtime.plant_watch import PlantWatch
 from etoc_agent.runtime.progress import Progress
 from etoc_agent.runtime.run_setup import run_clock, run_plan, supervisor_paths
 from etoc_agent.runtime.supervision import ClockTo, Order, RunEnd, Running, SendTick
@@ -72,9 +71,8 @@ class SupervisorNode(Node):
         scenario_file, bag_dir = supervisor_paths(run)
         self.clock_mode = str(run["clock_mode"])
         self.rtf = float(run["real_time_factor"])
-        # Endpoints first, from the agent ids alone (a strict YAML read): DDS discovery
-        # then matches them with the agents' in its own threads while this thread
-        # resolves the plan, the slow part of start-up.
+        # Endpoints first, from the agent ids alone (a strict YAML read): DDS discovery matches
+        # them with the agents' in its own threads while this one resolves the plan (slow).
         self.ids = agent_ids(scenario_file)
         self.auth = load_auth(run, [SUPERVISOR_ID], [SUPERVISOR_ID, *self.ids])
         self.exit_code: int | None = None
@@ -84,19 +82,13 @@ class SupervisorNode(Node):
         )
         self._endpoints()
         self.plan = run_plan(scenario_file, run, self.ids)
-        self.plants = PlantWatch((a.id, a.link) for a in self.plan.agents)
-        self.rec.record_plants(self.plants, {a.id: len(a.x0) for a in self.plan.agents})
         self.h, self.n_ticks = self.plan.params.h, self.plan.params.n_ticks
-        self.clock = run_clock(self.plan, run, self.costs.started)
-        self.clock.lacks = self.plants.unheard
+        plants = self.rec.record_plants(self.plan)
+        self.clock = run_clock(self.plan, run, self.costs.started, plants)
         self.agents = self.clock.agents
         self.progress = Progress(str(run["progress_file"]), self.clock, self.h, self.n_ticks)
-        self.graph = GraphWatch(
-            self,
-            self.ids,
-            lambda note: self._status(RunStatus.RUNNING, note),
-            plant_publishers(self.plan),
-        )
+        note = partial(self._status, RunStatus.RUNNING)
+        self.graph = GraphWatch(self, self.ids, note, plant_publishers(self.plan))
         self.fault = parse_fault(str(run["fault"]), set(self.ids))
         self._start(scenario_file, bag_dir)
 
@@ -130,8 +122,7 @@ class SupervisorNode(Node):
         self._realtime_timer: Timer | None = None
 
     def _publish_clock(self, t: float) -> None:
-        """``/clock`` = t, packed by :mod:`etoc_msgs_schema.encode` (an rclpy message and its
-        serialisation were a tenth of the supervisor's time when it went out every tick)."""
+        """``/clock`` = t, packed by hand: an rclpy message was a tenth of the supervisor's time."""
         self.rec.publish(self._clock_pub, CLOCK_TOPIC, clock_bytes(t))
 
     def _status(self, phase: int, detail: str) -> None:
@@ -163,7 +154,6 @@ class SupervisorNode(Node):
 
     def _on_trajectory(self, agent_id: int):
         def handle(msg: Trajectory) -> None:
-            self.plants.on_batch(agent_id, msg)
             self._do(self.clock.on_batch(agent_id, msg, time.monotonic(), time.time()))
 
         return handle
@@ -208,18 +198,7 @@ class SupervisorNode(Node):
         if self.clock.tick >= 0:
             self.progress.update(now, time.time())
             self.graph.maybe_check(now)
-            if silent := self._plant_silent(now):
-                self.get_logger().error(silent)
-                self._finish(EXIT_FAULT, silent)
-                return
         self._do(self.clock.on_watchdog(now, time.time(), self._matched()))
-
-    def _plant_silent(self, now: float) -> str | None:
-        """While the run runs: the first external plant whose sensor fell silent."""
-        running = self.clock.running_since
-        if not self.plants.plants or running is None or self.clock.stopping_since is not None:
-            return None
-        return self.plants.silent(now, running)
 
     def _finish(self, code: int, detail: str) -> None:
         """End the run: stop the agents, write the result, finish the bag."""
@@ -248,7 +227,6 @@ class SupervisorNode(Node):
             realtime=realtime_figures(self.agents) if self.clock_mode == "realtime" else None,
             restarts=c.restarts,
             suspect_code=EXIT_SUSPECT,
-            plants=self.plants.figures(),
             **self.rec.ending(),
         ).record()
         if result["ended"] == "suspect":

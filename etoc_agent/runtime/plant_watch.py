@@ -77,6 +77,14 @@ class PlantWatch:
             if i in self.plants and self.plants[i].samples == 0
         )
 
+    def silent_while(self, clock: Any, now: float) -> str | None:
+        """:meth:`silent` while ``clock`` (a ``RunClock``) runs: not before its start, not
+        once it stops (the stand-ins leave on the stop tick)."""
+        running = clock.running_since
+        if not self.plants or running is None or clock.stopping_since is not None:
+            return None
+        return self.silent(now, running)
+
     def figures(self) -> dict[str, dict[str, Any]]:
         """The result record's ``plants``: per external plant, its link and counts."""
         return {

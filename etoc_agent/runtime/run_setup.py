@@ -17,6 +17,7 @@ from etoc_agent.runtime.contracts import (
     RESPAWN_GRACE_S,
     SUPERVISOR_NODE,
 )
+from etoc_agent.runtime.plant_watch import PlantWatch
 from etoc_agent.runtime.supervision import RunClock
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.plan import RunPlan
@@ -72,10 +73,13 @@ def run_plan(scenario_file: str, run: Mapping[str, Any], ids: list[int]) -> RunP
     return plan
 
 
-def run_clock(plan: RunPlan, run: Mapping[str, Any], started: float) -> RunClock:
-    """The clock protocol for ``plan`` with the run's parameters (``started``: monotonic)."""
+def run_clock(
+    plan: RunPlan, run: Mapping[str, Any], started: float, plants: PlantWatch | None = None
+) -> RunClock:
+    """The clock protocol for ``plan`` with the run's parameters (``started``: monotonic),
+    watching the sensors of ``plants``, the external ones."""
     rtf = float(run["real_time_factor"])
-    return RunClock(
+    clock = RunClock(
         ids=plan.ids,
         h=plan.params.h,
         n_ticks=plan.params.n_ticks,
@@ -87,3 +91,6 @@ def run_clock(plan: RunPlan, run: Mapping[str, Any], started: float) -> RunClock
         started=started,
         respawn_grace=RESPAWN_GRACE_S if run["respawn"] else 0.0,
     )
+    if plants is not None:
+        clock.lacks, clock.sensor_fault = plants.unheard, plants.silent_while
+    return clock

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from etoc_plant_sim.external import PlantLink, ResidualCheck, state_from_joints
+from etoc_plant_sim.external import NOT_MINE, PlantLink, ResidualCheck, state_from_joints
 
 __all__ = ["Sample", "Sensing"]
 
@@ -52,6 +52,8 @@ class Sensing:
         """Take a sample; the reason it is rejected (wrong length, not finite, not newer
         than the newest: a replay or reordering), or None."""
         x, why = state_from_joints(names, position, velocity, self.link.joints, self.order)
+        if why is not None and why.startswith(NOT_MINE):
+            return None  # another agent's joints on a shared topic: not this agent's sample
         if why is None and not math.isfinite(stamp):
             why = f"stamp {stamp!r}"
         if why is None and self.newest is not None and stamp <= self.newest.stamp:

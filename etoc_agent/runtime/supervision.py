@@ -96,8 +96,10 @@ class RunClock:
     ended: bool = False
     # Realtime, launch.sh --respawn: extra seconds a silent agent has to come back.
     respawn_grace: float = 0.0
-    # What else the start-up fault names of agents not ready (their plants: plant_watch.py).
+    # External plants (plant_watch.py): what else the start-up fault names of agents not
+    # ready, and the fault of a sensor fallen silent while the run runs (or None).
     lacks: Callable[[list[int]], str] = lambda missing: ""
+    sensor_fault: Callable[[RunClock, float], str | None] = lambda clock, now: None
     # One record per agent restart: agent, incarnation, ticks out, checkpoint resumed from.
     restarts: list[dict[str, Any]] = field(default_factory=list)
 
@@ -289,6 +291,8 @@ class RunClock:
                     else "agents do not all subscribe to the tick topic"
                 )
             return out
+        if silent := self.sensor_fault(self, now):
+            return self._fault(silent)
         if self.stopping_since is not None:
             if now - self.stopping_since > self.agent_timeout:
                 late = [i for i, a in self.agents.items() if a.final is None]

@@ -245,3 +245,26 @@ def test_the_launch_plan_groups_the_stand_ins_like_the_agents():
         text=True,
     )
     assert done.returncode == 0 and done.stdout.split() == ["1,2,3", "4"]
+
+
+@pytest.mark.parametrize(
+    ("plant", "why"),
+    [
+        ({"mode": "external", "state_topic": "/etoc/tick"}, "outside etoc's own"),
+        ({"mode": "external", "command_topic": "/etoc/agent_1/plant/commands"}, "outside"),
+        ({"mode": "external", "command_topic": "/etoc/agent_4/plant/joint_states"}, "reads"),
+    ],
+)
+def test_plant_topics_stay_off_etocs_own_and_each_others(plant, why):
+    data = _tuned(**plant)
+    data["agents"][3]["plant"] = {"mode": "external"}
+    with pytest.raises(EtocError, match="agents\\[1\\]") as err:
+        scenario_from_dict(data, "t.yaml")
+    assert why in str(err.value)
+
+
+def test_another_agents_message_on_a_shared_topic_is_not_a_rejection():
+    link = PlantLink.default_external(4, 2)
+    s = Sensing(4, link, 2, np.eye(2), np.array([0.0, 1.0]))
+    assert s.offer(1.0, ["agent_5"], [1.0], [0.0], 1.0) is None
+    assert s.received == 0 and s.rejected == 0 and s.newest is None

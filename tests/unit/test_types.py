@@ -21,7 +21,7 @@ from etoc_agent.runtime.supervision import ClockTo, Order, RunEnd, Running, Send
 def agent(out: Publish) -> None:
     kind = out.kind
     match kind:
-        case "state" | "control" | "ack" | "batch" | "report" | "checkpoint":
+        case "state" | "control" | "ack" | "batch" | "report" | "checkpoint" | "command":
             return
         case "dropped":
             return
