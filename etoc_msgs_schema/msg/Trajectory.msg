@@ -29,9 +29,11 @@ float64[] compute_seconds
 # internal one. The age of the sample the tick used (the agent's clock minus the sample's
 # header.stamp, seconds), the largest model residual of the samples that came since the
 # previous tick (nan: none came), how many came, and how many of them were beyond the
-# residual bound.
-float64[] sample_age
-float64[] residual
+# residual bound. float32, not float64: rclpy's serializer reports 8 bytes of slack after
+# an empty float64[] here, and the tags are put in place of the message's last 8 bytes
+# (runtime/keys.py: seal), so an internal plant's batch went out untagged.
+float32[] sample_age
+float32[] residual
 uint32[] samples
 uint32[] residual_over
 # The sender's incarnation: 0 at its first start, one more each time it is restarted

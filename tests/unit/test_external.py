@@ -268,3 +268,23 @@ def test_another_agents_message_on_a_shared_topic_is_not_a_rejection():
     s = Sensing(4, link, 2, np.eye(2), np.array([0.0, 1.0]))
     assert s.offer(1.0, ["agent_5"], [1.0], [0.0], 1.0) is None
     assert s.received == 0 and s.rejected == 0 and s.newest is None
+
+
+@pytest.mark.parametrize("sensed", [False, True])
+def test_a_batch_ends_in_its_two_empty_tag_arrays(sensed: bool):
+    """What ``seal`` replaces with the tags: the serialized batch's last 8 bytes must be the
+    empty ``mac_to`` and ``mac`` (an empty float64[] column once left 8 bytes of slack)."""
+    from rclpy.serialization import serialize_message
+
+    from etoc_agent.ros.convert import trajectory_msg
+    from etoc_agent.runtime.protocol import Batch, Row
+    from etoc_plant_sim.plan import make_step
+
+    step = make_step(plan_from_scenario(load_scenario(TUNED)), 3)
+    rows = tuple(
+        Row(k, step.start() if k == 0 else step.advance(k - 1, {}), 0.0, 0.0, 1, 1)
+        for k in range(1)
+    )
+    for n in (1, 2, 3):
+        data = serialize_message(trajectory_msg(3, Batch(rows * n, 0.0), sensed))
+        assert data[-8:] == bytes(8), (n, data[-12:].hex())
