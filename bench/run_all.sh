@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run every benchmark (full versions, under nice: the machine is shared), write
 # bench/results/*.json, then regenerate the tables in bench/README.md from them.
-#   bench/run_all.sh [--skip-deployment]
+#   bench/run_all.sh [--skip-deployment]   (also skips plant_sensing: both launch ROS runs)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck disable=SC1091
@@ -16,7 +16,8 @@ for arg in "$@"; do
   esac
 done
 benches=(twin_throughput communication peer_disropt tuning)
-[ "$skip_deployment" = 1 ] || benches+=(deployment)
+# plant_sensing: realtime runs with external plants (8 launches of 20 s, about 5 min).
+[ "$skip_deployment" = 1 ] || benches+=(deployment plant_sensing)
 for bench in "${benches[@]}"; do
   echo "== $bench"
   started=$SECONDS

@@ -7,7 +7,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$root/scripts/env.sh"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
-for bench in twin_throughput deployment communication peer_disropt codec; do
+for bench in twin_throughput deployment communication peer_disropt codec plant_sensing; do
   python "$root/bench/$bench.py" --smoke --out "$tmp/$bench.json" >"$tmp/$bench.log" 2>&1 \
     || { tail -20 "$tmp/$bench.log" >&2; echo "bench smoke: $bench failed" >&2; exit 1; }
   echo "bench smoke: $bench ok"

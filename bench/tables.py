@@ -476,6 +476,200 @@ def _realtime_table(doc: dict) -> list[str]:
     return out
 
 
+def _plant_sensing(doc: dict) -> list[str]:
+    """``plant_sensing.json``: external plants at each sensing rate against the agents' own
+    plants, one realtime run each: what they change (error, events, sample age, residuals)
+    and what they cost (the supervisor recording every JointState, the agents, the stand-ins).
+    """
+
+    def ms(q: dict | None) -> str:
+        if not q:
+            return "-"
+        return f"{q['p50'] * 1e3:.1f} / {q['p99'] * 1e3:.1f} / {q['max'] * 1e3:.1f}"
+
+    def us(x: float | None) -> str:
+        return "-" if x is None else f"{x * 1e6:.0f}"
+
+    def sci(x: float | None) -> str:
+        return "-" if x is None else f"{x:.2g}"
+
+    def events(r: dict, key: str) -> str:
+        per = r.get(f"{key}_per_agent") or {}
+        if not per:
+            return str(r.get(key, "-"))
+        return f"{r[key]} ({r[key] / len(per):.1f}; max {max(per.values())})"
+
+    def label(r: dict) -> str:
+        return "internal" if r["plants"] == "internal" else f"external, {r['sensing_rate_hz']:g} Hz"
+
+    auth = "authenticated" if doc.get("authenticated", True) else "`--no-auth` (every run)"
+    out = ["### External plants (`plant_sensing.json`)", ""]
+    if doc.get("smoke"):
+        out += ["*(smoke run: not a measurement)*", ""]
+    if doc.get("tree_unchanged") is False:
+        out += ["*(the sources changed while it ran: its rows mix two versions)*", ""]
+    tree = doc.get("tree") or {}
+    at = (
+        f" at `{tree['revision']}`{' with uncommitted changes' if tree['sources_modified'] else ''}"
+        f" (sources {tree['sources_sha256']})"
+        if tree
+        else ""
+    )
+    out += [
+        f"Realtime{at}, h = {doc['h_s'] * 1e3:g} ms, {doc['simulated_s']:g} s per run, one run per "
+        f"row, {auth}; `launch.sh --external-plants --sensing-rate HZ` (one `etoc-plant` "
+        "stand-in per agent process) against the agents' own plants (`bench/plant_sensing.py`). "
+        "Errors: max_i |y_i - y*| at the end and the largest over the last 20 % of the run; the "
+        "*twin* row is the in-process reference twin on the same scenario and duration. Events: "
+        "total (per agent mean; busiest agent), t = 0 included; *commands*: what the recorder "
+        "took on the command topics, against the control updates. Sample age: the agent's clock "
+        "at the tick less the stamp of the sample it used, p50 / p99 / max over every tick; "
+        "*stale ticks*: ticks that found no newer sample than the tick before. Residual: the "
+        "largest model residual (bound in brackets), and samples beyond the bound / checked.",
+        "",
+        "| N | per process | plants | ended | error at end | max error, last 20 % | broadcasts "
+        "| control updates | commands | sample age (ms) | stale ticks | residual max | over "
+        "bound |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for case in doc.get("cases", []):
+        t = case["twin"]
+        out.append(
+            f"| {case['agents']} | - | twin | - | {sci(t['error_final'])} | "
+            f"{sci(t['error_max_last_20pct'])} | {t['broadcasts']} | {t['control_updates']} | "
+            "- | - | - | - | - |"
+        )
+        for r in case["runs"]:
+            ext = r["plants"] == "external"
+            same = r.get("commands_equal_control_updates")
+            commands = (
+                "-" if not ext else f"{r['commands_recorded']} ({'equal' if same else 'NOT equal'})"
+            )
+            stale = r.get("ticks_without_new_sample")
+            out.append(
+                f"| {r['agents']} | {r['agents_per_process']} | {label(r)} | {r['ended']} | "
+                f"{sci(r['error_final'])} | {sci(r['error_max_last_20pct'])} | "
+                f"{events(r, 'broadcasts')} | {events(r, 'control_updates')} | {commands} | "
+                f"{ms(r.get('sample_age_s'))} | "
+                f"{'-' if stale is None else f'{100 * stale:.0f} %'} | "
+                + (
+                    f"{r['residual_max']:.2g} ({r['residual_bound']:g}) | "
+                    f"{r['residual_over_bound']} / {r['residual_samples']} |"
+                    if ext and r.get("residual_max") is not None
+                    else "- | - |"
+                )
+            )
+    out += [
+        "",
+        "Cost: JointState messages recorded while ticking (the recorder takes every sample); "
+        "the supervisor's CPU while ticking, in all and per agent-tick (us), and what it adds "
+        "to the internal run of the same N (us per agent-tick; us per JointState recorded; "
+        "ratio); the agent processes' CPU per agent-tick and what that adds; the stand-ins' "
+        "CPU while ticking (cores, all of them; per plant, from /proc every "
+        f"{_first_poll(doc)} s); lag p99 / max of the ticks (ms); the 1-minute load average "
+        "and the busy fraction of a 1 s window before the run (2 cores, shared); the machine's "
+        "longest pause (> 20 ms: how many).",
+        "",
+        "| N | plants | JointState recorded | supervisor CPU (s) | per agent-tick | added per "
+        "agent-tick / per sample / ratio | agents per agent-tick (added) | stand-ins (cores; "
+        "per plant) | added cores in all | lag p99 / max | load, busy before | machine pause "
+        "max |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for case in doc.get("cases", []):
+        for r in case["runs"]:
+            add = r.get("supervisor_added_vs_internal") or {}
+            standin = r.get("standin_cpu_while_ticking")
+            lag = r.get("lag_s")
+            agents_added = r.get("agents_added_cpu_s_per_agent_tick")
+            sup = r.get("supervisor_cpu_s_ticking")
+            out.append(
+                f"| {r['agents']} | {label(r)} | "
+                f"{r.get('samples_recorded_while_ticking') or '-'} | "
+                f"{'-' if sup is None else f'{sup:.2f}'} | "
+                f"{us(r.get('supervisor_cpu_s_per_agent_tick'))} | "
+                + (
+                    f"{us(add.get('cpu_s_per_agent_tick'))} / "
+                    f"{us(add.get('cpu_s_per_sample_recorded'))} / "
+                    f"{_fmt(add.get('ratio'), 2)} | "
+                    if add
+                    else "- | "
+                )
+                + f"{us(r.get('agents_cpu_s_per_agent_tick'))}"
+                + (f" (+{us(agents_added)})" if agents_added is not None else "")
+                + " | "
+                + (
+                    f"{standin['cores']:.2f}; {standin['cores_per_plant']:.3f} | "
+                    if standin
+                    else "- | "
+                )
+                + ("-" if (cores := _added_cores(r)) is None else f"{cores:.2f}")
+                + " | "
+                + (f"{lag['p99'] * 1e3:.1f} / {lag['max'] * 1e3:.1f} | " if lag else "- | ")
+                + f"{r['load_average']['before'][0]:.1f}, {100 * r['cpu_busy_before']:.0f} % | "
+                f"{_pauses(r.get('machine_pauses'))} |"
+            )
+    fits = [
+        f"N = {case['agents']}: {fit[0] * 1e6:.0f} us per JointState recorded, plus "
+        f"{fit[1]:.2f} s per run that does not scale with them"
+        for case in doc.get("cases", [])
+        if (fit := _per_sample_fit(case["runs"])) is not None
+    ]
+    if fits:
+        out += [
+            "",
+            "The supervisor's added CPU against the JointState messages it recorded while "
+            "ticking, a least-squares line through the sensing rates: "
+            + "; ".join(fits)
+            + ". *Added cores in all*: the supervisor's added CPU over the ticking time, the "
+            "agents' added CPU per agent-tick times N / h, and the stand-ins' cores.",
+        ]
+    wall = doc.get("bench_wall_s")
+    if wall is not None:
+        out += ["", f"The whole bench took {wall / 60:.1f} min of wall time."]
+    return [*out, ""]
+
+
+def _added_cores(r: dict) -> float | None:
+    """What an external run takes of the machine beyond the internal run, in cores: the
+    supervisor's added CPU over the ticking time, the agents' added CPU per agent-tick at
+    one tick per h, and the stand-ins (which the internal run does not have)."""
+    add = r.get("supervisor_added_vs_internal") or {}
+    agents = r.get("agents_added_cpu_s_per_agent_tick")
+    standin = r.get("standin_cpu_while_ticking")
+    if add.get("cpu_s") is None or agents is None or standin is None or not r.get("wall_seconds"):
+        return None
+    return add["cpu_s"] / r["wall_seconds"] + agents * r["agents"] / r["h_s"] + standin["cores"]
+
+
+def _per_sample_fit(runs: list[dict]) -> tuple[float, float] | None:
+    """(slope s per sample, intercept s) of the supervisor's added CPU against the
+    JointState messages recorded while ticking, over the external runs of one N."""
+    points = [
+        (r["samples_recorded_while_ticking"], r["supervisor_added_vs_internal"]["cpu_s"])
+        for r in runs
+        if r.get("samples_recorded_while_ticking")
+        and (r.get("supervisor_added_vs_internal") or {}).get("cpu_s") is not None
+    ]
+    if len(points) < 2:
+        return None
+    n = len(points)
+    mx, my = sum(x for x, _ in points) / n, sum(y for _, y in points) / n
+    sxx = sum((x - mx) ** 2 for x, _ in points)
+    if sxx == 0:
+        return None
+    slope = sum((x - mx) * (y - my) for x, y in points) / sxx
+    return slope, my - slope * mx
+
+
+def _first_poll(doc: dict) -> str:
+    for case in doc.get("cases", []):
+        for r in case["runs"]:
+            if r.get("standin_cpu_while_ticking"):
+                return f"{r['standin_cpu_while_ticking']['poll_s']:g}"
+    return "0.25"
+
+
 def _trend(values: list[float]) -> float:
     """The least-squares line through ``values`` (one per window): its last point over its
     first, less 1. Two single windows swing by more than the soak's 10 % limit (the
@@ -573,6 +767,8 @@ def render(results: Path) -> str:
     lines += _codec(codec, _load(results, "codec_handwritten")) if codec else []
     rt = _load(results, "realtime")
     lines += _realtime_table(rt) if rt else []
+    plants = _load(results, "plant_sensing")
+    lines += _plant_sensing(plants) if plants else []
     tuning = _load(results, "tuning")
     lines += _tuning_random(tuning) if tuning and tuning.get("random") else []
     return "\n".join(lines)
