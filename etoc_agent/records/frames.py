@@ -220,6 +220,10 @@ def from_recording(rec: Recording) -> RunData:
     controls = controls[["agent", "seq", "tick", "t", "u", "z", *_xcols(controls)]]
     tel = concat("telemetry", ["agent", "tick", "y", "z", "v", "u"])
     tel = tel[tel["tick"] >= -1].copy()  # READY and the tick reports, not FINAL or WAITING
+    # An agent repeats READY until tick 0 (START_REPORT_S): its first is the t = 0 state; a
+    # CI run's duplicates counted agents twice in sum_i v_i at the start.
+    ready = tel["tick"] == -1
+    tel = pd.concat([tel[ready].drop_duplicates("agent"), tel[~ready]], ignore_index=True)
     tel["tick"] = tel["tick"].astype("int64") + 1  # report of tick k = state at t_{k+1}
     tel["t"] = tel["tick"] * h
     traj = tel[["tick", "t", "agent", *_xcols(tel), "y", "z", "v", "u"]]

@@ -39,6 +39,7 @@ def sample(type_name: str):
             "string": "agent 7 stopped answering",
             "builtin_interfaces/Time": Time(sec=12, nanosec=340000000),
             "sequence<double>": [1.5, -2.25, 3.0],
+            "sequence<float>": [1.5, -2.25, 3.0],
             "sequence<uint32>": [1, 2, 3],
             "sequence<uint64>": [4, 5, 6],
             "sequence<int64>": [-7, 8, 9],
