@@ -199,11 +199,13 @@ class Recorder:
             self._record_commands(p.link.command_topic, i, watch)
         return watch
 
-    def _record_sensor(
-        self, topic: str, agents: list[int], watch: PlantWatch, orders: dict[int, int]
+    def _record_checked(
+        self, cls: type, topic: str, qos: QoSProfile, accept: Callable[[Any, bytes], None]
     ) -> None:
-        name = type_name(JointState)
-        self.channels.append((topic, name, RECORDER_SENSOR_QOS))
+        """A plant topic (standard messages, no tags): a channel of the bag, and each
+        message decoded and handed to ``accept``, or recorded apart when malformed."""
+        name = type_name(cls)
+        self.channels.append((topic, name, qos))
         decode = cdr.decoder(name)
 
         def receive(data: bytes) -> None:
@@ -212,6 +214,16 @@ class Recorder:
             except ValueError as exc:
                 self.reject(topic, name, f"malformed: {exc}", data)
                 return
+            accept(msg, data)
+
+        self.node.create_subscription(cls, topic, receive, qos, raw=True)
+
+    def _record_sensor(
+        self, topic: str, agents: list[int], watch: PlantWatch, orders: dict[int, int]
+    ) -> None:
+        name = type_name(JointState)
+
+        def accept(msg: Any, data: bytes) -> None:
             mine = []
             for i in agents:
                 link = watch.plants[i].link
@@ -231,26 +243,19 @@ class Recorder:
             for i in mine:
                 watch.on_sample(i, now)
 
-        self.node.create_subscription(JointState, topic, receive, RECORDER_SENSOR_QOS, raw=True)
+        self._record_checked(JointState, topic, RECORDER_SENSOR_QOS, accept)
 
     def _record_commands(self, topic: str, agent_id: int, watch: PlantWatch) -> None:
         name = type_name(Float64MultiArray)
-        self.channels.append((topic, name, COMMAND_QOS))
-        decode = cdr.decoder(name)
 
-        def receive(data: bytes) -> None:
-            try:
-                msg = decode(data)
-            except ValueError as exc:
-                self.reject(topic, name, f"malformed: {exc}", data)
-                return
+        def accept(msg: Any, data: bytes) -> None:
             if len(msg.data) != 1 or not all(map(math.isfinite, msg.data)):
                 self.reject(topic, name, f"not one finite input: {list(msg.data)[:4]}", data)
                 return
             self.bag.write(topic, data)
             watch.on_command(agent_id)
 
-        self.node.create_subscription(Float64MultiArray, topic, receive, COMMAND_QOS, raw=True)
+        self._record_checked(Float64MultiArray, topic, COMMAND_QOS, accept)
 
     def _named(self, agent_id: int, topic: str, handler: Handler) -> Handler:
         """A report or batch that names another agent than its topic's: dropped, named.

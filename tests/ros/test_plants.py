@@ -39,10 +39,16 @@ def finish(proc: subprocess.Popen, timeout: float) -> tuple[int, str]:
     try:
         stdout, stderr = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        proc.terminate()
-        proc.communicate(timeout=30)
+        stop(proc)
         raise
     return proc.returncode, stdout + stderr
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """SIGTERM: launch.sh stops the supervisor, then every child, by pid."""
+    if proc.poll() is None:
+        proc.terminate()
+        proc.communicate(timeout=30)
 
 
 def commands_and_controls(bag: Path) -> dict[int, tuple[int, int]]:
@@ -89,9 +95,7 @@ def test_a_killed_plant_ends_the_run_within_its_sensor_timeout(tmp_path: Path):
         killed = time.time()
         status, output = finish(proc, timeout=30)
     finally:
-        if proc.poll() is None:
-            proc.terminate()
-            proc.communicate(timeout=30)
+        stop(proc)
     assert status == 1, output
     assert "agent 2's plant: no state for" in output, output
     rec = read_bag(out / "bag")
@@ -132,9 +136,7 @@ def test_a_forged_sensor_is_named_and_its_lies_are_counted(tmp_path: Path):
         status, output = finish(proc, timeout=120)
     finally:
         intruder.close()
-        if proc.poll() is None:
-            proc.terminate()
-            proc.communicate(timeout=30)
+        stop(proc)
     assert status == 3, output
     result = read_bag(out / "bag").result
     topic = sensor_topic(2)
@@ -165,9 +167,7 @@ def test_a_plant_on_another_host_than_its_agent(tmp_path: Path):
         try:
             status, output = finish(proc, timeout=180)
         finally:
-            if proc.poll() is None:
-                proc.terminate()
-                proc.communicate(timeout=30)
+            stop(proc)
         assert status == 0, output
         assert netns.bridge_bytes("h2") > 10_000  # agent 2's samples crossed the bridge
     pairs = commands_and_controls(out / "bag")
