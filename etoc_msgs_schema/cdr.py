@@ -49,12 +49,21 @@ def _full(type_name: str) -> str:
     raise ValueError(f"not a message type name: {type_name!r} (want pkg/msg/Name)")
 
 
+# What the etoc messages nest, as in builtin_interfaces (Jazzy): all they need of ROS.
+_TIME = "int32 sec\nuint32 nanosec\n"
+
+
 @cache
-def _store() -> Any:
+def _store(jazzy: bool = False) -> Any:
+    """The etoc types on an empty typestore, or (``jazzy``) on the whole Jazzy one: that
+    costs an agent process 5 MiB, for the foreign types (JointState ...) only the
+    recorder and the tools read."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-    store = get_typestore(Stores.ROS2_JAZZY)
+    store = get_typestore(Stores.ROS2_JAZZY if jazzy else Stores.EMPTY)
     types: dict[str, Any] = {}
+    if not jazzy:
+        types.update(get_types_from_msg(_TIME, "builtin_interfaces/msg/Time"))
     for name in message_types():
         text = (MSG_DIR / f"{name.rsplit('/', 1)[1]}.msg").read_text()
         types.update(get_types_from_msg(text, name))
@@ -62,9 +71,16 @@ def _store() -> Any:
     return store
 
 
+def _store_of(full: str) -> Any:
+    """The typestore that holds ``full`` (etoc's own types: the small one)."""
+    if full.startswith(f"{PACKAGE}/") or full == "builtin_interfaces/msg/Time":
+        return _store()
+    return _store(jazzy=True)
+
+
 def _msgdef(type_name: str) -> Any:
     full = _full(type_name)
-    store = _store()
+    store = _store_of(full)
     if full not in store.types:
         where = f" in {MSG_DIR}" if full.startswith(f"{PACKAGE}/") else ""
         raise ValueError(f"no message type {full}{where}")
@@ -126,7 +142,7 @@ def _decoder(full: str) -> Callable[[bytes], Any]:
     from rosbags.serde import SerdeError
 
     malformed = (SerdeError, struct.error, ValueError, UnicodeDecodeError, IndexError)
-    msgdef, store = _msgdef(full), _store()
+    msgdef, store = _msgdef(full), _store_of(full)
     read, cls, lists = msgdef.deserialize_cdr_le, msgdef.cls, _sequences(msgdef)
 
     def decode(data: bytes) -> Any:

@@ -15,8 +15,10 @@ The two messages an agent takes in on every tick, ``Ack`` and ``StateBroadcast``
 also read here (:func:`read_ack`, :func:`read_state`) with the same structs: rosbags'
 generated decoder (:mod:`etoc_msgs_schema.cdr`, which everything else uses) took 2.6 us
 an ``Ack`` against 0.3 us for this, and py-spy put the decoding at more than half of the
-agent's CPU added since issue 11 in the N = 4 lockstep run. Tests compare both readers
-with rosbags' decoder on the same bytes, malformed ones included.
+agent's CPU added since issue 11 in the N = 4 lockstep run. ``Tick`` and ``Plan``
+are read here too (:func:`read_tick`, :func:`read_plan`), so that an agent process never
+imports rosbags (4.7 MiB of its resident memory). Tests compare every reader with rosbags'
+decoder on the same bytes, malformed ones included.
 """
 
 from __future__ import annotations
@@ -28,13 +30,17 @@ from typing import NamedTuple
 __all__ = [
     "CDR_LE_HEADER",
     "AckFields",
+    "PlanFields",
     "StateFields",
+    "TickFields",
     "ack_body",
     "ack_bytes",
     "ack_tick",
     "clock_bytes",
     "read_ack",
+    "read_plan",
     "read_state",
+    "read_tick",
     "state_bytes",
     "with_macs",
 ]
@@ -174,3 +180,82 @@ def read_state(data: bytes) -> StateFields:
     mac_to = _mac_to(data, _HEAD + _STATE.size, "etoc_msgs/msg/StateBroadcast")
     agent_id, seq, tick, sec, nanosec, z, v, incarnation = _STATE.unpack_from(data, _HEAD)
     return StateFields(agent_id, seq, tick, sec * 10**9 + nanosec, z, v, incarnation, mac_to)
+
+
+class TickFields(NamedTuple):
+    """A decoded ``Tick`` (``stamp`` as whole nanoseconds of simulated time)."""
+
+    tick: int
+    stamp_ns: int
+    agent_ids: list[int]
+    latest_seq: list[int]
+    stop: bool
+    start_unix: float
+    real_time_factor: float
+    mac_to: list[int]
+
+
+class PlanFields(NamedTuple):
+    format: str
+    plan: str
+    run_id: str
+    mac_to: list[int]
+
+
+class _Cursor:
+    """Reads CDR fields in order from ``data`` (alignment from the end of the header)."""
+
+    def __init__(self, data: bytes, name: str) -> None:
+        _header(data, name)
+        self.data, self.at, self.name = data, _HEAD, name
+
+    def _fail(self, what: str) -> ValueError:
+        return ValueError(f"{self.name}: truncated or malformed CDR data: {what}")
+
+    def take(self, fmt: struct.Struct, align: int) -> tuple:
+        self.at += -(self.at - _HEAD) % align
+        if self.at + fmt.size > len(self.data):
+            raise self._fail(f"{len(self.data)} bytes")
+        out = fmt.unpack_from(self.data, self.at)
+        self.at += fmt.size
+        return out
+
+    def sequence(self, code: str, size: int) -> list:
+        n = self.take(_COUNT, 4)[0]
+        if n * size > len(self.data):
+            raise self._fail(f"a sequence of {n} elements")
+        return list(self.take(struct.Struct(f"<{n}{code}"), size)) if n else []
+
+    def string(self) -> str:
+        n = self.take(_COUNT, 4)[0]
+        if n < 1 or self.at + n > len(self.data) or self.data[self.at + n - 1] != 0:
+            raise self._fail("a string without its terminating zero")
+        text = bytes(self.data[self.at : self.at + n - 1])
+        self.at += n
+        try:
+            return text.decode()
+        except UnicodeDecodeError as exc:
+            raise self._fail(str(exc)) from None
+
+
+_TICK_HEAD = struct.Struct("<QiI")
+_BOOL = struct.Struct("<?")
+_TWO_DOUBLES = struct.Struct("<dd")
+
+
+def read_tick(data: bytes) -> TickFields:
+    """A serialized ``Tick``; :class:`ValueError` if it is not one."""
+    c = _Cursor(data, "etoc_msgs/msg/Tick")
+    tick, sec, nanosec = c.take(_TICK_HEAD, 8)
+    ids, seqs = c.sequence("I", 4), c.sequence("Q", 8)
+    stop = c.take(_BOOL, 1)[0]
+    start_unix, rtf = c.take(_TWO_DOUBLES, 8)
+    mac_to = _mac_to(data, c.at + -(c.at - _HEAD) % 4, c.name)
+    return TickFields(tick, sec * 10**9 + nanosec, ids, seqs, stop, start_unix, rtf, mac_to)
+
+
+def read_plan(data: bytes) -> PlanFields:
+    """A serialized ``Plan``; :class:`ValueError` if it is not one."""
+    c = _Cursor(data, "etoc_msgs/msg/Plan")
+    fmt, plan, run_id = c.string(), c.string(), c.string()
+    return PlanFields(fmt, plan, run_id, _mac_to(data, c.at + -(c.at - _HEAD) % 4, c.name))

@@ -74,6 +74,7 @@ from .external import PLANT_MODES, PlantLink
 from .graph import Graph, check_assumption2
 from .plant import Gains, Plant, design_gains
 from .scenario_yaml import (
+    EDGE_RE,
     MAX_FILE_BYTES,
     MAX_YAML_DEPTH,
     _clip,
@@ -125,7 +126,6 @@ _PARAM_REQUIRED = (
     "modes",
 )
 _PARAM_OPTIONAL = ("eta", "audit_interval")
-_EDGE_RE = re.compile(r"^\s*([0-9]{1,10})\s*->\s*([0-9]{1,10})\s*$")
 MAX_TICKS = 10**9  # duration / h
 MAX_AGENT_ID = 2**32 - 1  # agent ids travel as uint32 (etoc_msgs_schema)
 COST_SAMPLES = 2001  # grid points for the convexity / finiteness check of each cost
@@ -462,7 +462,7 @@ def _edges(raw: Any, src: str, ids: Sequence[int]) -> list[tuple[int, int, float
     for k, e in enumerate(raw["edges"]):
         field = f"graph.edges[{k}]"
         if isinstance(e, str):
-            m = _EDGE_RE.match(e)
+            m = EDGE_RE.match(e)
             if not m:
                 raise _error(src, field, "'j -> i'", e)
             j, i, weight = int(m.group(1)), int(m.group(2)), 1.0

@@ -7,6 +7,7 @@ validation runs once, in the supervisor, which resolves the run's plan.
 
 from __future__ import annotations
 
+import re
 import reprlib
 import stat
 from pathlib import Path
@@ -208,4 +209,22 @@ def external_agent_ids(path: str | Path) -> list[int]:
         plant = agent.get("plant") if isinstance(agent, dict) else None
         if isinstance(plant, dict) and plant.get("mode") == "external":
             found.append(aid)
+    return found
+
+
+EDGE_RE = re.compile(r"^\s*([0-9]{1,10})\s*->\s*([0-9]{1,10})\s*$")  # "j -> i"
+
+
+def edge_pairs(path: str | Path) -> list[tuple[int, int]]:
+    """The ``(j, i)`` of a scenario's ``graph.edges`` (read as ``agent_ids``; an edge that is
+    neither ``"j -> i"`` nor ``[j, i, w]`` is left out: the supervisor refuses the file)."""
+    data = _read_yaml(Path(path))
+    graph = data.get("graph") if isinstance(data, dict) else None
+    found = []
+    for e in graph.get("edges") or [] if isinstance(graph, dict) else []:
+        m = EDGE_RE.match(e) if isinstance(e, str) else None
+        if m:
+            found.append((int(m.group(1)), int(m.group(2))))
+        elif isinstance(e, list) and len(e) == 3 and all(type(v) is int for v in e[:2]):
+            found.append((e[0], e[1]))
     return found

@@ -170,8 +170,11 @@ if [ "$auth" = 1 ]; then
   [[ "$run_id" =~ ^[A-Za-z0-9_-]+$ ]] || die "--run-id: letters, digits, _ and - only, got $run_id"
   params+=(-p "run_id:=$run_id")
 fi
-keystore_of() {  # the keystore parameter of WHO's process (none with --no-auth)
-  if [ "$auth" = 1 ]; then echo "-p"; echo "keystore:=${keys_of[$1]:-$keys}"; fi
+keystore_of() {  # the key parameter of WHO's process (none with --no-auth): the supervisor
+  # reads its keystore; an agent or plant process only its link keys (etoc keys --links)
+  [ "$auth" = 1 ] || return 0
+  echo "-p"
+  if [ "$1" = supervisor ]; then echo "keystore:=${keys_of[$1]:-$keys}"; else echo "link_keys:=$out/links/$1.links"; fi
 }
 agent_params=()
 if [ "$clock" = realtime ]; then
@@ -218,6 +221,7 @@ finish() {  # on every exit: the children by pid, then this run's own keys
   # to SETTLE_S (2 s, contracts.py) for its last messages to be acknowledged. Give them
   # 3 s before TERM. After a fault or a signal they are stopped at once, as before.
   case "${status:-}" in 0 | 3) stop_children 30 ;; *) stop_children ;; esac
+  rm -rf "$out/links"  # this run's link keys: secrets, of no use once it ends
   if [ -n "$ephemeral_keys" ]; then rm -rf "$ephemeral_keys"; fi
 }
 trap finish EXIT
@@ -238,6 +242,12 @@ pids+=("$supervisor")
 # grouping them needs only their ids.
 mapfile -t groups < <(python -m etoc_agent.cli.launch_plan "$scenario" "$per_process") || exit 2
 [ ${#groups[@]} -gt 0 ] || exit 2
+if [ "$auth" = 1 ]; then  # the key agreement, here once: the agent processes only tag and check
+  link_groups=()
+  for group in "${groups[@]}" ${plant_groups[@]+"${plant_groups[@]}"}; do link_groups+=(--group "$group"); done
+  etoc keys "$scenario" --links "$out/links" --keystore "$keys" --run-id "$run_id" \
+    ${keys_for[@]+"${keys_for[@]}"} "${link_groups[@]}" >/dev/null || exit 2
+fi
 start_agents() {  # start_agents GROUP INCARNATION: one agent process; its pid in $!
   local extra=("${agent_params[@]}")
   [ "$2" -gt 0 ] && extra+=(-p "incarnation:=$2")

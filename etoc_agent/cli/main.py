@@ -129,13 +129,29 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument(
         "--check", metavar="DIR", help="check that DIR holds every key the scenario's run needs"
     )
+    what.add_argument(
+        "--links",
+        metavar="DIR",
+        help="derive run --run-id's link keys from --keystore into DIR, one 0600 file per "
+        "--group (checks the keys as --check does)",
+    )
+    keys.add_argument("--keystore", metavar="DIR", help="with --links: the keystore")
+    keys.add_argument("--run-id", help="with --links: the run's id")
+    keys.add_argument(
+        "--group",
+        dest="groups",
+        action="append",
+        default=[],
+        metavar="IDS",
+        help="with --links: the agent ids of one process (1,2,3); the file is <first id>.links",
+    )
     keys.add_argument(
         "--for",
         dest="hosts",
         action="append",
         default=[],
         metavar="WHO=DIR",
-        help="with --check: WHO's keys (supervisor, or agent ids 1,2) are in DIR instead",
+        help="with --check or --links: WHO's keys (supervisor, or agent ids 1,2) are in DIR",
     )
     sub.add_parser("schema", help="print the JSON Schema of the scenario format")
     new = sub.add_parser("new", help="write a commented N-agent starter scenario")
@@ -328,15 +344,10 @@ def _cmd_keys(args: argparse.Namespace) -> int:
     from etoc_plant_sim.scenario_yaml import agent_ids
 
     ids = agent_ids(args.scenario)
+    if args.links:
+        return _write_links(args, ids)
     if args.check:
-        where = {p: args.check for p in [SUPERVISOR_ID, *ids]}
-        for spec in args.hosts:
-            who, _, folder = spec.partition("=")
-            for name in who.split(","):
-                principal = SUPERVISOR_ID if name == "supervisor" else int(name)
-                if principal not in where:
-                    raise EtocError(f"--for {spec}: {name} is not in {args.scenario}")
-                where[principal] = folder
+        where = _key_folders(args, ids, args.check)
         for folder in sorted(set(where.values())):
             mine = [p for p, f in where.items() if f == folder]
             load_keystore(folder, mine, [SUPERVISOR_ID, *ids])
@@ -347,6 +358,49 @@ def _cmd_keys(args: argparse.Namespace) -> int:
         f"keystore {out}: roster.json (public) and {len(ids) + 1} private keys (mode 0600); "
         "copy roster.json and a host's own agent_<i>.key files to each host"
     )
+    return 0
+
+
+def _key_folders(args: argparse.Namespace, ids: list[int], default: str) -> dict[int, str]:
+    """Which keystore copy holds each principal's private key (``--for WHO=DIR``)."""
+    from etoc_agent.runtime.keys import SUPERVISOR_ID
+
+    where = {p: default for p in [SUPERVISOR_ID, *ids]}
+    for spec in args.hosts:
+        who, _, folder = spec.partition("=")
+        for name in who.split(","):
+            principal = SUPERVISOR_ID if name == "supervisor" else int(name)
+            if principal not in where:
+                raise EtocError(f"--for {spec}: {name} is not in {args.scenario}")
+            where[principal] = folder
+    return where
+
+
+def _write_links(args: argparse.Namespace, ids: list[int]) -> int:
+    """``etoc keys --links``: each process's link keys, agreed here and not in the agents."""
+    from etoc_agent.runtime.keys import SUPERVISOR_ID, load_keystore, write_link_file
+    from etoc_plant_sim.scenario_yaml import edge_pairs
+
+    if not args.keystore or not args.run_id or not args.groups:
+        raise EtocError("--links: needs --keystore, --run-id and at least one --group")
+    peers: dict[int, set[int]] = {i: {SUPERVISOR_ID} for i in ids}
+    for j, i in edge_pairs(args.scenario):
+        if i in peers and j in peers:
+            peers[i].add(j)
+            peers[j].add(i)
+    where = _key_folders(args, ids, args.keystore)
+    out = Path(args.links)
+    out.mkdir(mode=0o700, parents=True, exist_ok=True)
+    for text in args.groups:
+        try:
+            group = [int(part) for part in text.split(",")]
+        except ValueError:
+            raise EtocError(f"--group {text}: expected agent ids like 1,2,3") from None
+        if unknown := [i for i in group if i not in peers]:
+            raise EtocError(f"--group {text}: agent {unknown[0]} is not in {args.scenario}")
+        store = load_keystore(where[group[0]], group, [SUPERVISOR_ID, *ids])
+        write_link_file(store, args.run_id, group, peers, out / f"{group[0]}.links")
+    print(f"link keys of run {args.run_id} for {len(args.groups)} processes in {out}")
     return 0
 
 

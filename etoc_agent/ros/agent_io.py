@@ -24,9 +24,9 @@ from etoc_agent.ros.auth import load_auth
 from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_bytes, trajectory_msg
 from etoc_agent.ros.qos import ACK_QOS, COMMAND_QOS, EVENT_QOS
 from etoc_agent.runtime.checkpoint import CheckpointWriter
-from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.local_bus import LocalAck, LocalBus
 from etoc_agent.runtime.protocol import AgentProtocol, Publish
+from etoc_agent.runtime.tags import SUPERVISOR_ID
 from etoc_msgs_schema import (
     ack_topic,
     control_topic,

@@ -24,7 +24,7 @@ from __future__ import annotations
 import gc
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 from etoc_msgs.msg import Ack, Plan, StateBroadcast, Tick
@@ -48,11 +48,11 @@ from etoc_agent.runtime.contracts import (
     agent_node_name,
 )
 from etoc_agent.runtime.faults import parse_fault
-from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.local_bus import LocalBus
 from etoc_agent.runtime.protocol import AgentProtocol
-from etoc_msgs_schema import PLAN_TOPIC, TICK_TOPIC, ack_topic, cdr, state_topic
-from etoc_msgs_schema.encode import read_ack, read_state
+from etoc_agent.runtime.tags import SUPERVISOR_ID
+from etoc_msgs_schema import PLAN_TOPIC, TICK_TOPIC, ack_topic, state_topic
+from etoc_msgs_schema.encode import read_ack, read_plan, read_state, read_tick
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.plan import RunPlan, make_step
 
@@ -74,13 +74,12 @@ class AgentNode(Node):
         self.cpu_at_start: float | None = None  # CPU seconds when the run's first tick came
         self.error: str | None = None  # bad input (a plan that does not name this agent)
         self.io = AgentIO(self, agent_id, bus, values)
-        decode_plan = cdr.decoder("etoc_msgs/msg/Plan")
         # A deeper reader queue than the writer's: a forged plan latched first cannot push
         # the supervisor's out of it (each writer's latched sample arrives on its own).
         self._plan_sub = self.create_subscription(
             Plan,
             PLAN_TOPIC,
-            lambda data: self._on_plan(data, decode_plan),  # type: ignore[arg-type]
+            self._on_plan,
             PLAN_READER_QOS,
             raw=True,
         )
@@ -93,12 +92,12 @@ class AgentNode(Node):
     def failed(self) -> str | None:
         return self.protocol.failed if self.protocol is not None else None
 
-    def _on_plan(self, data: bytes, decode: Callable[[bytes], Any]) -> None:
+    def _on_plan(self, data: bytes) -> None:
         io = self.io
         # Every plan is checked, also after ours came: a forged one is named whenever it
         # arrives (the order of latched samples from several writers is DDS's to choose).
         try:
-            msg = decode(data)
+            msg = read_plan(data)
         except ValueError as exc:
             io.reject(PLAN_TOPIC, SUPERVISOR_ID, f"malformed: {exc}")
             return
@@ -160,10 +159,9 @@ class AgentNode(Node):
                 ACK_QOS,
                 raw=True,
             )
-        decode_tick = cdr.decoder("etoc_msgs/msg/Tick")
 
         def on_tick(data: bytes) -> None:
-            msg = self.io.receive(TICK_TOPIC, data, SUPERVISOR_ID, decode_tick)
+            msg = self.io.receive(TICK_TOPIC, data, SUPERVISOR_ID, read_tick)
             if msg is None:
                 return
             if self.cpu_at_start is None:

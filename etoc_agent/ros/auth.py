@@ -1,8 +1,10 @@
 """The nodes' side of authenticated traffic: serialize, tag, publish raw; check on receipt.
 
-The keys and the tags are :mod:`etoc_agent.runtime.keys` (no ROS); this module only turns
-messages into the bytes those tags cover. Without a keystore (``keystore:=""``, for the
-benchmarks' unauthenticated rows) messages go out with empty tags and nothing is checked.
+The tags are :mod:`etoc_agent.runtime.tags` (no ROS); this module only turns messages into
+the bytes those tags cover. A process reads its link keys from the file ``link_keys`` names
+(``etoc keys --links``, which ``launch.sh`` runs), or derives them from the keystore.
+Without either (``keystore:=""``, for the benchmarks' unauthenticated rows) messages go
+out with empty tags and nothing is checked.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from typing import Any
 
 from rclpy.serialization import serialize_message
 
-from etoc_agent.runtime.keys import LinkKeys, load_keystore
+from etoc_agent.runtime.tags import LinkKeys, read_link_file
 
 __all__ = ["Auth", "load_auth"]
 
@@ -49,9 +51,13 @@ class Auth:
 
 
 def load_auth(run: dict[str, object], mine: Iterable[int], everyone: Iterable[int]) -> Auth:
-    """The run's ``keystore`` and ``run_id`` parameters made into an :class:`Auth`."""
+    """The run's ``link_keys`` (or ``keystore``) and ``run_id`` made into an :class:`Auth`."""
+    mine = tuple(mine)
+    if run.get("link_keys"):  # no key agreement here: cryptography is never imported
+        return Auth(read_link_file(str(run["link_keys"]), mine, str(run["run_id"])))
     if not run["keystore"]:
         return Auth(None)
-    mine = tuple(mine)
+    from etoc_agent.runtime.keys import link_keys, load_keystore
+
     store = load_keystore(str(run["keystore"]), mine, everyone)
-    return Auth(LinkKeys(store, mine, str(run["run_id"])))
+    return Auth(link_keys(store, mine, str(run["run_id"])))

@@ -39,8 +39,9 @@ from etoc_agent.ros.executor import make_executor, tight_timer_slack
 from etoc_agent.ros.params import declare
 from etoc_agent.ros.qos import COMMAND_QOS, PLAN_READER_QOS, SENSOR_WRITER_QOS, TICK_QOS
 from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_INTERRUPTED, RUN_DEFAULTS
-from etoc_agent.runtime.keys import SUPERVISOR_ID
-from etoc_msgs_schema import PLAN_TOPIC, TICK_TOPIC, cdr
+from etoc_agent.runtime.tags import SUPERVISOR_ID
+from etoc_msgs_schema import PLAN_TOPIC, TICK_TOPIC
+from etoc_msgs_schema.encode import read_plan, read_tick
 from etoc_plant_sim.errors import EtocError
 from etoc_plant_sim.external import PlantModel, joints_from_state
 from etoc_plant_sim.plan import RunPlan
@@ -129,8 +130,6 @@ class PlantHost(Node):
         self.plants: list[PlantNode] = []
         self.stopped = False
         self.error: str | None = None
-        self._decode_plan = cdr.decoder("etoc_msgs/msg/Plan")
-        self._decode_tick = cdr.decoder("etoc_msgs/msg/Tick")
         self.create_subscription(Plan, PLAN_TOPIC, self._on_plan, PLAN_READER_QOS, raw=True)
         self.create_subscription(Tick, TICK_TOPIC, self._on_tick, TICK_QOS, raw=True)
 
@@ -146,7 +145,7 @@ class PlantHost(Node):
         return msg
 
     def _on_plan(self, data: bytes) -> None:
-        msg = self._checked(PLAN_TOPIC, data, self._decode_plan)
+        msg = self._checked(PLAN_TOPIC, data, read_plan)
         if msg is None or self.plants:
             return
         if self.auth.on and msg.run_id != self.settings["run_id"]:
@@ -163,7 +162,7 @@ class PlantHost(Node):
             self.error = f"{self.get_name()}: {exc}"
 
     def _on_tick(self, data: bytes) -> None:
-        msg = self._checked(TICK_TOPIC, data, self._decode_tick)
+        msg = self._checked(TICK_TOPIC, data, read_tick)
         if msg is not None and msg.stop:
             self.stopped = True
 

@@ -44,9 +44,9 @@ from etoc_agent.ros.qos import (
     qos_dict,
 )
 from etoc_agent.runtime.inbox import Inbox
-from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.plant_watch import PlantWatch
 from etoc_agent.runtime.supervision import RunClock
+from etoc_agent.runtime.tags import SUPERVISOR_ID
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
     PLAN_TOPIC,

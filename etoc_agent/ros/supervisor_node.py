@@ -48,10 +48,10 @@ from etoc_agent.runtime.contracts import (
     SUPERVISOR_NODE,
 )
 from etoc_agent.runtime.faults import parse_fault
-from etoc_agent.runtime.keys import SUPERVISOR_ID
 from etoc_agent.runtime.progress import Progress
 from etoc_agent.runtime.run_setup import run_clock, run_plan, supervisor_paths
 from etoc_agent.runtime.supervision import ClockTo, Order, RunEnd, Running, SendTick
+from etoc_agent.runtime.tags import SUPERVISOR_ID
 from etoc_agent.runtime.watch import realtime_figures
 from etoc_msgs_schema import CLOCK_TOPIC, PLAN_TOPIC, STATUS_TOPIC, TICK_TOPIC
 from etoc_msgs_schema.encode import clock_bytes

@@ -73,6 +73,10 @@ RUN_DEFAULTS: dict[str, object] = {
     # which every link key of the run is derived. "" = unauthenticated (benchmarks only).
     "keystore": "",
     "run_id": "",
+    # Instead of the keystore: a 0600 file of this process's link keys for this run
+    # (``etoc keys --links``; launch.sh writes one per process), so that the process does
+    # no key agreement and never imports cryptography (docs/security.md).
+    "link_keys": "",
     # Also record the lockstep acknowledgements (agent to agent, one per agent and tick;
     # every trajectory row holds the same tick and seq). Off: it costs the supervisor a
     # DDS delivery per agent and tick (bench/README.md). The agents know it too: they tag

@@ -18,12 +18,9 @@ process, one trust domain). See docs/security.md for the threat model.
 
 from __future__ import annotations
 
-import hashlib
-import hmac
 import json
 import os
-import struct
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,6 +30,7 @@ from cryptography.hazmat.primitives.kdf.hkdf import HKDF
 from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
 
 from etoc_agent.atomic import atomic_dir
+from etoc_agent.runtime.tags import LINKS_FORMAT, SUPERVISOR_ID, TAG_BYTES, LinkKeys, principal_name
 from etoc_plant_sim.errors import EtocError
 
 __all__ = [
@@ -41,23 +39,20 @@ __all__ = [
     "TAG_BYTES",
     "Keystore",
     "LinkKeys",
+    "derive_link_key",
+    "link_keys",
     "load_keystore",
     "make_keystore",
     "private_key_file",
+    "write_link_file",
 ]
 
-SUPERVISOR_ID = 0
-TAG_BYTES = 16
 ROSTER = "roster.json"
 _FORMAT = "etoc-keystore/1"
 
 
 def private_key_file(principal: int) -> str:
     return "supervisor.key" if principal == SUPERVISOR_ID else f"agent_{principal}.key"
-
-
-def _name(principal: int) -> str:
-    return "the supervisor" if principal == SUPERVISOR_ID else f"agent {principal}"
 
 
 def _public_hex(key: X25519PrivateKey) -> str:
@@ -117,7 +112,7 @@ def load_keystore(path: str | Path, mine: Iterable[int], everyone: Iterable[int]
         raise EtocError(f"{roster_file}: not an etoc roster ({exc})") from None
     missing = [p for p in everyone if p not in public]
     if missing:
-        raise EtocError(f"{roster_file}: keys: no public key for {_name(missing[0])}")
+        raise EtocError(f"{roster_file}: keys: no public key for {principal_name(missing[0])}")
     store = Keystore(path, public)
     for principal in mine:
         key_file = path / private_key_file(principal)
@@ -127,110 +122,55 @@ def load_keystore(path: str | Path, mine: Iterable[int], everyone: Iterable[int]
             key = X25519PrivateKey.from_private_bytes(bytes.fromhex(key_file.read_text().strip()))
         except OSError as exc:
             raise EtocError(
-                f"{key_file}: cannot read the private key of {_name(principal)} ({exc.strerror})"
+                f"{key_file}: cannot read the private key of {principal_name(principal)} "
+                f"({exc.strerror})"
             ) from None
         except ValueError:
             raise EtocError(f"{key_file}: not an X25519 private key (64 hex digits)") from None
         if _public_hex(key) != public[principal].public_bytes(Encoding.Raw, PublicFormat.Raw).hex():
-            raise EtocError(f"{key_file}: does not match the roster's key for {_name(principal)}")
+            raise EtocError(
+                f"{key_file}: does not match the roster's key for {principal_name(principal)}"
+            )
         store.private[principal] = key
     return store
 
 
-_U32 = struct.Struct("<I")
+def derive_link_key(store: Keystore, run_id: str, sender: int, receiver: int) -> bytes:
+    """The link key ``sender -> receiver`` of run ``run_id`` (one end's private key held)."""
+    mine, other = (sender, receiver) if sender in store.private else (receiver, sender)
+    shared = store.private[mine].exchange(store.public[other])
+    info = f"etoc link {sender}->{receiver}".encode()
+    return HKDF(hashes.SHA256(), 32, run_id.encode(), info).derive(shared)
 
 
-_blake2b = hashlib.blake2b  # keyed: RFC 7693's MAC mode
+def link_keys(store: Keystore, me: Iterable[int], run_id: str) -> LinkKeys:
+    """``me``'s tags and checks, deriving each link key from ``store`` when first needed."""
+
+    def derive(sender: int, receiver: int) -> bytes | None:
+        if sender not in store.public or receiver not in store.public:
+            return None
+        return derive_link_key(store, run_id, sender, receiver)
+
+    return LinkKeys(derive, me, run_id)
 
 
-class LinkKeys:
-    """One principal's view of a run's links: tags what it sends, checks what it receives."""
-
-    def __init__(self, store: Keystore, me: Iterable[int], run_id: str) -> None:
-        if not run_id:
-            raise EtocError("run_id: required with a keystore (launch.sh makes one per run)")
-        self.store = store
-        self.me = tuple(me)
-        self._salt = run_id.encode()
-        self._keys: dict[tuple[int, int], bytes] = {}
-        self._seals: dict[tuple[int, str, tuple[int, ...]], tuple[bytes, bytes, list[bytes]]] = {}
-        self._checks: dict[tuple[str, int, int], tuple[bytes, bytes]] = {}
-
-    def key(self, sender: int, receiver: int) -> bytes:
-        """The link key ``sender -> receiver`` of this run (one end must be ours)."""
-        got = self._keys.get((sender, receiver))
-        if got is None:
-            mine, other = (sender, receiver) if sender in self.store.private else (receiver, sender)
-            shared = self.store.private[mine].exchange(self.store.public[other])
-            got = HKDF(
-                hashes.SHA256(), 32, self._salt, f"etoc link {sender}->{receiver}".encode()
-            ).derive(shared)
-            self._keys[(sender, receiver)] = got
-        return got
-
-    def _sealing(self, sender: int, topic: str, receivers: Sequence[int]):
-        """What tagging ``sender``'s messages on ``topic`` for ``receivers`` needs, made once:
-        the topic's prefix, the mac_to and mac length fields, the link keys."""
-        plan = self._seals.get((sender, topic, tuple(receivers)))
-        if plan is None:
-            n = len(receivers)
-            head = struct.pack(f"<I{n}II", n, *receivers, n * TAG_BYTES)
-            keys = [self.key(sender, r) for r in receivers]
-            plan = (topic.encode() + b"\0", head, keys)
-            self._seals[(sender, topic, tuple(receivers))] = plan
-        return plan
-
-    def tail(self, sender: int, topic: str, covered: bytes, receivers: Sequence[int]) -> bytes:
-        """The CDR bytes of ``mac_to`` and ``mac`` for a message whose other bytes are
-        ``covered`` (which end 4-aligned: every etoc message's field before mac_to does)."""
-        prefix, head, keys = self._sealing(sender, topic, receivers)
-        signed = prefix + covered
-        return head + b"".join(
-            [_blake2b(signed, key=k, digest_size=TAG_BYTES).digest() for k in keys]
-        )
-
-    def seal(self, sender: int, topic: str, unsealed: bytes, receivers: Sequence[int]) -> bytes:
-        """``unsealed`` (a serialized message with empty mac_to and mac) with its tags."""
-        covered = unsealed[:-8]
-        return covered + self.tail(sender, topic, covered, receivers)
-
-    def check(
-        self,
-        topic: str,
-        raw: bytes,
-        sender: int,
-        mac_to: Sequence[int],
-        receiver: int | None = None,
-    ) -> str | None:
-        """Why ``raw`` (as received on ``topic``) is not ``sender``'s to us; None if it is.
-
-        ``mac_to`` is the message's decoded ``mac_to`` field. ``receiver`` checks the tag
-        of another receiver instead (the supervisor checking its own topics' messages).
-        """
-        if receiver is None:
-            me = self.me
-            # An agent node's keys are its own (``me`` holds one id): a membership test.
-            if len(me) == 1:
-                receiver = me[0] if me[0] in mac_to else None
-            else:
-                receiver = next((r for r in mac_to if r in me), None)
-        elif receiver not in mac_to:
-            receiver = None
-        if receiver is None:
-            return "no tag" if not mac_to else f"no tag for {_name(self.me[0])}"
-        plan = self._checks.get((topic, sender, receiver))
-        if plan is None:
-            if sender not in self.store.public:
-                return f"{_name(sender)} is not in the roster"
-            plan = (topic.encode() + b"\0", self.key(sender, receiver))
-            self._checks[(topic, sender, receiver)] = plan
-        n = len(mac_to)
-        size = len(raw)
-        end = size - 8 - (4 + TAG_BYTES) * n
-        if end < 4 or _U32.unpack_from(raw, end)[0] != n:
-            return "malformed tags"
-        start = size - TAG_BYTES * (n - mac_to.index(receiver))
-        want = _blake2b(plan[0] + raw[:end], key=plan[1], digest_size=TAG_BYTES).digest()
-        if not hmac.compare_digest(want, raw[start : start + TAG_BYTES]):
-            return "bad tag (not the sender's, or not this run's)"
-        return None
+def write_link_file(
+    store: Keystore, run_id: str, mine: Sequence[int], peers: Mapping[int, Iterable[int]], out: Path
+) -> Path:
+    """The link keys ``mine`` need in run ``run_id`` (both directions with each of
+    ``peers[i]``), as a 0600 file an agent process reads instead of the keystore: so the
+    key agreement (and ``cryptography``, 11 MiB) stays out of the agent processes."""
+    if not run_id:
+        raise EtocError("run_id: required with a keystore (launch.sh makes one per run)")
+    links: dict[str, str] = {}
+    for i in mine:
+        for j in peers[i]:
+            for a, b in ((i, j), (j, i)):
+                links.setdefault(f"{a}->{b}", derive_link_key(store, run_id, a, b).hex())
+    body = {"format": LINKS_FORMAT, "run_id": run_id, "agents": list(mine), "links": links}
+    tmp = out.with_name(out.name + ".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        json.dump(body, f)
+    os.replace(tmp, out)
+    return out

@@ -18,7 +18,7 @@ from etoc_agent.records.inspect import inspect_summary
 from etoc_agent.records.reader import mcap_file, read_bag
 from etoc_agent.ros.convert import state_bytes
 from etoc_agent.runtime.contracts import EXIT_SUSPECT
-from etoc_agent.runtime.keys import Keystore, LinkKeys, load_keystore
+from etoc_agent.runtime.keys import Keystore, link_keys, load_keystore
 from etoc_msgs_schema.encode import read_state
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import StepOutput
@@ -197,7 +197,7 @@ def _latched():
 
 def _forge_as_agent_1(private: X25519PrivateKey, roster: Keystore, run_id: str) -> bytes:
     """A broadcast 'from agent 1' tagged for agent 2 and the supervisor with ``private``."""
-    keys = LinkKeys(Keystore(roster.path, roster.public, {1: private}), [1], run_id)
+    keys = link_keys(Keystore(roster.path, roster.public, {1: private}), [1], run_id)
     out = StepOutput(7, 0.07, [0.0], 3.0, 3.0, 0.0, 0.0, True, 10**9, False, 0, 0, 0, 0)
     return keys.seal(1, STATE_1, state_bytes(1, out), [2, 0])
 

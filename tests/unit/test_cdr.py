@@ -316,3 +316,40 @@ def test_the_fast_readers_agree_with_rosbags(mac_to: list[int]) -> None:
                 read(data[:cut])
         with pytest.raises(ValueError, match="not plain little-endian CDR"):
             read(b"\x00\x00" + data[2:])
+
+
+@pytest.mark.parametrize("mac_to", [[], [0], [0, 3, 9]])
+@pytest.mark.parametrize("n", [0, 1, 5])
+def test_the_tick_and_plan_readers_agree_with_rosbags(mac_to: list[int], n: int) -> None:
+    """read_tick / read_plan (an agent's only other inputs: no rosbags in its process)
+    against the generated decoder on rclpy's own bytes; truncations refused alike."""
+    from etoc_msgs.msg import Plan, Tick
+    from rclpy.serialization import serialize_message
+
+    from etoc_msgs_schema.encode import read_plan, read_tick
+
+    mac = list(range(16)) * len(mac_to)
+    tick = Tick(
+        tick=2**40 + 3, agent_ids=list(range(1, n + 1)), latest_seq=[2**63 + k for k in range(n)]
+    )
+    tick.stamp.sec, tick.stamp.nanosec = 12, 5
+    tick.stop, tick.start_unix, tick.real_time_factor = n % 2 == 1, 1.7e9 + 0.25, 2.0
+    tick.mac_to, tick.mac = mac_to, mac
+    plan = Plan(
+        format="etoc-plan/1",
+        plan='{"a": "é' + "x" * n + '"}',
+        run_id="r" * n,
+        mac_to=mac_to,
+        mac=mac,
+    )
+    for msg, read, name in ((tick, read_tick, "Tick"), (plan, read_plan, "Plan")):
+        data = serialize_message(msg)
+        want, got = decoder(f"etoc_msgs/msg/{name}")(data), read(data)
+        for field in got._fields:
+            if field == "stamp_ns":
+                assert got.stamp_ns == want.stamp.sec * 10**9 + want.stamp.nanosec
+            else:
+                assert getattr(got, field) == getattr(want, field), field
+        for cut in range(len(data)):
+            with pytest.raises(ValueError, match=name):
+                read(data[:cut])

@@ -9,7 +9,7 @@ import struct
 import pytest
 
 from etoc_agent.cli.main import main
-from etoc_agent.runtime.keys import LinkKeys, load_keystore, make_keystore
+from etoc_agent.runtime.keys import link_keys, load_keystore, make_keystore
 from etoc_plant_sim.errors import EtocError
 
 ALL = [0, 1, 2, 3]
@@ -24,7 +24,7 @@ def store(tmp_path_factory):
 
 
 def _keys(store, me, run_id="run-a"):
-    return LinkKeys(load_keystore(store, [me], ALL), [me], run_id)
+    return link_keys(load_keystore(store, [me], ALL), [me], run_id)
 
 
 def _mac_to(sealed: bytes, n: int) -> list[int]:
@@ -56,7 +56,7 @@ def test_a_changed_byte_topic_run_or_sender_fails(store):
 def test_a_host_cannot_tag_for_an_agent_it_does_not_host(store, tmp_path):
     """Agent 3's key used to tag 'agent 1 -> 2' makes a tag agent 2 refuses."""
     mine = load_keystore(store, [3], ALL)
-    forged = LinkKeys(type(mine)(mine.path, mine.public, {1: mine.private[3]}), [1], "run-a")
+    forged = link_keys(type(mine)(mine.path, mine.public, {1: mine.private[3]}), [1], "run-a")
     sealed = forged.seal(1, TOPIC, UNSEALED, [2])
     assert "bad tag" in _keys(store, 2).check(TOPIC, sealed, 1, [2])
 
@@ -115,4 +115,39 @@ def test_etoc_keys_makes_and_checks_a_keystore(tmp_path, capsys, root):
 
 def test_a_run_id_is_required_with_a_keystore(store):
     with pytest.raises(EtocError, match="run_id: required"):
-        LinkKeys(load_keystore(store, [1], ALL), [1], "")
+        link_keys(load_keystore(store, [1], ALL), [1], "")
+
+
+def test_a_link_file_tags_as_the_keystore_does_and_holds_only_its_links(store, tmp_path):
+    """``etoc keys --links``: agent 1's process file checks against keys the receivers
+    derive themselves; it holds no link agent 1 is not on, and bad files are refused."""
+    from etoc_agent.runtime.tags import read_link_file
+
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(
+        "agents: [{id: 1}, {id: 2}, {id: 3}]\ngraph: {edges: ['1 -> 2', [2, 3, 0.5]]}\n"
+    )
+    args = ["keys", str(scenario), "--links", str(tmp_path / "links"), "--keystore", str(store)]
+    assert main([*args, "--run-id", "run-a", "--group", "1", "--group", "2,3"]) == 0
+    path = tmp_path / "links" / "1.links"
+    assert os.stat(path).st_mode & 0o777 == 0o600
+    ones = read_link_file(path, [1], "run-a")
+    sealed = ones.seal(1, TOPIC, UNSEALED, [2, 0])
+    assert _keys(store, 2).check(TOPIC, sealed, 1, [2, 0]) is None
+    assert _keys(store, 0).check(TOPIC, sealed, 1, [2, 0]) is None
+    assert "no such link" in ones.check(
+        TOPIC, _keys(store, 3).seal(3, TOPIC, UNSEALED, [1]), 3, [1]
+    )
+    with pytest.raises(EtocError, match="no link key 1 -> 3"):
+        ones.seal(1, TOPIC, UNSEALED, [3])
+    with pytest.raises(EtocError, match="not this run's"):
+        read_link_file(path, [1], "run-b")
+    with pytest.raises(EtocError, match="no keys for agent 2"):
+        read_link_file(path, [1, 2], "run-a")
+    os.chmod(path, 0o644)
+    with pytest.raises(EtocError, match="readable by others"):
+        read_link_file(path, [1], "run-a")
+    path.write_text("{")
+    os.chmod(path, 0o600)
+    with pytest.raises(EtocError, match="not an etoc link-key file"):
+        read_link_file(path, [1], "run-a")
