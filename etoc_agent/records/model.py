@@ -104,6 +104,8 @@ class Link(TypedDict):
     invalid: int | None
     injected_drops: int
     accounted: bool
+    missing: list[list[int]] | None  # [first, last] runs of sequence numbers never taken in
+    missing_sent: bool | None  # the sender's count shows every missing one sent
 
 
 class ResultRecord(TypedDict, total=False):
@@ -235,6 +237,10 @@ def link_report(
             got = final.get(j, {})
             received = got.get("received")
             injected = got.get("injected", 0)
+            missing = [list(r) for r in got.get("missing") or []]
+            last_seq, sent_j = got.get("last_seq"), sent.get(j, 0)
+            if last_seq is not None and last_seq < sent_j:  # never arrived before FINAL
+                missing.append([last_seq + 1, sent_j])
             links.append(
                 {
                     "from": j,
@@ -247,6 +253,11 @@ def link_report(
                     "accounted": received is not None
                     and received + injected == sent.get(j, 0)
                     and got.get("gaps") == 0,
+                    # Sequence numbers the receiver never took in, [first, last] runs (gaps
+                    # it saw, and the tail after its newest), and whether the sender's count
+                    # shows them sent; None from a receiver that sent no FINAL.
+                    "missing": missing if final else None,
+                    "missing_sent": all(r[1] <= sent_j for r in missing) if final else None,
                 }
             )
     return links
@@ -279,7 +290,7 @@ def suspicions(result: Mapping[str, Any]) -> list[str]:
                 f"link {link['from']} -> {link['to']}: {link['invalid']} dropped as invalid"
             )
         elif link.get("accounted") is False:
-            found.append(f"link {link['from']} -> {link['to']}: not accounted")
+            found.append(f"link {link['from']} -> {link['to']}: not accounted{_missing(link)}")
     for topic, names in sorted((result.get("unexpected_publishers") or {}).items()):
         found.append(f"unexpected publisher(s) {names} on {topic}")
     for agent, plant in sorted((result.get("plants") or {}).items(), key=lambda kv: int(kv[0])):
@@ -290,6 +301,21 @@ def suspicions(result: Mapping[str, Any]) -> list[str]:
                 f"the residual bound {r.get('bound'):g} (max {r.get('max'):.3g})"
             )
     return found
+
+
+def _missing(link: Mapping[str, Any]) -> str:
+    """What an unaccounted link lacks: the sequence numbers, and whether they were sent."""
+    if link.get("missing") is None:
+        return f" (agent {link['to']} sent no FINAL)" if "missing" in link else ""
+    runs = link["missing"]
+    if not runs:
+        return f" ({link.get('received')} received of {link.get('sent')} sent, none skipped)"
+    seqs = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:4])
+    more = f" and {len(runs) - 4} more runs" if len(runs) > 4 else ""
+    n = sum(b - a + 1 for a, b in runs)
+    whose = f"agent {link['from']}'s count ({link.get('sent')} sent)"
+    sent = "shows them sent" if link.get("missing_sent") else "does not show them all sent"
+    return f": {n} broadcast(s) missing, seq {seqs}{more}; {whose} {sent}"
 
 
 def link_totals(result: Mapping[str, Any] | None) -> LinkTotals:

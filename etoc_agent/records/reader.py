@@ -32,6 +32,18 @@ __all__ = ["Recording", "expand_trajectory", "mcap_file", "read_bag"]
 _REPORT = cdr.message_class("etoc_msgs/msg/Telemetry")
 _TIME = cdr.message_class("builtin_interfaces/msg/Time")
 _NOT_TICKS = float("inf")  # WAITING and FINAL sort after every tick report
+# The Telemetry fields a Trajectory has a column of (one value per tick), and those a
+# tick report leaves empty (the link counters: FINAL only).
+_PER_TICK = (
+    "latest_seq", "y", "z", "v", "u", "comm_fired", "control_fired", "comm_error",
+    "comm_threshold", "control_error", "control_threshold", "comm_events", "control_events",
+    "compute_seconds",
+)  # fmt: skip
+_EMPTY_LINKS = {
+    name: []
+    for name, kind in cdr.fields("etoc_msgs/msg/Telemetry")
+    if kind.endswith("[]") and name not in ("x",)
+}
 
 
 def _time(t: float) -> Any:
@@ -44,36 +56,17 @@ def expand_trajectory(batch: Any, h: float) -> list[Any]:
     nx = batch.n_x
     reports = []
     for n, tick in enumerate(batch.tick):
+        row = {name: getattr(batch, name)[n] for name in _PER_TICK}
         reports.append(
             _REPORT(
-                batch.agent_id,
-                tick,
-                _time((tick + 1) * h),
-                _time(batch.clock_seen[n]),
-                batch.latest_seq[n],
-                list(batch.x[n * nx : (n + 1) * nx]),
-                batch.y[n],
-                batch.z[n],
-                batch.v[n],
-                batch.u[n],
-                batch.comm_fired[n],
-                batch.control_fired[n],
-                batch.comm_error[n],
-                batch.comm_threshold[n],
-                batch.control_error[n],
-                batch.control_threshold[n],
-                batch.comm_events[n],
-                batch.control_events[n],
-                batch.compute_seconds[n],
-                [],
-                [],
-                [],
-                [],
-                [],
-                [],
-                getattr(batch, "incarnation", 0),
-                [],
-                [],
+                **_EMPTY_LINKS,
+                **row,
+                agent_id=batch.agent_id,
+                tick=tick,
+                stamp=_time((tick + 1) * h),
+                clock_seen=_time(batch.clock_seen[n]),
+                x=list(batch.x[n * nx : (n + 1) * nx]),
+                incarnation=getattr(batch, "incarnation", 0),
             )
         )
     return reports

@@ -90,6 +90,10 @@ def report_msg(agent_id: int, report: Report) -> Telemetry:
         link_gaps=[links[j].gaps for j in senders],
         link_invalid=[links[j].invalid for j in senders],
         link_injected=[links[j].injected for j in senders],
+        link_last_seq=[links[j].last_seq for j in senders],
+        link_missing_from=[j for j in senders for _ in links[j].missing],
+        link_missing_first=[r[0] for j in senders for r in links[j].missing],
+        link_missing_last=[r[1] for j in senders for r in links[j].missing],
         waiting_for=list(report.waiting_for),
     )
 

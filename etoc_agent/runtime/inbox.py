@@ -15,7 +15,9 @@ from dataclasses import dataclass, field
 
 from etoc_agent.runtime.faults import Fault
 
-__all__ = ["Inbox", "LinkCounters"]
+__all__ = ["MISSING_RANGES", "Inbox", "LinkCounters"]
+
+MISSING_RANGES = 8  # skipped sequence numbers kept per link, as ranges (bounded: a flood)
 
 
 @dataclass
@@ -28,6 +30,9 @@ class LinkCounters:
     injected: int = 0  # dropped on purpose by a fault
     last_seq: int = 0
     reasons: dict[str, int] = field(default_factory=dict)
+    # The first MISSING_RANGES runs of skipped sequence numbers, (first, last): a link
+    # that is not accounted names them (records/model.py).
+    missing: list[tuple[int, int]] = field(default_factory=list)
     # The sender's incarnation (a respawned sender counts on from 1 more): messages are
     # ordered by (incarnation, seq), so its new sequence numbers are no gap or repeat.
     incarnation: int = 0
@@ -95,8 +100,10 @@ class Inbox:
             return reason
         if link.rebase:
             link.rebase = False
-        else:
+        elif seq > link.last_seq + 1:
             link.gaps += seq - link.last_seq - 1
+            if len(link.missing) < MISSING_RANGES:
+                link.missing.append((link.last_seq + 1, seq - 1))
         link.last_seq = seq
         drop = self._drop
         if drop is not None and drop[0] == topic_sender and seq > 1 and drop[2].random() < drop[1]:

@@ -73,6 +73,39 @@ class RunEnd:
 Order: TypeAlias = ClockTo | SendTick | Running | RunEnd
 
 
+def final_links(msg: Any) -> dict[int, dict[str, Any]]:
+    """A FINAL report's per-link counters (Telemetry fields), by sender; a report from
+    before the missing ranges were sent has none."""
+    missing: dict[int, list[list[int]]] = {}
+    for j, first, last in zip(
+        getattr(msg, "link_missing_from", ()),
+        getattr(msg, "link_missing_first", ()),
+        getattr(msg, "link_missing_last", ()),
+        strict=True,
+    ):
+        missing.setdefault(int(j), []).append([int(first), int(last)])
+    last_seq = list(getattr(msg, "link_last_seq", ())) or [None] * len(msg.link_from)
+    return {
+        int(j): {
+            "received": r,
+            "gaps": g,
+            "invalid": b,
+            "injected": x,
+            "last_seq": s,
+            "missing": missing.get(int(j), []),
+        }
+        for j, r, g, b, x, s in zip(
+            msg.link_from,
+            msg.link_received,
+            msg.link_gaps,
+            msg.link_invalid,
+            msg.link_injected,
+            last_seq,
+            strict=True,
+        )
+    }
+
+
 @dataclass
 class RunClock:
     """The run's clock protocol for agents ``ids``; ``ended`` once it has decided."""
@@ -133,17 +166,7 @@ class RunClock:
         if msg.tick == WAITING:
             watch.waiting_for = list(msg.waiting_for)
         elif msg.tick == FINAL:
-            watch.final = {
-                j: {"received": r, "gaps": g, "invalid": b, "injected": x}
-                for j, r, g, b, x in zip(
-                    msg.link_from,
-                    msg.link_received,
-                    msg.link_gaps,
-                    msg.link_invalid,
-                    msg.link_injected,
-                    strict=True,
-                )
-            }
+            watch.final = final_links(msg)
             if self.stopping_since is not None and all(
                 a.final is not None for a in self.agents.values()
             ):

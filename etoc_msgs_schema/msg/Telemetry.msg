@@ -38,6 +38,12 @@ uint64[] link_received
 uint64[] link_gaps
 uint64[] link_invalid
 uint64[] link_injected
+# FINAL: per link, the newest sequence number taken in, and the sequence numbers skipped
+# (lost on the way) as ranges [first, last] of sender link_missing_from[n], at most 8 a link.
+uint64[] link_last_seq
+uint32[] link_missing_from
+uint64[] link_missing_first
+uint64[] link_missing_last
 # In-neighbours whose announced broadcast this agent is still waiting for.
 uint32[] waiting_for
 # The sender's incarnation: 0 at its first start, one more each time it is restarted

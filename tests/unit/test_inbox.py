@@ -96,3 +96,16 @@ def test_a_stall_names_the_silent_agent_and_the_blocked_ones():
     stalled = diagnose_stall(agents, 7, now, 2.0, True, now - 5.0)
     assert "stalled" in stalled and "agent 3 waits for agents [2]" in stalled
     assert diagnose_stall(agents, 7, now, 2.0, True, now - 1.0) is None
+
+
+def test_skipped_sequence_numbers_are_kept_as_bounded_runs():
+    from etoc_agent.runtime.inbox import MISSING_RANGES, Inbox
+
+    inbox = Inbox((2,))
+    for seq in (1, 2, 5, 6, 9):
+        assert inbox.offer(2, 2, seq, seq, 0.0, 0.0) is None
+    link = inbox.links[2]
+    assert link.missing == [(3, 4), (7, 8)] and link.gaps == 4
+    for seq in range(11, 11 + 4 * MISSING_RANGES, 2):
+        inbox.offer(2, 2, seq, seq, 0.0, 0.0)
+    assert len(link.missing) == MISSING_RANGES and link.gaps == 4 + 2 * MISSING_RANGES

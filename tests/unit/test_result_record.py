@@ -9,7 +9,7 @@ import typing
 
 import pytest
 
-from etoc_agent.records.model import ResultRecord, RunEnding
+from etoc_agent.records.model import ResultRecord, RunEnding, suspicions
 from etoc_agent.runtime.watch import AgentWatch, realtime_figures
 
 LOCKSTEP_KEYS = [
@@ -137,3 +137,25 @@ def test_a_completed_run_that_is_not_clean_is_suspect_not_normal():
         assert (record["ended"], record["exit_code"]) == ("suspect", 3)
         assert named in record["detail"] and record["detail"].startswith("run completed, but")
     assert clean.record()["ended"] == "normal"
+
+
+def test_an_unaccounted_link_names_its_missing_sequence_numbers():
+    """Agent 1 skipped 4-5 of agent 2's broadcasts and never got 9-10 before its FINAL:
+    the suspicion names both runs and that agent 2's count shows them sent."""
+    base = _ending()
+    final = {2: {"received": 5, "gaps": 2, "invalid": 0, "injected": 0, "last_seq": 8}}
+    final[2]["missing"] = [[4, 5]]
+    ending = dataclasses.replace(base, sent={1: 3, 2: 10}, finals={**base.finals, 1: final})
+    record = ending.record()
+    link = next(x for x in record["links"] if (x["from"], x["to"]) == (2, 1))
+    assert link["missing"] == [[4, 5], [9, 10]] and link["missing_sent"] is True
+    assert not link["accounted"]
+    (why,) = [s for s in suspicions(record) if s.startswith("link 2 -> 1")]
+    assert why == (
+        "link 2 -> 1: not accounted: 4 broadcast(s) missing, seq 4-5, 9-10; "
+        "agent 2's count (10 sent) shows them sent"
+    )
+    silent = dataclasses.replace(base, sent={1: 3, 2: 10}, finals={**base.finals, 1: None})
+    link = next(x for x in silent.record()["links"] if (x["from"], x["to"]) == (2, 1))
+    assert link["missing"] is None
+    assert "agent 1 sent no FINAL" in " ".join(suspicions(silent.record()))
