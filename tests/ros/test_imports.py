@@ -15,7 +15,8 @@ def test_an_agent_process_imports_no_scenario_machinery():
     code = (
         "import sys, etoc_agent.ros.agent_node, etoc_agent.runtime.protocol;"
         "print(sorted({m.split('.')[0] for m in sys.modules}"
-        " & {'sympy', 'control', 'scipy', 'networkx', 'pandas', 'mcap', 'cryptography', 'rosbags'}))"
+        " & {'sympy', 'control', 'scipy', 'networkx', 'pandas', 'mcap', 'cryptography',"
+        " 'rosbags'}))"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
