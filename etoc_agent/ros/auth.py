@@ -31,10 +31,11 @@ class Auth:
 
     def seal(self, sender: int, topic: str, msg: Any, receivers: Sequence[int]) -> bytes:
         """The bytes to publish: ``msg`` (a message, or its bytes with empty tags) tagged."""
-        data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        if isinstance(msg, bytes):
+            return msg if self.keys is None else self.keys.seal(sender, topic, msg, receivers)
         if self.keys is None:
-            return data
-        return self.keys.seal(sender, topic, data, receivers)
+            return serialize_message(msg)
+        return self.keys.seal(sender, topic, unsealed(msg), receivers)
 
     def check(
         self,
@@ -48,6 +49,25 @@ class Auth:
         if self.keys is None:
             return None
         return self.keys.check(topic, raw, sender, mac_to, receiver)
+
+
+# rmw_fastrtps sizes a serialized message by an estimate that can exceed its CDR length
+# (an empty sequence of 8-byte elements counts its alignment), and serialize_message
+# returns the whole buffer: the message, then uninitialised bytes. A marker in ``mac``
+# finds the true end, so the tags replace the empty tail and the junk is dropped.
+_MARKER = bytes.fromhex("9b3e5f0c7a21d84e6c0f1b2a93d7e548")
+_MARKED_TAIL = b"\x00\x00\x00\x00" + len(_MARKER).to_bytes(4, "little") + _MARKER
+
+
+def unsealed(msg: Any) -> bytes:
+    """``msg`` serialized up to its empty ``mac_to`` and ``mac`` (their 8 bytes), exactly."""
+    msg.mac_to, msg.mac = [], list(_MARKER)
+    data = serialize_message(msg)
+    msg.mac = []
+    end = data.find(_MARKED_TAIL)
+    if end < 0:
+        raise ValueError(f"{type(msg).__name__}: no empty mac_to and marked mac at its end")
+    return data[:end] + bytes(8)
 
 
 def load_auth(run: dict[str, object], mine: Iterable[int], everyone: Iterable[int]) -> Auth:

@@ -10,6 +10,7 @@ import pytest
 
 from etoc_agent.cli.main import main
 from etoc_agent.runtime.keys import link_keys, load_keystore, make_keystore
+from etoc_agent.runtime.tags import LinkKeys
 from etoc_plant_sim.errors import EtocError
 
 ALL = [0, 1, 2, 3]
@@ -151,3 +152,26 @@ def test_a_link_file_tags_as_the_keystore_does_and_holds_only_its_links(store, t
     os.chmod(path, 0o600)
     with pytest.raises(EtocError, match="not an etoc link-key file"):
         read_link_file(path, [1], "run-a")
+
+
+def test_a_sealed_message_object_ends_where_its_cdr_ends():
+    """serialize_message can return bytes past a message's CDR end (rmw_fastrtps's size
+    estimate: uninitialised memory). A Telemetry with empty uint64[] link fields is such a
+    message: sealed, its tags must decode as its mac_to, and the junk be gone."""
+    from etoc_msgs.msg import Telemetry
+    from rclpy.serialization import serialize_message
+
+    from etoc_agent.ros.auth import Auth, unsealed
+    from etoc_msgs_schema import cdr
+
+    msg = Telemetry(agent_id=3, link_from=[1], link_received=[5], link_gaps=[0])
+    msg.link_invalid, msg.link_injected, msg.link_last_seq = [0], [0], [5]
+    exact = unsealed(msg)
+    assert len(serialize_message(msg)) >= len(exact)
+    assert exact.endswith(bytes(8)) and len(msg.mac) == 0
+    table = {(3, 0): b"k" * 32}
+    sealed = Auth(LinkKeys(table, [3], "run-a")).seal(3, "/t", msg, [0])
+    decoded = cdr.decoder("etoc_msgs/msg/Telemetry")(sealed)
+    assert decoded.mac_to == [0] and len(decoded.mac) == 16 and decoded.agent_id == 3
+    assert LinkKeys(table, [0], "run-a").check("/t", sealed, 3, decoded.mac_to) is None
+    assert len(sealed) == len(exact) - 8 + 4 + 4 + 4 + 16
