@@ -24,13 +24,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import threading
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from etoc_agent.atomic import write_atomic
 
 __all__ = [
     "FORMAT",
@@ -86,7 +85,17 @@ def capture(protocol: Any) -> dict[str, Any]:
 
 
 def write(path: str | Path, data: dict[str, Any]) -> None:
-    write_atomic(path, json.dumps(data))
+    """Replace ``path`` by a rename: one writer thread per process and one file per agent,
+    so a fixed temp name beside it does (mkstemp, chmod and umask per write were most of a
+    16-agent process's checkpoint cost, py-spy)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        tmp.write_text(json.dumps(data), encoding="utf-8")
+    except FileNotFoundError:  # the folder is made with the first checkpoint
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(json.dumps(data), encoding="utf-8")
+    os.replace(tmp, path)
 
 
 class CheckpointWriter:
