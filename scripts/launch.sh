@@ -335,5 +335,8 @@ if [ "$status" -gt 128 ] && [ "$status" -ne 130 ]; then
     etoc recover "$out/bag" >&2 || echo "launch.sh: error: etoc recover failed on $out/bag" >&2
   fi
 fi
-echo "launch.sh: bag: $out/bag"
+# An overload is named on the last line too (runtime/overload.py): a lost message or a
+# lagging agent reads differently when the machine could not keep up.
+overloaded=$(grep -ho "overloaded: .*" "$out/logs/supervisor.log" 2>/dev/null | tail -1 || true)
+echo "launch.sh: bag: $out/bag${overloaded:+ ($overloaded)}"
 exit "$status"

@@ -308,6 +308,8 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         print(line)
     for line in restart_lines(summary["restarts"]):
         print(line)
+    if summary["overloaded"]:
+        print(f"OVERLOADED: {summary['overloaded'].removeprefix('overloaded: ')}")
     _print_event_rate(summary["event_rate"])
     print("messages per topic:")
     for topic, count in summary["topics"].items():

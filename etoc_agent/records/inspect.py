@@ -73,6 +73,9 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         "realtime": result.get("realtime"),
         # launch.sh --respawn: one record per agent restart (older bags: none).
         "restarts": result.get("restarts", []),
+        # Realtime: the processes that fell behind (runtime/overload.py); None: none did.
+        "overloaded": result.get("overloaded"),
+        "overload": result.get("overload", []),
         "event_rate": event_rate(comm_ticks, ctrl_ticks, h, last_tick),
     }
 

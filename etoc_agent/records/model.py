@@ -112,9 +112,9 @@ class ResultRecord(TypedDict, total=False):
     """``etoc.result``: written when the run ends (or by ``etoc recover`` when it did not).
 
     The supervisor's record (:meth:`RunEnding.record`) has every key but ``recovered``;
-    ``lag_seconds``, ``clock_skew_seconds``, ``realtime`` and ``restarts`` only in
-    realtime. ``etoc recover``'s (:func:`cut_short_result`) has the first five, the three
-    tables and ``recovered``.
+    ``lag_seconds``, ``clock_skew_seconds``, ``realtime``, ``restarts``, ``overload`` and
+    ``overloaded`` only in realtime. ``etoc recover``'s (:func:`cut_short_result`) has the
+    first five, the three tables and ``recovered``.
     """
 
     ended: str  # "normal" | "suspect" | "fault" | "interrupted" | "cut short"
@@ -142,6 +142,10 @@ class ResultRecord(TypedDict, total=False):
     clock_skew_seconds: dict[str, dict[str, float]]
     realtime: dict[str, dict[str, float] | None]
     restarts: list[dict[str, Any]]  # realtime, launch.sh --respawn: one per agent restart
+    # Realtime: the agent processes that fell more than OVERLOAD_LAG_S behind their due
+    # times (runtime/overload.py), and the sentence naming them (None: none did).
+    overload: list[dict[str, Any]]
+    overloaded: str | None
     # Per agent with an external plant (runtime/plant_watch.py; absent: internal only).
     plants: dict[str, dict[str, Any]]
 
@@ -210,6 +214,9 @@ class RunEnding:
         if self.code == 0 and doubts:
             result["ended"], result["exit_code"] = "suspect", self.suspect_code
             result["detail"] = f"{self.detail}, but not clean: " + "; ".join(doubts)
+        if result.get("overloaded") and result["ended"] != "normal":
+            # What went wrong may be the load, not the data: say so first.
+            result["detail"] = f"{result['overloaded']}; {result['detail']}"
         return result
 
 

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+import os
 from array import array
 
 from builtin_interfaces.msg import Time
 from etoc_msgs.msg import ControlUpdate, RunStatus, StateBroadcast, Telemetry, Tick, Trajectory
 
+from etoc_agent.ros.executor import cpu_seconds
 from etoc_agent.runtime.protocol import Batch, Report, Row
 from etoc_agent.runtime.supervision import RunClock
 from etoc_msgs_schema import encode
@@ -124,6 +126,8 @@ def trajectory_msg(agent_id: int, batch: Batch, sensed: bool = False) -> Traject
         comm_events=[r.comm_events for r in rows],
         control_events=[r.control_events for r in rows],
         compute_seconds=[r.compute_seconds for r in rows],
+        process_id=os.getpid(),
+        process_cpu_s=cpu_seconds(),
         **(_sensed(rows) if sensed else {}),
     )
 

@@ -71,6 +71,9 @@ def _report(node: SupervisorNode) -> int:
         f"CPU {cpu_seconds():.2f} s"
     )
     print(f"etoc-supervisor: bag: {node.bag.directory}", flush=True)
+    overloaded = node.result.get("overloaded")
+    if overloaded and not node.exit_code:  # a failed run's detail leads with it
+        print(f"etoc-supervisor: warning: {overloaded}", file=sys.stderr, flush=True)
     if node.exit_code:
         what = "warning" if node.exit_code == EXIT_SUSPECT else "error"
         print(f"etoc-supervisor: {what}: {node.detail}", file=sys.stderr, flush=True)

@@ -224,13 +224,18 @@ class SupervisorNode(Node):
             finals={i: a.final for i, a in self.agents.items()},
             unexpected_publishers=self.graph.intruders,
             fault=self.fault.describe() if self.fault else None,
-            realtime=realtime_figures(self.agents) if self.clock_mode == "realtime" else None,
+            realtime=(
+                {**realtime_figures(self.agents), **c.overload.figures()}
+                if self.clock_mode == "realtime"
+                else None
+            ),
             restarts=c.restarts,
             suspect_code=EXIT_SUSPECT,
             **self.rec.ending(),
         ).record()
+        self.detail = result["detail"]  # it may lead with an overload (model.RunEnding)
         if result["ended"] == "suspect":
-            self.exit_code, self.detail = EXIT_SUSPECT, result["detail"]
+            self.exit_code = EXIT_SUSPECT
             self.get_logger().warning(self.detail)
         self.progress.update(time.monotonic(), time.time(), final=True)
         self.bag.add_metadata(RESULT_METADATA, result)

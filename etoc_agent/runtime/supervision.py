@@ -22,6 +22,7 @@ agent's FINAL report.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeAlias
@@ -32,6 +33,7 @@ from etoc_agent.runtime.contracts import (
     LOCKSTEP_LEAD_TICKS,
     REALTIME_HEARTBEAT,
 )
+from etoc_agent.runtime.overload import OverloadWatch
 from etoc_agent.runtime.protocol import FINAL, READY, WAITING
 from etoc_agent.runtime.watch import AgentWatch, backlog, clock_fault, diagnose_stall
 
@@ -135,6 +137,7 @@ class RunClock:
     sensor_fault: Callable[[RunClock, float], str | None] = lambda clock, now: None
     # One record per agent restart: agent, incarnation, ticks out, checkpoint resumed from.
     restarts: list[dict[str, Any]] = field(default_factory=list)
+    overload: OverloadWatch = field(default_factory=OverloadWatch)  # realtime
 
     def __post_init__(self) -> None:
         self.agents = {i: AgentWatch(last_heard=self.started) for i in self.ids}
@@ -214,8 +217,14 @@ class RunClock:
         skew = watch.skew_estimator.add(self.realtime_now(wall) - msg.clock_now)
         watch.skew.add(skew)
         if not restarted:  # a catch-up's lags are the outage, recorded as such
+            worst = -math.inf
             for k, seen in zip(msg.tick, msg.clock_seen, strict=True):
-                watch.lag.add(seen - (k + 1) * self.h)  # by the agent's own clock
+                lag = seen - (k + 1) * self.h  # by the agent's own clock
+                watch.lag.add(lag)
+                worst = lag if lag > worst else worst
+            wall = msg.clock_now / self.rtf
+            pid, cpu = getattr(msg, "process_id", 0), getattr(msg, "process_cpu_s", 0.0)
+            self.overload.on_batch(agent_id, pid, wall, cpu, worst / self.rtf)
         # The others' median backlog only matters once this agent's skew exceeds the
         # tolerance: over every agent for every batch, it was 8 % of the supervisor's CPU
         # at N = 128 (py-spy).

@@ -39,6 +39,10 @@ uint32[] residual_over
 # The sender's incarnation: 0 at its first start, one more each time it is restarted
 # (launch.sh --respawn). A receiver orders (incarnation, seq), so a restarted agent's
 # sequence numbers are accepted without a false gap or a false "invalid".
+# The agent's process, for naming an overload (runtime/overload.py): its OS process id
+# and the CPU seconds (user + system) it had used when this batch was made.
+uint32 process_id
+float64 process_cpu_s
 uint32 incarnation
 # Authentication (docs/security.md): one 16-byte tag per receiver, mac_to[n] being the
 # receiver of bytes mac[16 n : 16 n + 16] (0 = the supervisor). Each tag is keyed BLAKE2b

@@ -1,0 +1,51 @@
+"""A deliberately overloaded realtime run says so: which process, how far behind, its CPU.
+
+Four agents in one process at a real-time factor of 40 must take 16 000 ticks a second on
+one core: they cannot, and fall behind (far enough, some runs, to end on the lag
+tolerance). Its record, ``etoc inspect`` and the launcher's last line all name the
+overload; a failed run's detail leads with it.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+
+import pytest
+
+from etoc_agent.records.reader import read_bag
+from etoc_agent.runtime.contracts import EXIT_FAULT
+from etoc_agent.runtime.overload import OVERLOAD_LAG_S
+from tests.support.deploy import ROOT, launch
+
+pytestmark = pytest.mark.ros
+
+TUNED = ROOT / "scenarios" / "paper_example_tuned.yaml"
+WORDS = re.compile(
+    r"overloaded: agents 1-4 \(process 1\) fell (\d+) ms behind; that process used "
+    r"([0-9.]+) of a core"
+)
+
+
+def test_an_overloaded_run_names_the_process_its_lag_and_its_cpu(tmp_path):
+    out = tmp_path / "run"
+    options = ("--clock", "realtime", "--real-time-factor", "40", "--agents-per-process", "4")
+    status, output = launch(TUNED, out, *options, "--duration", "60")
+    assert status in (0, EXIT_FAULT), output
+    (last,) = [line for line in output.splitlines() if line.startswith("launch.sh: bag: ")]
+    assert WORDS.search(last), last
+    result = read_bag(out / "bag").result
+    assert result is not None
+    words = WORDS.search(result["overloaded"])
+    assert words, result["overloaded"]
+    if status == EXIT_FAULT:
+        assert result["detail"].startswith(result["overloaded"]), result["detail"]
+    (episode,) = result["overload"]
+    assert episode["agents"] == [1, 2, 3, 4] and episode["max_lag_s"] > OVERLOAD_LAG_S
+    # One single-threaded process trying to do the work of more than one core.
+    assert 0.3 < episode["cpu_cores"] <= 1.6, episode
+    assert int(words.group(1)) == round(episode["max_lag_s"] * 1e3)
+    shown = subprocess.run(
+        ["etoc", "inspect", str(out / "bag")], capture_output=True, text=True, check=True
+    )
+    assert "OVERLOADED: agents 1-4 (process 1)" in shown.stdout, shown.stdout
