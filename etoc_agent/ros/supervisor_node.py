@@ -7,13 +7,12 @@ broadcast sequence number); the agents then pace each other with their acknowled
 trajectory batches: ``/clock`` moves to the slowest agent's completed tick, one message
 per batch, and the horizon moves on with it. Realtime: a tick-0 message announces the
 wall time of t = 0, the agents step on their own clocks, ``/clock`` goes out once per
-simulated second for tools, and each agent's lag and clock skew, read from its batches,
-are measured and reported (docs/design.md#the-clock-protocol).
+simulated second for tools, and each agent's lag and clock skew (and any overload), read
+from its batches, are measured and reported (docs/design.md#the-clock-protocol).
 
-Either way an agent silent for ``agent_timeout`` seconds ends the run with an error
-that names it, and the bag is finished on every exit path. The recording and its checks
-live in ``recorder.py``, the intruder check in ``graph_watch.py``, the process in
-``supervisor_loop.py``; this node holds the run's course.
+An agent silent for ``agent_timeout`` seconds ends the run, named; the bag is finished on
+every exit path. The recording is ``recorder.py``, the intruder check ``graph_watch.py``,
+the process ``supervisor_loop.py``; this node holds the run's course.
 
     etoc-supervisor --ros-args -p scenario_file:=S.yaml -p bag_dir:=runs/x/bag
 """
@@ -224,11 +223,7 @@ class SupervisorNode(Node):
             finals={i: a.final for i, a in self.agents.items()},
             unexpected_publishers=self.graph.intruders,
             fault=self.fault.describe() if self.fault else None,
-            realtime=(
-                {**realtime_figures(self.agents), **c.overload.figures()}
-                if self.clock_mode == "realtime"
-                else None
-            ),
+            realtime=None if c.lockstep else realtime_figures(self.agents, c.overload),
             restarts=c.restarts,
             suspect_code=EXIT_SUSPECT,
             **self.rec.ending(),

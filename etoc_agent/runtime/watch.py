@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from etoc_agent.runtime.lag import Histogram, SkewEstimator, merge, quantiles
+from etoc_agent.runtime.overload import OverloadWatch
 
 __all__ = ["AgentWatch", "backlog", "clock_fault", "diagnose_stall", "realtime_figures"]
 
@@ -101,10 +102,13 @@ def diagnose_stall(
     return None
 
 
-def realtime_figures(agents: dict[int, AgentWatch]) -> dict[str, Any]:
+def realtime_figures(
+    agents: dict[int, AgentWatch], overload: OverloadWatch | None = None
+) -> dict[str, Any]:
     """The result record's realtime fields: per agent ``lag_seconds`` and
-    ``clock_skew_seconds`` ({p50, p99, max, min, mean, count}), and the run's
-    ``realtime: {lag_s, skew_s}`` ({p50, p99, max}) over every agent and tick."""
+    ``clock_skew_seconds`` ({p50, p99, max, min, mean, count}), the run's
+    ``realtime: {lag_s, skew_s}`` ({p50, p99, max}) over every agent and tick, and with
+    ``overload`` its ``overload`` and ``overloaded``."""
     return {
         "lag_seconds": {str(i): s for i, a in agents.items() if (s := a.lag.summary())},
         "clock_skew_seconds": {str(i): s for i, a in agents.items() if (s := a.skew.summary())},
@@ -112,4 +116,5 @@ def realtime_figures(agents: dict[int, AgentWatch]) -> dict[str, Any]:
             "lag_s": quantiles(merge(a.lag for a in agents.values())),
             "skew_s": quantiles(merge(a.skew for a in agents.values())),
         },
+        **(overload.figures() if overload is not None else {}),
     }
