@@ -72,6 +72,20 @@ def expand_trajectory(batch: Any, h: float) -> list[Any]:
     return reports
 
 
+def _one_ready(reports: list[Any]) -> list[Any]:
+    """The READY and tick reports, a READY repeated before the start taken once (an agent
+    repeats it every START_REPORT_S until tick 0: a slow start recorded two)."""
+    kept: list[Any] = []
+    for m in reports:
+        if m.tick < -1:
+            continue
+        again = m.tick == -1 and kept and kept[-1].tick == -1
+        if again and getattr(m, "incarnation", 0) == getattr(kept[-1], "incarnation", 0):
+            continue
+        kept.append(m)
+    return kept
+
+
 @dataclass
 class Recording:
     """Everything in one bag, decoded; ``messages[topic]`` in file order."""
@@ -91,9 +105,7 @@ class Recording:
     def tick_reports(self) -> dict[int, list[Any]]:
         """Per agent, its READY report and one report per completed tick (tick >= -1):
         the FINAL and WAITING reports, which are not states, left out."""
-        return {
-            i: [m for m in msgs if m.tick >= -1] for i, msgs in self.per_agent("telemetry").items()
-        }
+        return {i: _one_ready(msgs) for i, msgs in self.per_agent("telemetry").items()}
 
     def per_agent(self, kind: str) -> dict[int, list[Any]]:
         """``{agent id: [messages]}`` of the per-agent topics of one kind; for

@@ -16,8 +16,10 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from etoc_agent.records.inspect import inspect_summary
+from etoc_agent.records.model import suspicions
 from etoc_agent.records.reader import read_bag
 from etoc_agent.ros.qos import SENSOR_WRITER_QOS
+from etoc_agent.runtime.contracts import EXIT_SUSPECT
 from etoc_plant_sim.external import default_joints, joints_from_state, sensor_topic
 from etoc_plant_sim.scenario import load_scenario
 from tests.support import netns
@@ -168,7 +170,12 @@ def test_a_plant_on_another_host_than_its_agent(tmp_path: Path):
             status, output = finish(proc, timeout=180)
         finally:
             stop(proc)
-        assert status == 0, output
+        # What this test checks is the crossing. Under load (a CI run of 24 min) a stand-in
+        # beside its agent has had samples beyond the residual bound: that check's own
+        # test is the tuned example's; here it may make the run suspect, nothing else may.
+        doubts = suspicions(read_bag(out / "bag").result or {})
+        residual_only = all("beyond the residual bound" in d for d in doubts)
+        assert status == 0 or (status == EXIT_SUSPECT and residual_only), output
         assert netns.bridge_bytes("h2") > 10_000  # agent 2's samples crossed the bridge
     pairs = commands_and_controls(out / "bag")
     assert all(c == u > 0 for c, u in pairs.values()), pairs

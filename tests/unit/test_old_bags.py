@@ -28,3 +28,20 @@ def test_old_trajectory_rows_read_without_the_new_fields():
     reports = rec.tick_reports()
     assert all(len(rows) > 0 for rows in reports.values())
     assert not hasattr(rec.messages["/etoc/agent_1/state"][0], "mac")
+
+
+def test_a_repeated_ready_is_one_tick_report():
+    """An agent repeats READY until tick 0: a slow start records two; the tick reports
+    hold one (a respawned agent's READY, of a new incarnation, stays)."""
+    from types import SimpleNamespace as R
+
+    from etoc_agent.records.reader import _one_ready
+
+    reports = [R(tick=t, incarnation=n) for t, n in ((-1, 0), (-1, 0), (0, 0), (1, 0), (-1, 1))]
+    reports.append(R(tick=-2, incarnation=1))  # FINAL: not a state
+    assert [(m.tick, m.incarnation) for m in _one_ready(reports)] == [
+        (-1, 0),
+        (0, 0),
+        (1, 0),
+        (-1, 1),
+    ]
