@@ -218,6 +218,18 @@ class PlantModel:
         self.u = float(u)
 
 
+# More than this share of a plant's checked samples beyond its residual bound makes the
+# run suspect. A lone late command (a loaded machine) puts a sample or two beyond it:
+# 1-9 of 3000 in CI runs of the tuned example (0.3 % at most); a forged sensor in
+# tests/ros/test_plants.py, 2.8 %.
+RESIDUAL_SUSPECT_SHARE = 0.01
+
+
+def residual_suspect(over_bound: int, samples: int) -> bool:
+    """Whether a plant's residuals make its run suspect (counted either way)."""
+    return over_bound > RESIDUAL_SUSPECT_SHARE * max(samples, 1)
+
+
 @dataclass
 class ResidualStats:
     samples: int = 0  # samples checked against the model

@@ -42,8 +42,9 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         )
     result = rec.result or {}
     totals = link_totals(result)
+    ticks = rec.tick_reports()  # one READY per agent: a slow start repeats it (a CI flake)
     sums = [
-        sum(m.v for reports in telemetry.values() for m in reports if m.tick == tick)
+        sum(m.v for reports in ticks.values() for m in reports if m.tick == tick)
         for tick in (-1, last_tick - 1)
     ]
     summary = run_summary(rec.run["scenario"], float(rec.run["y_star"]), last_tick * h, agents)

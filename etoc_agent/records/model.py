@@ -20,6 +20,7 @@ from typing import Any, TypedDict
 import yaml
 
 from etoc_agent.atomic import write_atomic
+from etoc_plant_sim.external import residual_suspect
 from etoc_plant_sim.plan import RunPlan
 
 __all__ = [
@@ -302,7 +303,7 @@ def suspicions(result: Mapping[str, Any]) -> list[str]:
         found.append(f"unexpected publisher(s) {names} on {topic}")
     for agent, plant in sorted((result.get("plants") or {}).items(), key=lambda kv: int(kv[0])):
         r = plant.get("residual") or {}
-        if r.get("over_bound"):
+        if r.get("over_bound") and residual_suspect(r["over_bound"], r.get("samples") or 0):
             found.append(
                 f"agent {agent}'s plant: {r['over_bound']} of {r.get('samples')} samples beyond "
                 f"the residual bound {r.get('bound'):g} (max {r.get('max'):.3g})"

@@ -20,7 +20,12 @@ from etoc_agent.records.model import suspicions
 from etoc_agent.records.reader import read_bag
 from etoc_agent.ros.qos import SENSOR_WRITER_QOS
 from etoc_agent.runtime.contracts import EXIT_SUSPECT
-from etoc_plant_sim.external import default_joints, joints_from_state, sensor_topic
+from etoc_plant_sim.external import (
+    RESIDUAL_SUSPECT_SHARE,
+    default_joints,
+    joints_from_state,
+    sensor_topic,
+)
 from etoc_plant_sim.scenario import load_scenario
 from tests.support import netns
 from tests.support.deploy import ROOT, launch, pids, start, still_running, wait_mid_run
@@ -78,7 +83,10 @@ def test_the_tuned_example_with_external_plants_ends_at_the_optimum(tmp_path: Pa
         plant = a["plant"]
         assert plant["mode"] == "external" and plant["commands"] == a["control_events"]
         assert plant["samples"] > 1000, plant  # 100 Hz for 30 s
-        assert plant["residual"]["over_bound"] == 0, plant
+        # A lone late command under load may put a sample beyond the bound: counted, but
+        # within RESIDUAL_SUSPECT_SHARE (the run ended normal, asserted above).
+        r = plant["residual"]
+        assert r["over_bound"] <= RESIDUAL_SUSPECT_SHARE * r["samples"], plant
         assert 0 < plant["sample_age_s"]["p50"] < 0.1, plant
     shown = subprocess.run(
         ["etoc", "inspect", str(tmp_path / "run" / "bag")], capture_output=True, text=True
