@@ -156,9 +156,13 @@ def test_the_bag_opens_with_mcap_ros2_and_rosbags_and_every_message_decodes(lock
         assert count == total
         assert all(c.ext.offered_qos_profiles for c in reader.connections)
     assert summary["ended_normally"] and summary["clock_mode"] == "lockstep"
-    # t = 0, then each time the slowest agent's batch moves it on (the last tick included).
+    # t = 0, then each time the slowest agent's batch moves it on (the last tick included):
+    # batches of LOCKSTEP_BATCH_TICKS, or shorter where an agent reached the horizon before
+    # the supervisor moved it on (a loaded CI machine: 56 /clock messages for 19 batches).
     n_ticks = round(DURATION / 0.01)
-    assert summary["topics"]["/clock"] == 1 + math.ceil(n_ticks / LOCKSTEP_BATCH_TICKS)
+    batches = sum(n for t, n in summary["topics"].items() if t.endswith("/trajectory"))
+    clocks = summary["topics"]["/clock"]
+    assert 1 + math.ceil(n_ticks / LOCKSTEP_BATCH_TICKS) <= clocks <= 1 + batches
     assert not any(t.endswith("/ack") for t in summary["topics"])  # the agents' business
 
 
