@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gc
 import resource
 import time
 from typing import Any
@@ -74,11 +73,7 @@ class RunCosts:
         self.cpu_at_start: float | None = None
 
     def running(self) -> None:
-        """Every agent is ready: the ticking starts now. What the start-up made (the
-        resolved scenario, sympy's expressions, the plan) lives as long as the process:
-        out of the collector's sight, no full collection walks it mid-run (py-spy put
-        a fifth of the supervisor's CPU at N = 128 on the lines that triggered them)."""
-        gc.freeze()
+        """Every agent is ready: the ticking starts now."""
         self.ready_unix = time.time()
         self.rss_at_start = rss_mib()
         self.cpu_at_start = cpu_seconds()
