@@ -41,15 +41,16 @@ def test_soak_16_agents_every_message_accounted(tmp_path):
         assert link["gaps"] == 0 and link["invalid"] == 0 and link["injected_drops"] == 0
     assert summary["invalid_messages"] == 0 and not result["gaps_seen_by_recorder"]
     # Every broadcast each sender made is in the bag, and each agent reported every tick.
-    # A WAITING report is an agent's heartbeat while it waits over 0.25 s for a neighbour
-    # (a loaded CI machine sent one near the end): allowed, and counted with the rest.
+    # The telemetry topic: READY (repeated each second until tick 0: a slow start on a
+    # loaded CI machine sent two), WAITING heartbeats while an agent waits over 0.25 s
+    # for a neighbour (one came near the end of such a run), and one FINAL, last.
     reports = rec.per_agent("telemetry")  # READY, a report per tick (from batches), FINAL
     ticks = rec.tick_reports()
     for i in range(1, AGENTS + 1):
         assert [m.tick for m in ticks[i]] == [-1, *range(TICKS)]
-        assert reports[i][-1].tick == -2  # FINAL
-        waiting = sum(1 for m in reports[i] if m.tick == -3)
-        assert summary["topics"][f"/etoc/agent_{i}/telemetry"] == 2 + waiting  # READY, FINAL
+        codes = [m.tick for m in reports[i] if m.tick < 0]
+        assert codes[-1] == -2 and codes.count(-2) == 1 and set(codes) <= {-1, -2, -3}, codes
+        assert summary["topics"][f"/etoc/agent_{i}/telemetry"] == len(codes)
         batches = summary["topics"][f"/etoc/agent_{i}/trajectory"]
         assert batches <= math.ceil(TICKS / LOCKSTEP_BATCH_TICKS) + 2  # one per 16 ticks
     rss = result["supervisor_rss_mib"]
