@@ -82,7 +82,9 @@ class OverloadWatch:
                 "pid": pid,
                 "agents": sorted(p.agents),
                 "max_lag_s": p.worst_lag,
-                "cpu_cores": p.cpu_at_worst,
+                # At its worst lag; a process that fell behind at its first batches (no
+                # rate yet) is given its rate over its last CPU_WINDOW_S.
+                "cpu_cores": p.cpu_at_worst if p.cpu_at_worst is not None else p.cores(),
             }
             for n, pid, p in self._numbered()
             if p.worst_lag > 0

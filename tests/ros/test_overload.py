@@ -1,9 +1,9 @@
 """A deliberately overloaded realtime run says so: which process, how far behind, its CPU.
 
-Four agents in one process at a real-time factor of 40 must take 16 000 ticks a second on
-one core: they cannot, and fall behind (far enough, some runs, to end on the lag
-tolerance). Its record, ``etoc inspect`` and the launcher's last line all name the
-overload; a failed run's detail leads with it.
+Four agents in one process at a real-time factor of 100 must take 40 000 ticks a second
+on one core. They cannot (at 40, a fast moment of a CI machine kept up), and fall behind,
+some runs far enough to end on the lag tolerance. Its record, ``etoc inspect`` and the
+launcher's last line all name the overload; a failed run's detail leads with it.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ WORDS = re.compile(
 
 def test_an_overloaded_run_names_the_process_its_lag_and_its_cpu(tmp_path):
     out = tmp_path / "run"
-    options = ("--clock", "realtime", "--real-time-factor", "40", "--agents-per-process", "4")
-    status, output = launch(TUNED, out, *options, "--duration", "60")
+    options = ("--clock", "realtime", "--real-time-factor", "100", "--agents-per-process", "4")
+    status, output = launch(TUNED, out, *options, "--duration", "120")
     assert status in (0, EXIT_FAULT), output
     (last,) = [line for line in output.splitlines() if line.startswith("launch.sh: bag: ")]
     assert WORDS.search(last), last
