@@ -149,12 +149,12 @@ def _same(a: Any, b: Any) -> bool:
 
 
 def decode_times(sc, with_macs: bool, smoke: bool) -> dict[str, dict[str, Any]]:
-    from rclpy.serialization import serialize_message
+    from etoc_agent.ros.auth import serialized
 
     out = {}
     for name, msg in _messages(sc, with_macs).items():
         type_name = f"{PACKAGE}/msg/{name}"
-        data = serialize_message(msg)
+        data = serialized(msg)  # what goes on the wire (serialize_message can add junk)
         decoders = _decoders(type_name, type(msg))
         if not all(_same(decode(data), msg) for decode in decoders.values()):
             raise SystemExit(f"codec: {name}: the decoders disagree on the values")

@@ -131,6 +131,14 @@ def _sequences(msgdef: Any) -> tuple[str, ...]:
     )
 
 
+def cdr_length(type_name: str, data: bytes) -> int:
+    """How many of ``data``'s bytes are the serialized ``type_name``: rmw_fastrtps's
+    ``serialize_message`` can return more (its size estimate, then uninitialised bytes),
+    which strict readers such as rosbags' ``deserialize_cdr`` refuse."""
+    msgdef, store = _msgdef(type_name), _store_of(_full(type_name))
+    return _HEAD + msgdef.deserialize_cdr_le(data[_HEAD:], 0, msgdef.cls, store)[1]
+
+
 def decoder(type_name: str) -> Callable[[bytes], Any]:
     """A function from a serialized ``type_name`` (bytes) to its decoded message; one per
     type (``pkg/Name`` and ``pkg/msg/Name`` are the same)."""

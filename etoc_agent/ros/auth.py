@@ -15,8 +15,9 @@ from typing import Any
 from rclpy.serialization import serialize_message
 
 from etoc_agent.runtime.tags import LinkKeys, read_link_file
+from etoc_msgs_schema import cdr
 
-__all__ = ["Auth", "load_auth"]
+__all__ = ["Auth", "load_auth", "serialized", "type_name", "unsealed"]
 
 
 class Auth:
@@ -34,7 +35,7 @@ class Auth:
         if isinstance(msg, bytes):
             return msg if self.keys is None else self.keys.seal(sender, topic, msg, receivers)
         if self.keys is None:
-            return serialize_message(msg)
+            return unsealed(msg)
         return self.keys.seal(sender, topic, unsealed(msg), receivers)
 
     def check(
@@ -68,6 +69,18 @@ def unsealed(msg: Any) -> bytes:
     if end < 0:
         raise ValueError(f"{type(msg).__name__}: no empty mac_to and marked mac at its end")
     return data[:end] + bytes(8)
+
+
+def type_name(cls: type) -> str:
+    """The ROS type name of a generated message class (``etoc_msgs/msg/Tick``)."""
+    module = cls.__module__.split(".")
+    return f"{module[0]}/msg/{cls.__name__}"
+
+
+def serialized(msg: Any) -> bytes:
+    """``msg``'s CDR bytes, exactly (any type: the message is decoded once to find its end)."""
+    data = serialize_message(msg)
+    return data[: cdr.cdr_length(type_name(type(msg)), data)]
 
 
 def load_auth(run: dict[str, object], mine: Iterable[int], everyone: Iterable[int]) -> Auth:

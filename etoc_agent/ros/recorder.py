@@ -26,13 +26,12 @@ from etoc_msgs.msg import (
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
-from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from etoc_agent.records.model import RUN_METADATA
 from etoc_agent.records.writer import BagWriter
-from etoc_agent.ros.auth import Auth
+from etoc_agent.ros.auth import Auth, serialized, type_name
 from etoc_agent.ros.convert import time_msg
 from etoc_agent.ros.qos import (
     ACK_QOS,
@@ -72,12 +71,6 @@ Handler = Callable[[Any], None]
 Check = Callable[[Any], str | None]  # the reason a message is rejected, or None
 
 
-def type_name(cls: type) -> str:
-    """The ROS type name of a generated message class (``etoc_msgs/msg/Tick``)."""
-    module = cls.__module__.split(".")
-    return f"{module[0]}/msg/{cls.__name__}"
-
-
 class Recorder:
     """Channels, publishers and checked subscriptions of ``node``; the bag once opened.
 
@@ -109,7 +102,7 @@ class Recorder:
 
     def publish(self, pub: Publisher, topic: str, msg: object) -> None:
         if topic == CLOCK_TOPIC:  # ROS's own clock topic, for tools: not an etoc message
-            data = msg if isinstance(msg, bytes) else serialize_message(msg)
+            data = msg if isinstance(msg, bytes) else serialized(msg)
         else:
             data = self.auth.seal(SUPERVISOR_ID, topic, msg, self.ids)
         pub.publish(data)
@@ -324,7 +317,7 @@ class Recorder:
             publishers="; ".join(publishers),
             data=data,
         )
-        self.bag.write(REJECTED_TOPIC, serialize_message(rejected))
+        self.bag.write(REJECTED_TOPIC, serialized(rejected))
 
     def invalid_message(self, topic: str, why: str) -> None:
         """A message that passed its tag but says the wrong sender: counted and named."""

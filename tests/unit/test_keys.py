@@ -175,3 +175,28 @@ def test_a_sealed_message_object_ends_where_its_cdr_ends():
     assert decoded.mac_to == [0] and len(decoded.mac) == 16 and decoded.agent_id == 3
     assert LinkKeys(table, [0], "run-a").check("/t", sealed, 3, decoded.mac_to) is None
     assert len(sealed) == len(exact) - 8 + 4 + 4 + 4 + 16
+
+
+def test_every_message_a_node_serializes_passes_a_strict_reader():
+    """What a run without keys publishes and what the recorder writes must be the message
+    and nothing after it: rosbags' ``deserialize_cdr`` refuses trailing bytes (a Telemetry
+    with empty uint64[] fields failed it before ``serialized`` and ``unsealed`` cut them)."""
+    import etoc_msgs.msg as msgs
+    from rclpy.serialization import serialize_message
+    from rosbags.serde import SerdeError
+
+    from etoc_agent.ros.auth import Auth, serialized, type_name
+    from etoc_msgs_schema import cdr, message_types
+
+    store = cdr._store(jazzy=True)  # the Jazzy typestore with the etoc types on it
+    trailing = []
+    for name in message_types():
+        cls = getattr(msgs, name.rsplit("/", 1)[1])
+        store.deserialize_cdr(serialized(cls()), type_name(cls))
+        if hasattr(cls(), "mac_to"):  # the messages nodes tag
+            store.deserialize_cdr(Auth(None).seal(1, "/t", cls(), []), type_name(cls))
+        try:
+            store.deserialize_cdr(serialize_message(cls()), type_name(cls))
+        except SerdeError:
+            trailing.append(name)
+    assert "etoc_msgs/msg/Telemetry" in trailing  # the case this guards against still exists
