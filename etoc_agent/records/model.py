@@ -134,7 +134,7 @@ class ResultRecord(TypedDict, total=False):
     unexpected_publishers: dict[str, list[str]]
     fault: str | None  # the injected fault, described
     authenticated: bool  # every message tagged and checked (absent: recorded before that)
-    rejected_messages: dict[str, dict[str, Any]]  # per topic: count, reasons, publishers
+    rejected_messages: dict[str, dict[str, Any]]  # per topic: count, stored, reasons, publishers
     recovered: dict[str, Any]
     # Realtime only (older bags lack them): per agent {p50, p99, max, min, mean, count} of
     # each tick's lag on the agent's own clock and of the skew estimate after each batch,
@@ -289,7 +289,10 @@ def suspicions(result: Mapping[str, Any]) -> list[str]:
     for topic, seen in sorted((result.get("rejected_messages") or {}).items()):
         reasons = ", ".join(f"{why} x{n}" for why, n in seen.get("reasons", {}).items())
         who = seen.get("publishers") or []
-        found.append(f"{seen.get('count', 0)} rejected on {topic} ({reasons}; publishers {who})")
+        count = seen.get("count", 0)
+        kept = seen.get("stored", count)  # bags before the store was bounded kept all
+        stored = "" if kept == count else f"; {kept} stored, {count - kept} not stored"
+        found.append(f"{count} rejected on {topic} ({reasons}{stored}; publishers {who})")
     for topic, n in sorted((result.get("invalid_messages") or {}).items()):
         found.append(f"{n} invalid on {topic}")
     for link in result.get("links") or []:

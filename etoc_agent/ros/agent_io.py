@@ -22,7 +22,7 @@ from std_msgs.msg import Float64MultiArray
 
 from etoc_agent.ros.auth import load_auth
 from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_bytes, trajectory_msg
-from etoc_agent.ros.qos import ACK_QOS, COMMAND_QOS, EVENT_QOS
+from etoc_agent.ros.qos import ACK_QOS, COMMAND_QOS, EVENT_QOS, STATE_QOS
 from etoc_agent.runtime.checkpoint import CheckpointWriter
 from etoc_agent.runtime.local_bus import LocalAck, LocalBus
 from etoc_agent.runtime.protocol import AgentProtocol, Publish
@@ -75,8 +75,9 @@ class AgentIO:
         }
         types = {"state": StateBroadcast, "control": ControlUpdate, "report": Telemetry}
         types |= {"batch": Trajectory, "ack": Ack}
+        qos = {"state": STATE_QOS, "control": STATE_QOS, "ack": ACK_QOS}
         self._pubs = {
-            kind: node.create_publisher(types[kind], topic, ACK_QOS if kind == "ack" else EVENT_QOS)
+            kind: node.create_publisher(types[kind], topic, qos.get(kind, EVENT_QOS))
             for kind, topic in self._topics.items()
         }
         self._command_pub: Any = None  # an external plant's actuator (plant_commands)

@@ -18,6 +18,7 @@ from rclpy.executors import Executor, ExternalShutdownException
 
 from etoc_agent.ros.agent_io import close_checkpoints
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib, tight_timer_slack
+from etoc_agent.ros.qos import use_dds_profile
 from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_FAULT, EXIT_INTERRUPTED, SETTLE_S
 from etoc_agent.runtime.local_bus import LocalBus
 from etoc_plant_sim.errors import EtocError
@@ -52,6 +53,7 @@ def run_agents(
     """``etoc-agent``: bad input exits 2 with one line, a failed agent 1, a signal 130."""
     argv = list(sys.argv if args is None else ["etoc-agent", *args])
     tight_timer_slack()  # realtime waits end on time (lag p50 0.31 -> 0.28 ms, N = 16)
+    use_dds_profile()
     rclpy.init(args=argv)
     parser = argparse.ArgumentParser(prog="etoc-agent", description=description)
     parser.add_argument("--agent-ids", type=_agent_ids, required=True)

@@ -38,7 +38,7 @@ from etoc_agent.ros.agent_loop import run_agents
 from etoc_agent.ros.executor import cpu_seconds
 from etoc_agent.ros.params import declare
 from etoc_agent.ros.plant_io import plant_sensing, subscribe_sensor
-from etoc_agent.ros.qos import ACK_QOS, EVENT_QOS, PLAN_READER_QOS, TICK_QOS
+from etoc_agent.ros.qos import READER_QOS
 from etoc_agent.runtime.checkpoint import checkpoint_path
 from etoc_agent.runtime.checkpoint import read as read_checkpoint
 from etoc_agent.runtime.contracts import (
@@ -74,14 +74,10 @@ class AgentNode(Node):
         self.cpu_at_start: float | None = None  # CPU seconds when the run's first tick came
         self.error: str | None = None  # bad input (a plan that does not name this agent)
         self.io = AgentIO(self, agent_id, bus, values)
-        # A deeper reader queue than the writer's: a forged plan latched first cannot push
-        # the supervisor's out of it (each writer's latched sample arrives on its own).
+        # A reader that keeps all (bounded, qos.py): forged plans latched first, or many,
+        # cannot push the supervisor's out of it (each writer's latched sample arrives).
         self._plan_sub = self.create_subscription(
-            Plan,
-            PLAN_TOPIC,
-            self._on_plan,
-            PLAN_READER_QOS,
-            raw=True,
+            Plan, PLAN_TOPIC, self._on_plan, READER_QOS, raw=True
         )
 
     @property
@@ -147,7 +143,7 @@ class AgentNode(Node):
                 StateBroadcast,
                 topic,
                 lambda data, j=j, topic=topic: self._on_state(j, topic, data),  # type: ignore[misc]
-                EVENT_QOS,
+                READER_QOS,
                 raw=True,
             )
         for j in remote:
@@ -156,7 +152,7 @@ class AgentNode(Node):
                 Ack,
                 topic,
                 lambda data, j=j, topic=topic: self._on_ack(j, topic, data),  # type: ignore[misc]
-                ACK_QOS,
+                READER_QOS,
                 raw=True,
             )
 
@@ -168,7 +164,7 @@ class AgentNode(Node):
                 self.cpu_at_start = cpu_seconds()
             self.io.send(p.on_tick(msg, time.monotonic(), time.time()))
 
-        self.create_subscription(Tick, TICK_TOPIC, on_tick, TICK_QOS, raw=True)
+        self.create_subscription(Tick, TICK_TOPIC, on_tick, READER_QOS, raw=True)
         # Wall time: these must fire whatever the supervisor does.
         steady = RclClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(

@@ -14,7 +14,7 @@ from typing import Any
 
 from rclpy.serialization import serialize_message
 
-from etoc_agent.runtime.tags import LinkKeys, read_link_file
+from etoc_agent.runtime.tags import LinkKeys, read_link_file, tail_receivers
 from etoc_msgs_schema import cdr
 
 __all__ = ["Auth", "load_auth", "serialized", "type_name", "unsealed"]
@@ -49,6 +49,20 @@ class Auth:
         """Why ``raw`` must be dropped, or None (always None without a keystore)."""
         if self.keys is None:
             return None
+        return self.keys.check(topic, raw, sender, mac_to, receiver)
+
+    def check_raw(
+        self, topic: str, raw: bytes, sender: int, receiver: int | None = None
+    ) -> str | None:
+        """:meth:`check` before decoding: the tag first, so a forged message costs a tag
+        and leaves the reader's queue fast (a flood: docs/security.md)."""
+        if self.keys is None:
+            return None
+        if raw[:2] != cdr.ENCAPSULATION_CDR_LE:
+            return f"malformed: not plain little-endian CDR (header {bytes(raw[:4]).hex(' ')})"
+        mac_to = tail_receivers(raw)
+        if mac_to is None:
+            return "malformed: no mac_to and mac of 16-byte tags at its end"
         return self.keys.check(topic, raw, sender, mac_to, receiver)
 
 

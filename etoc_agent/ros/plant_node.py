@@ -37,7 +37,7 @@ from etoc_agent.ros.agent_loop import _agent_ids
 from etoc_agent.ros.auth import load_auth
 from etoc_agent.ros.executor import make_executor, tight_timer_slack
 from etoc_agent.ros.params import declare
-from etoc_agent.ros.qos import COMMAND_QOS, PLAN_READER_QOS, SENSOR_WRITER_QOS, TICK_QOS
+from etoc_agent.ros.qos import COMMAND_QOS, READER_QOS, SENSOR_WRITER_QOS, use_dds_profile
 from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_INTERRUPTED, RUN_DEFAULTS
 from etoc_agent.runtime.tags import SUPERVISOR_ID
 from etoc_msgs_schema import PLAN_TOPIC, TICK_TOPIC
@@ -130,8 +130,8 @@ class PlantHost(Node):
         self.plants: list[PlantNode] = []
         self.stopped = False
         self.error: str | None = None
-        self.create_subscription(Plan, PLAN_TOPIC, self._on_plan, PLAN_READER_QOS, raw=True)
-        self.create_subscription(Tick, TICK_TOPIC, self._on_tick, TICK_QOS, raw=True)
+        self.create_subscription(Plan, PLAN_TOPIC, self._on_plan, READER_QOS, raw=True)
+        self.create_subscription(Tick, TICK_TOPIC, self._on_tick, READER_QOS, raw=True)
 
     def _checked(self, topic: str, data: bytes, decode: Any) -> Any:
         try:
@@ -170,6 +170,7 @@ class PlantHost(Node):
 def main(args: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if args is None else ["etoc-plant", *args])
     tight_timer_slack()
+    use_dds_profile()
     rclpy.init(args=argv)
     parser = argparse.ArgumentParser(prog="etoc-plant", description=__doc__.split("\n")[0])
     parser.add_argument("--agent-ids", type=_agent_ids, required=True)

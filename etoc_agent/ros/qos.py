@@ -1,17 +1,24 @@
 """QoS of every etoc topic, in one place, and its rosbag2 ``offered_qos_profiles`` form.
 
-State, control and telemetry are RELIABLE and TRANSIENT_LOCAL with KEEP_LAST 100: a
+Writers of state, control, telemetry and the ticks are RELIABLE and TRANSIENT_LOCAL: a
 subscriber that matches late (the recorder, a neighbour that starts after the t = 0
-broadcast) still gets the broadcasts it missed, and reliability with a history far
-deeper than what can be in flight means none is dropped. In lockstep the fastest agent
-runs at most ``LOCKSTEP_LEAD_TICKS`` (64) ticks ahead of the slowest, and state and
-control go out only on events, so at most that many messages per topic are outstanding
-and 100 is a margin (telemetry carries only READY, FINAL and WAITING heartbeats, the
-trajectory one batch per ``LOCKSTEP_BATCH_TICKS``). In realtime mode a receiver that
-falls 100 ticks behind is reported as lagging by the supervisor.
+broadcast) still gets what it missed. Their readers keep ALL (``READER_QOS``), bounded by
+the Fast DDS profile every etoc process loads (``fastdds_profile.xml``,
+:func:`use_dds_profile`): a full reader refuses new samples instead of dropping the oldest,
+and a refused sample stays in its writer's history to be resent. So a flood of forged
+samples (from any writer of the topic: readers keep one queue for all of them) cannot push
+a genuine one out; it can only delay it, for as long as the writer's history holds it:
+``STATE_HISTORY_DEPTH`` (500) broadcasts, control updates and acks, 5 s of one per 10-ms
+tick (docs/security.md#what-a-flood-costs). Telemetry, trajectory batches and run status
+keep ``HISTORY_DEPTH`` (100): in lockstep the fastest agent runs at most
+``LOCKSTEP_LEAD_TICKS`` (64) ticks ahead of the slowest, a batch goes out every
+``LOCKSTEP_BATCH_TICKS``, and in realtime one per simulated second.
 """
 
 from __future__ import annotations
+
+import os
+from pathlib import Path
 
 from rclpy.qos import (
     QoSDurabilityPolicy,
@@ -24,17 +31,32 @@ __all__ = [
     "ACK_QOS",
     "CLOCK_QOS",
     "COMMAND_QOS",
+    "DDS_PROFILE",
     "EVENT_QOS",
     "PLAN_QOS",
-    "PLAN_READER_QOS",
+    "READER_QOS",
     "RECORDER_SENSOR_QOS",
     "SENSOR_READER_QOS",
     "SENSOR_WRITER_QOS",
+    "STATE_QOS",
     "TICK_QOS",
     "qos_dict",
+    "use_dds_profile",
 ]
 
 HISTORY_DEPTH = 100
+STATE_HISTORY_DEPTH = 500
+DDS_PROFILE = Path(__file__).with_name("fastdds_profile.xml")
+"""Every etoc reader's resource limits (docs/security.md#what-a-flood-costs)."""
+
+
+def use_dds_profile() -> None:
+    """Call before ``rclpy.init``: Fast DDS reads the profile when the process's first
+    participant is made. A profile file the user names (FASTRTPS_DEFAULT_PROFILES_FILE) is
+    kept; its readers then have Fast DDS's default limits (5000 samples) unless it sets
+    them."""
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(DDS_PROFILE))
+
 
 EVENT_QOS = QoSProfile(
     history=QoSHistoryPolicy.KEEP_LAST,
@@ -42,10 +64,27 @@ EVENT_QOS = QoSProfile(
     reliability=QoSReliabilityPolicy.RELIABLE,
     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
 )
-"""State broadcasts, control updates, telemetry and run status."""
+"""Telemetry, trajectory batches and run status (writers)."""
+
+STATE_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=STATE_HISTORY_DEPTH,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""State broadcasts and control updates (writers): deep enough to outlast a flood."""
+
+READER_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_ALL,
+    depth=HISTORY_DEPTH,  # not used with KEEP_ALL: the profile's max_samples bounds it
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""Every reader of an etoc topic (agents, plants, the recorder): nothing is dropped to
+make room; a full queue holds new samples back at their writers."""
 
 TICK_QOS = EVENT_QOS
-"""The lockstep tick: reliable and latched, so an agent that matches late still gets it."""
+"""The lockstep tick (writer): reliable and latched, so an agent that matches late gets it."""
 
 CLOCK_QOS = QoSProfile(
     history=QoSHistoryPolicy.KEEP_LAST,
@@ -84,18 +123,9 @@ PLAN_QOS = QoSProfile(
 )
 """``/etoc/plan``: published once, latched for agents that start (or restart) later."""
 
-PLAN_READER_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=16,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-)
-"""An agent's reader of ``/etoc/plan``: each writer's latched plan arrives, and 16 deep, a
-forged one (latched first, or many) does not push the supervisor's out before it is read."""
-
-ACK_QOS = EVENT_QOS
-"""Lockstep acknowledgements: reliable and latched like the state, so a neighbour whose
-subscription matches late still gets every acknowledgement it must wait for."""
+ACK_QOS = STATE_QOS
+"""Lockstep acknowledgements (writer): reliable and latched like the state, so a neighbour
+whose subscription matches late still gets every acknowledgement it must wait for."""
 
 # -- an external plant's topics (docs/scenario-format.md#external-plants) ---------------
 SENSOR_DEPTH = 10

@@ -37,9 +37,9 @@ from etoc_agent.ros.qos import (
     ACK_QOS,
     COMMAND_QOS,
     EVENT_QOS,
-    PLAN_READER_QOS,
+    READER_QOS,
     RECORDER_SENSOR_QOS,
-    TICK_QOS,
+    STATE_QOS,
     qos_dict,
 )
 from etoc_agent.runtime.inbox import Inbox
@@ -66,6 +66,7 @@ __all__ = ["Recorder", "type_name"]
 
 # Distinct rejection reasons kept per topic; the rest are counted as "other".
 MAX_REASONS = 16
+REJECTED_STORED = 200  # per topic: what /etoc/rejected holds of a flood (the rest counted)
 
 Handler = Callable[[Any], None]
 Check = Callable[[Any], str | None]  # the reason a message is rejected, or None
@@ -80,7 +81,8 @@ class Recorder:
         self, node: Node, auth: Auth, ids: list[int], run_id: str, live: Callable[[], bool]
     ) -> None:
         self.node, self.auth, self.ids, self.run_id, self.live = node, auth, ids, run_id, live
-        self.rejected: dict[str, dict] = {}  # topic -> count, reasons, publishers seen
+        self.rejected: dict[str, dict] = {}  # topic -> count, stored, reasons, publishers
+        self._asked: dict[str, tuple[float, list[str]]] = {}  # topic -> (when, publishers)
         self.invalid: dict[str, int] = {}
         self.channels: list[tuple[str, str, QoSProfile]] = []  # for the bag, once it exists
         # The supervisor validates what it records with the same checks as the agents.
@@ -117,7 +119,8 @@ class Recorder:
         qos: QoSProfile = EVENT_QOS,
         validate: Check | None = None,
     ) -> Any:
-        """Subscribe to an agent's topic: checked bytes to the bag, then to ``handler``."""
+        """Subscribe to an agent's topic: checked bytes to the bag, then to ``handler``.
+        ``qos`` is the writers' (the bag's offered QoS); the reader keeps all (qos.py)."""
         self.channels.append((topic, type_name(cls), qos))
         # The raw bytes go to the bag as they are; the handler gets them decoded by the
         # schema-generated CDR decoder, several times cheaper than rclpy's (bench/).
@@ -128,13 +131,17 @@ class Recorder:
         sender = parsed[0]
 
         def receive(data: bytes) -> None:
+            # The tag before decoding: a flood's forged messages cost a tag each.
+            why = self.auth.check_raw(topic, data, sender)
+            if why is not None:
+                self.reject(topic, type_name(cls), why, data)
+                return
             try:
                 msg = decode(data)
             except ValueError as exc:  # recorded apart, like a bad tag: it stops nothing
                 self.reject(topic, type_name(cls), f"malformed: {exc}", data)
                 return
-            why = self.auth.check(topic, data, sender, msg.mac_to)
-            if why is None and validate is not None:
+            if validate is not None:
                 why = validate(msg)
             if why is not None:
                 self.reject(topic, type_name(cls), why, data)
@@ -143,7 +150,7 @@ class Recorder:
             if handler is not None and self.live():
                 handler(msg)
 
-        return self.node.create_subscription(cls, topic, receive, qos, raw=True)
+        return self.node.create_subscription(cls, topic, receive, READER_QOS, raw=True)
 
     def record_agents(
         self,
@@ -161,8 +168,8 @@ class Recorder:
             if record_acks:
                 self.record_raw(Ack, ack_topic(i), None, ACK_QOS)
             check = self.state_check(i)
-            self.record_raw(StateBroadcast, state_topic(i), on_state(i), validate=check)
-            self.record_raw(ControlUpdate, control_topic(i), None)
+            self.record_raw(StateBroadcast, state_topic(i), on_state(i), STATE_QOS, check)
+            self.record_raw(ControlUpdate, control_topic(i), None, STATE_QOS)
             topic = telemetry_topic(i)
             self.record_raw(Telemetry, topic, self._named(i, topic, on_telemetry(i)))
             topic = trajectory_topic(i)
@@ -170,8 +177,8 @@ class Recorder:
                 self.record_raw(Trajectory, topic, self._named(i, topic, on_trajectory(i)))
             )
         if self.auth.on:  # forged plans and ticks are recorded too (ours are checked, skipped)
-            self.watch_own(Plan, PLAN_TOPIC, PLAN_READER_QOS)
-            self.watch_own(Tick, TICK_TOPIC, TICK_QOS)
+            self.watch_own(Plan, PLAN_TOPIC)
+            self.watch_own(Tick, TICK_TOPIC)
         # Also without keys: malformed bytes on an agent's topic are rejected too.
         self.channels.append((REJECTED_TOPIC, type_name(Rejected), EVENT_QOS))
         return batch_subs
@@ -264,23 +271,23 @@ class Recorder:
 
         return handle
 
-    def watch_own(self, cls: type, topic: str, qos: QoSProfile) -> None:
+    def watch_own(self, cls: type, topic: str) -> None:
         """Plan and tick: ours come back and are skipped; any other is recorded apart."""
         decode = cdr.decoder(type_name(cls))
 
         def receive(data: bytes) -> None:
-            try:
-                msg = decode(data)
-            except ValueError as exc:
-                self.reject(topic, type_name(cls), f"malformed: {exc}", data)
-                return
-            why = self.auth.check(topic, data, SUPERVISOR_ID, msg.mac_to, receiver=self.ids[0])
-            if why is None and cls is Plan and msg.run_id != self.run_id:
-                why = f"run id {msg.run_id!r}: not this run's"
+            why = self.auth.check_raw(topic, data, SUPERVISOR_ID, receiver=self.ids[0])
+            if why is None and cls is Plan:
+                try:
+                    run_id = decode(data).run_id
+                except ValueError as exc:
+                    run_id, why = self.run_id, f"malformed: {exc}"
+                if run_id != self.run_id:
+                    why = f"run id {run_id!r}: not this run's"
             if why is not None:
                 self.reject(topic, type_name(cls), why, data)
 
-        self.node.create_subscription(cls, topic, receive, qos, raw=True)
+        self.node.create_subscription(cls, topic, receive, READER_QOS, raw=True)
 
     def state_check(self, agent_id: int) -> Check:
         """The agents' own checks of a broadcast (id, order, finite): a replayed genuine
@@ -294,21 +301,25 @@ class Recorder:
         return check
 
     def reject(self, topic: str, type_name: str, why: str, data: bytes) -> None:
-        """Record a message that failed its check on its own channel, and who publishes."""
-        seen = self.rejected.setdefault(topic, {"count": 0, "reasons": {}, "publishers": []})
+        """Count a message that failed its check, and store the first ``REJECTED_STORED``
+        of its topic on their own channel with the topic's publishers (a flood is counted,
+        not stored: ``stored`` against ``count``)."""
+        seen = self.rejected.setdefault(
+            topic, {"count": 0, "stored": 0, "reasons": {}, "publishers": []}
+        )
         seen["count"] += 1
         # Bounded: a flood of distinct reasons (malformed bytes each their own) is counted.
         key = why if why in seen["reasons"] or len(seen["reasons"]) < MAX_REASONS else "other"
         seen["reasons"][key] = seen["reasons"].get(key, 0) + 1
-        publishers = [
-            f"{p.node_namespace.rstrip('/')}/{p.node_name} gid={bytes(p.endpoint_gid).hex()}"
-            for p in self.node.get_publishers_info_by_topic(topic)
-        ]
+        publishers = self._publishers(topic)
         seen["publishers"] = sorted(set(seen["publishers"]) | set(publishers))
         if seen["count"] & (seen["count"] - 1) == 0:  # 1st, 2nd, 4th, ...: named, not a flood
             self.node.get_logger().warning(
                 f"rejected message {seen['count']} on {topic}: {why}; publishers: {publishers}"
             )
+        if seen["stored"] >= REJECTED_STORED:
+            return
+        seen["stored"] += 1
         rejected = Rejected(
             stamp=time_msg(time.time()),
             topic=topic,
@@ -318,6 +329,19 @@ class Recorder:
             data=data,
         )
         self.bag.write(REJECTED_TOPIC, serialized(rejected))
+
+    def _publishers(self, topic: str) -> list[str]:
+        """The topic's publishers (name and GID), asked of the graph at most once a second:
+        the query costs more than the tag check a forged message fails."""
+        now = time.monotonic()
+        asked = self._asked.get(topic)
+        if asked is None or now - asked[0] >= 1.0:
+            names = [
+                f"{p.node_namespace.rstrip('/')}/{p.node_name} gid={bytes(p.endpoint_gid).hex()}"
+                for p in self.node.get_publishers_info_by_topic(topic)
+            ]
+            asked = self._asked[topic] = (now, names)
+        return asked[1]
 
     def invalid_message(self, topic: str, why: str) -> None:
         """A message that passed its tag but says the wrong sender: counted and named."""

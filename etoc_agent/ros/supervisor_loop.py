@@ -16,6 +16,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
+from etoc_agent.ros.qos import use_dds_profile
 from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_SUSPECT
 from etoc_plant_sim.errors import EtocError
 
@@ -28,6 +29,7 @@ __all__ = ["run_supervisor"]
 def run_supervisor(make_node: Callable[[], SupervisorNode], args: Sequence[str] | None) -> int:
     """``etoc-supervisor``: bad input exits 2 with one line, a signal ends the run cleanly."""
     argv = list(sys.argv if args is None else ["etoc-supervisor", *args])
+    use_dds_profile()
     rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     interrupted: list[str] = []
     signal.signal(signal.SIGINT, lambda *_: interrupted.append("SIGINT"))

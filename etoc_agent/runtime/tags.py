@@ -25,6 +25,7 @@ __all__ = [
     "LinkKeys",
     "principal_name",
     "read_link_file",
+    "tail_receivers",
 ]
 
 SUPERVISOR_ID = 0
@@ -39,6 +40,21 @@ Derive = Callable[[int, int], "bytes | None"]
 
 def principal_name(principal: int) -> str:
     return "the supervisor" if principal == SUPERVISOR_ID else f"agent {principal}"
+
+
+def tail_receivers(raw: bytes) -> list[int] | None:
+    """``mac_to`` read from the end of a serialized message, nothing else decoded; None
+    if the bytes end in no ``mac_to`` and ``mac`` of 16-byte tags. What lets a receiver
+    drop a forged message for the cost of one tag, before decoding it."""
+    size = len(raw)
+    for n in range((size - 12) // (4 + TAG_BYTES) + 1):
+        end = size - 8 - (4 + TAG_BYTES) * n  # where mac_to's length is
+        if (
+            _U32.unpack_from(raw, size - 4 - TAG_BYTES * n)[0] == TAG_BYTES * n
+            and _U32.unpack_from(raw, end)[0] == n
+        ):
+            return list(struct.unpack_from(f"<{n}I", raw, end + 4))
+    return None
 
 
 def read_link_file(path: str | Path, mine: Iterable[int], run_id: str) -> LinkKeys:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import time
 
 import pytest
 from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
@@ -16,14 +17,16 @@ from rosbags.highlevel import AnyReader
 
 from etoc_agent.records.inspect import inspect_summary
 from etoc_agent.records.reader import mcap_file, read_bag
+from etoc_agent.ros.auth import serialized
 from etoc_agent.ros.convert import state_bytes
+from etoc_agent.ros.recorder import REJECTED_STORED
 from etoc_agent.runtime.contracts import EXIT_SUSPECT
 from etoc_agent.runtime.keys import Keystore, link_keys, load_keystore
 from etoc_msgs_schema.encode import read_state
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import StepOutput
 from etoc_plant_sim.twin import run_twin
-from tests.support.deploy import PAPER, ROOT, start, wait_mid_run
+from tests.support.deploy import PAPER, ROOT, start, still_running, wait_mid_run
 from tests.support.intruder import Intruder
 from tests.support.rosenv import fresh_domain_id, wait_until
 
@@ -236,6 +239,61 @@ def test_an_agent_host_and_an_outsider_cannot_speak_for_agent_1(tmp_path):
     link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
     assert link["invalid"] == 2 and link["accounted"] and link["gaps"] == 0
     assert (store / "agent_1.key").exists()  # a given keystore is the user's: kept
+
+
+FLOOD = 20_000  # forged messages per topic, from one process without keys
+ACK_1 = "/etoc/agent_1/ack"
+
+
+def test_a_flood_of_forged_broadcasts_and_acks_loses_nothing_genuine(tmp_path):
+    """20 000 forged broadcasts and 20 000 forged acknowledgements of agent 1, each burst
+    in under 5 s, mid-run. Agent 2 and the recorder read both topics (--record-acks), and
+    their readers keep one queue for all writers: bounded KEEP_ALL readers (qos.py) hold a
+    forged sample back instead of pushing a genuine one out. The bag holds every genuine
+    broadcast and acknowledgement, lockstep equals the twin, and the bag counts what it
+    rejected and how much of that it did not store."""
+    out, domain = tmp_path / "run", fresh_domain_id()
+    proc = start(PAPER, out, "--duration", str(DURATION), "--record-acks", domain=domain)
+    intruder = Intruder(domain)
+    forged = {
+        STATE_1: (
+            StateBroadcast,
+            state_bytes(
+                1, StepOutput(7, 0.07, [0.0], 3.0, 3.0, 0.0, 0.0, True, 10**6, False, 0, 0, 0, 0)
+            ),
+        ),
+        ACK_1: (Ack, serialized(Ack(agent_id=1, tick=10**6, seq=10**6))),
+    }
+    bursts = {}
+    try:
+        pubs = {topic: intruder.publisher(cls, topic) for topic, (cls, _) in forged.items()}
+        wait_mid_run(out, ticks=5, proc=proc)
+        for topic, (_, data) in forged.items():  # agent 2 and the recorder read each
+            wait_until(lambda t=topic: pubs[t].get_subscription_count() >= 2, 30, intruder.spin)
+            started = time.monotonic()
+            for _ in range(FLOOD):
+                pubs[topic].publish(data)
+            bursts[topic] = time.monotonic() - started
+        still_running(proc)  # the run ended before the flood: nothing was tested
+    finally:
+        output = _finish(proc, [intruder])
+    assert all(b < 5.0 for b in bursts.values()), bursts
+    summary = _suspect_and_equal_to_the_twin(proc, output, out)  # every broadcast in the bag
+    rec = read_bag(out / "bag")
+    acks = sorted(m.tick for m in rec.messages[ACK_1] if m.agent_id == 1)
+    n_ticks = round(DURATION / rec.run["h"])
+    assert acks == list(range(acks[0], acks[0] + len(acks))) and len(acks) >= n_ticks - 1
+    link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
+    assert link["accounted"] and link["gaps"] == 0 and link["invalid"] > REJECTED_STORED
+    stored = [t for t, _ in _rejected(out)]
+    for topic in forged:
+        seen = summary["rejected_messages"][topic]
+        # What the recorder took in of the flood (the forger's own queue drops the rest):
+        # more than its store holds, so the bound is met and said.
+        assert seen["count"] > REJECTED_STORED and seen["stored"] == REJECTED_STORED, seen
+        assert stored.count(topic) == REJECTED_STORED
+        assert any(f"{seen['count'] - REJECTED_STORED} not stored" in s
+                   for s in summary["suspicions"])  # fmt: skip
 
 
 def test_a_forged_broadcast_in_realtime_leaves_the_clean_error(tmp_path):

@@ -200,3 +200,55 @@ def test_every_message_a_node_serializes_passes_a_strict_reader():
         except SerdeError:
             trailing.append(name)
     assert "etoc_msgs/msg/Telemetry" in trailing  # the case this guards against still exists
+
+
+def test_the_tag_is_checked_from_the_tail_before_anything_is_decoded():
+    """``check_raw`` reads mac_to from the message's end: a sealed message passes, one
+    forged, cut, foreign or tagged for others fails, each with its reason."""
+    from etoc_msgs.msg import StateBroadcast
+
+    from etoc_agent.ros.auth import Auth
+    from etoc_agent.runtime.tags import tail_receivers
+
+    table = {(1, 2): b"a" * 32, (1, 0): b"b" * 32}
+    sender, receiver = Auth(LinkKeys(table, [1], "run-a")), LinkKeys(table, [0], "run-a")
+    sealed = sender.seal(1, "/s", StateBroadcast(agent_id=1, seq=7, z=0.5), [2, 0])
+    assert tail_receivers(sealed) == [2, 0]
+    check = Auth(receiver).check_raw
+    assert check("/s", sealed, 1) is None
+    assert check("/s", sealed, 1, receiver=2) is None  # another receiver's tag, checked
+    flipped = sealed[:10] + bytes([sealed[10] ^ 1]) + sealed[11:]
+    assert check("/s", flipped, 1).startswith("bad tag")
+    assert check("/other", sealed, 1).startswith("bad tag")  # the topic is signed too
+    unsealed_bytes = Auth(None).seal(1, "/s", StateBroadcast(agent_id=1), [])
+    assert tail_receivers(unsealed_bytes) == [] and check("/s", unsealed_bytes, 1) == "no tag"
+    for junk in (b"\x00\x01\x00\x00\x01", b"\x00\x01\x00\x00" + bytes(52) + b"\xff" * 8):
+        assert check("/s", junk, 1).startswith("malformed: no mac_to"), junk
+    assert check("/s", b"\x00\x07\x00\x00" + bytes(60), 1).startswith("malformed: not plain")
+    assert Auth(None).check_raw("/s", b"", 1) is None  # a run without keys checks nothing
+
+
+def test_every_reader_queue_fits_the_dds_profile():
+    """Fast DDS refuses a reader whose KEEP_LAST depth exceeds the profile's
+    max_samples_per_instance; every KEEP_ALL reader is bounded by it, and the writers of
+    what a flood delays hold more than a full reader."""
+    import xml.etree.ElementTree as ET
+
+    from rclpy.qos import QoSHistoryPolicy
+
+    from etoc_agent.ros import qos
+
+    ns = {"d": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    root = ET.parse(qos.DDS_PROFILE).getroot()
+    reader = root.find("d:profiles/d:data_reader", ns)
+    assert reader is not None and reader.get("is_default_profile") == "true"
+    limits = reader.find("d:topic/d:resourceLimitsQos", ns)
+    per_instance = int(limits.find("d:max_samples_per_instance", ns).text)
+    assert int(limits.find("d:max_samples", ns).text) >= per_instance
+    profiles = [v for v in vars(qos).values() if isinstance(v, type(qos.EVENT_QOS))]
+    # Every profile but the deep writers' (state, control, acks) may be a reader's.
+    readers = [p for p in profiles if p is not qos.STATE_QOS]
+    keep_last = [p.depth for p in readers if p.history == QoSHistoryPolicy.KEEP_LAST]
+    assert max(keep_last) <= per_instance
+    assert qos.READER_QOS.history == QoSHistoryPolicy.KEEP_ALL
+    assert qos.STATE_QOS.depth > per_instance and qos.ACK_QOS is qos.STATE_QOS
