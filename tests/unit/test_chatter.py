@@ -49,6 +49,7 @@ def test_the_floor_is_relative_for_large_values_and_absolute_near_zero():
     )
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_rounding_noise_fires_nothing_once_the_thresholds_have_decayed():
     # c0 = c0_comm = 0: from about 60 s the paper's thresholds are below 1e-13 and, without
     # the floor, 59 % of agent 3's ticks in 60-90 s were control updates fired by noise.
@@ -58,6 +59,7 @@ def test_rounding_noise_fires_nothing_once_the_thresholds_have_decayed():
     assert worst["comm"] <= MAX_SHARE and worst["control"] <= MAX_SHARE, worst
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 @pytest.mark.parametrize("seed", [1, 3])
 def test_generated_scenarios_stay_calm_and_within_tolerance_for_600_s(seed):
     data = random_scenario_dict(5, seed=seed, h=0.01, duration=600.0)
@@ -72,6 +74,7 @@ def test_generated_scenarios_stay_calm_and_within_tolerance_for_600_s(seed):
     assert err[settled["tick"] :].max() <= TOL
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_the_tuned_demo_file_stays_calm_and_within_tolerance_for_600_s():
     sc = load_scenario(TUNED)
     assert sc.params.c0 > 0 and sc.params.c0_comm > 0  # the tuner's tol / 10

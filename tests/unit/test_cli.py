@@ -123,6 +123,7 @@ def test_missing_and_non_yaml_files(tmp_path, capsys):
     assert err.startswith("etoc: error: ") and err.count("\n") == 1
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_subprocess_printed_agent3(root):
     env = dict(os.environ, PYTHONPATH=str(root))
     proc = subprocess.run(
@@ -144,6 +145,7 @@ def test_subprocess_printed_agent3(root):
     assert "regulator equations" in proc.stderr and "singular" in proc.stderr
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_etoc_agent_does_not_import_rclpy():
     code = (
         "import sys, etoc_agent.cli.main, etoc_agent.runtime.supervision, etoc_plant_sim.twin;"

@@ -8,6 +8,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from tests.support.deploy import PAPER
 
 PROBE = """
@@ -34,6 +36,7 @@ def test_keys_and_help_import_no_numerics(tmp_path):
     assert _heavy("keys", str(PAPER), "--check", str(tmp_path / "keys")) == []
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_a_command_that_simulates_does_import_them():
     """The probe sees the imports where they happen (so the test above can fail)."""
     assert _heavy("audit", str(PAPER)) == ["scipy", "sympy"]

@@ -2,6 +2,7 @@
 
 import control
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -103,6 +104,7 @@ def test_periodic_modes_converge(data, n):
 @settings(
     max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True
 )
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 @given(data=st.data())
 def test_event_modes_converge_with_theorem1_parameters(data):
     """Two agents 1 <-> 2 (lambda_2 = lambda_N = 2) so Lemma 1's beta bound is affordable."""

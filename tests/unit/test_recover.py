@@ -112,6 +112,7 @@ def test_the_source_bag_has_several_chunks_and_reads_everywhere(finished):
     assert len(read_everything(finished)) == 12000
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_recovery_keeps_every_complete_chunk_at_every_cut(finished, tmp_path):
     mcap = next(finished.glob("*.mcap"))
     original = mcap.read_bytes()

@@ -43,6 +43,7 @@ def test_simulate_out_writes_a_self_describing_run_json(twin_dir):
     assert run["y_star"] == load_scenario(PAPER).y_star
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_twin_report_matches_simulate_json(twin_dir, tmp_path, capsys):
     summary = json_of(["simulate", str(PAPER), "--duration", str(DURATION), "--json"], capsys)
     out = tmp_path / "report"
@@ -115,6 +116,7 @@ def test_time_to_tolerance_means_reach_and_stay():
     assert baseline_count(3000) == 3001
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_plot_writes_the_five_figures(twin_dir, tmp_path, capsys):
     out = tmp_path / "figs"
     assert main(["plot", str(twin_dir), "--out", str(out)]) == 0
@@ -176,6 +178,7 @@ def test_bad_source_exits_2_with_one_line_and_writes_nothing(command, setup, tmp
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_bad_source_from_a_real_process_has_no_traceback(tmp_path):
     proc = subprocess.run(
         [

@@ -14,6 +14,7 @@ import os
 import re
 import warnings
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
@@ -239,6 +240,7 @@ COSTS = st.recursive(
 )
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 @_settings(120)
 @given(COSTS, st.booleans())
 def test_random_cost_expressions(cost, plus_quadratic):

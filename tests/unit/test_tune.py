@@ -48,6 +48,7 @@ def test_json_shape_budget_and_never_worse_than_baseline(capsys):
     assert doc["best"]["t_settle"] <= 6.0
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_same_seed_same_result_whatever_the_workers(capsys):
     a = _tune_json(capsys, "--budget", "30", "--seed", "3", "--workers", "1")
     b = _tune_json(capsys, "--budget", "30", "--seed", "3", "--workers", "2")
@@ -104,6 +105,7 @@ def test_theorem_output_names_lemma1_bounds(capsys):
     assert all(line.startswith("Lemma 1") for line in doc["lemma1_broken"])
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_writes_a_scenario_that_loads_with_the_tuned_params(tmp_path, capsys):
     out = tmp_path / "tuned.yaml"
     doc = _tune_json(capsys, "--budget", "8", "--out", str(out), "--plot", str(tmp_path / "fig"))
@@ -149,6 +151,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, args, match
     assert not out.exists() and not (tmp_path / "p").exists()
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_progress_bar_only_on_a_terminal(tmp_path):
     cmd = [sys.executable, "-m", "etoc_agent.cli.main", "tune", str(FAST), *SMALL, "--budget", "6"]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -213,6 +216,7 @@ def _settled_counts(run_dir: Path, tol: float) -> tuple[int, int, float]:
     return bc, ctl, t_of[settle]
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_objective_matches_simulate_csvs(tmp_path, capsys):
     tuned = tmp_path / "tuned.yaml"
     doc = _tune_json(capsys, "--budget", "10", "--out", str(tuned))
@@ -263,6 +267,7 @@ def test_the_tuned_paper_example_meets_the_demo_promise(root):
         assert res.comm_counts[i] <= 0.1 * ticks and res.control_counts[i] <= 0.1 * ticks
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_fast_evaluator_agrees_with_the_reference_twin():
     """Not bit-identical (RK4 for the z ODE), but close: counts within a few per cent."""
     from etoc_plant_sim.batch import run_batch
@@ -279,6 +284,7 @@ def test_fast_evaluator_agrees_with_the_reference_twin():
         assert abs(f.t_settle - ref.t_settle) <= 1.0
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_time_limit_stops_the_search_early(capsys):
     doc = _tune_json(capsys, "--budget", "10000", "--time-limit", "3")
     assert doc["stopped_by_time"] and 0 < doc["evaluations"] < 10000
@@ -306,6 +312,7 @@ def test_pareto_front_is_not_dominated_and_is_plotted(tmp_path, capsys):
         )
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_header_reports_unseen_initial_conditions(tmp_path, capsys):
     out = tmp_path / "t.yaml"
     assert main(["tune", str(FAST), *SMALL, "--budget", "12", "--out", str(out)]) == 0
@@ -315,6 +322,7 @@ def test_header_reports_unseen_initial_conditions(tmp_path, capsys):
     assert "Figures below are the reference twin's" in head
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_a_small_budget_improves_a_generated_scenario(tmp_path, capsys):
     """Fewer evaluations than one batch still move off the start: >= 25 % fewer broadcasts."""
     from etoc_plant_sim.generate import random_scenario_dict
@@ -332,6 +340,7 @@ def test_a_small_budget_improves_a_generated_scenario(tmp_path, capsys):
     assert doc["best"]["broadcasts"] <= 0.75 * doc["baseline"]["broadcasts"]
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_the_winner_lasts_even_when_the_best_fast_trials_drift_out_later():
     """A long search here favours runs that settle by T = 6 s and leave the band by 20 s
     (measured: the best 12 all do); the fast evaluator then finds ones that last."""
