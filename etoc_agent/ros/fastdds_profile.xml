@@ -1,15 +1,39 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
   Loaded by every etoc process (etoc_agent/ros/qos.py: use_dds_profile), unless
-  FASTRTPS_DEFAULT_PROFILES_FILE names another file. It bounds every reader: an etoc
-  reader keeps ALL (qos.py: READER_QOS), so without a bound a flood of forged samples
-  would grow it without end. At 256 samples a full reader refuses new ones, and a
-  refused genuine sample waits in its writer's history (500 deep for state, control and
-  acks) to be resent. The cost of a flood is docs/security.md#what-a-flood-costs.
-  max_samples_per_instance must be at least every reader's KEEP_LAST depth (100 at most).
+  FASTRTPS_DEFAULT_PROFILES_FILE names another file. Three defaults:
+  - participant: 30 initial discovery announcements 0.1 s apart (Fast DDS: 5). A process
+    that starts while its peers are still starting was otherwise found only at the next
+    periodic announcement (3 s): a lockstep launch of the paper example waited 2-2.5 s
+    for one agent in each of 4 runs; with 30 it waited none (3.5-3.8 s in all, was 7.5 s).
+  - data_writer: a heartbeat every 0.1 s while samples are unacknowledged (Fast DDS: 3 s).
+    An agent leaving waits for its last messages to be acknowledged, and each waited out
+    its whole 2 s (SETTLE_S) for the acknowledgement of its last ack; a refused or lost
+    sample is also resent sooner.
+  - data_reader: an etoc reader keeps ALL (qos.py: READER_QOS), so without a bound a
+    flood of forged samples would grow it without end. At 256 samples a full reader
+    refuses new ones, and a refused genuine sample waits in its writer's history (500 deep
+    for state, control and acks) to be resent. The cost of a flood is
+    docs/security.md#what-a-flood-costs. max_samples_per_instance must be at least every
+    reader's KEEP_LAST depth (100 at most).
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
+    <participant profile_name="etoc_participant" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <initialAnnouncements>
+              <count>30</count>
+              <period>
+                <sec>0</sec>
+                <nanosec>100000000</nanosec>
+              </period>
+            </initialAnnouncements>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
     <data_reader profile_name="etoc_reader" is_default_profile="true">
       <topic>
         <resourceLimitsQos>
@@ -20,5 +44,13 @@
         </resourceLimitsQos>
       </topic>
     </data_reader>
+    <data_writer profile_name="etoc_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod>
+          <sec>0</sec>
+          <nanosec>100000000</nanosec>
+        </heartbeatPeriod>
+      </times>
+    </data_writer>
   </profiles>
 </dds>

@@ -32,6 +32,7 @@ from etoc_agent.runtime.contracts import (
     EXIT_OK,
     LOCKSTEP_LEAD_TICKS,
     REALTIME_HEARTBEAT,
+    START_REPORT_S,
 )
 from etoc_agent.runtime.overload import OverloadWatch
 from etoc_agent.runtime.protocol import FINAL, READY, WAITING
@@ -315,20 +316,8 @@ class RunClock:
             return []
         if self.tick < 0:
             out = self.try_start(now, wall, matched)
-            if self.tick < 0 and now - self.started > self.startup_timeout:
-                missing = [i for i, a in self.agents.items() if not (a.ready and a.state_seen)]
-                # What each says it lacks (its WAITING reports): whose first broadcast.
-                lacking = "".join(
-                    f"; agent {i} has no first broadcast from {w.waiting_for}"
-                    for i, w in self.agents.items()
-                    if i in missing and w.waiting_for
-                )
-                return self._fault(
-                    f"agents {missing} not ready within the start-up timeout of "
-                    f"{self.startup_timeout:.0f} s{lacking}{self.lacks(missing)}"
-                    if missing
-                    else "agents do not all subscribe to the tick topic"
-                )
+            if self.tick < 0 and (never := self._not_starting(now)):
+                return self._fault(never)
             return out
         if silent := self.sensor_fault(self, now):
             return self._fault(silent)
@@ -352,6 +341,38 @@ class RunClock:
             if stale and now - max(a.last_heard for a in self.agents.values()) > 1.0:
                 return self._fault(f"agents {stale} did not report the last tick")
         return self._heartbeat(now)
+
+    def _not_starting(self, now: float) -> str | None:
+        """Why the run cannot start, once it cannot: the start-up timeout has passed, or
+        agents that reported (every START_REPORT_S until tick 0) fell silent. Agents give
+        up after 6 x agent_timeout without a tick; a supervisor that waited out its longer
+        start-up timeout for them left a netns run hanging, unnamed, for 90 s."""
+        timed_out = now - self.started > self.startup_timeout
+        patience = max(self.agent_timeout, 5 * START_REPORT_S)
+        left = [
+            i
+            for i, a in self.agents.items()
+            if a.last_heard > self.started and now - a.last_heard > patience
+        ]
+        missing = [i for i, a in self.agents.items() if not (a.ready and a.state_seen)]
+        if not timed_out and not left:
+            return None
+        # What each says it lacks (its WAITING reports): whose first broadcast.
+        named = missing if timed_out else sorted(set(missing) | set(left))
+        lacking = "".join(
+            f"; agent {i} has no first broadcast from {w.waiting_for}"
+            for i, w in self.agents.items()
+            if i in named and w.waiting_for
+        )
+        if timed_out and missing:
+            why = f"not ready within the start-up timeout of {self.startup_timeout:.0f} s"
+            return f"agents {missing} {why}{lacking}{self.lacks(missing)}"
+        if timed_out:
+            return "agents do not all subscribe to the tick topic"
+        return (
+            f"agents {left} stopped answering during start-up: no report for "
+            f"{patience:.1f} s{lacking}{self.lacks(named)}"
+        )
 
     def _heartbeat(self, now: float) -> list[Order]:
         """Realtime: the tick message again (the start time, the tick the clock is at)

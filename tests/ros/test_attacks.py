@@ -8,6 +8,8 @@ import json
 import shutil
 import subprocess
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
@@ -34,6 +36,7 @@ pytestmark = pytest.mark.ros
 
 DURATION = 120.0  # lockstep: 12000 ticks, long enough to attack mid-run on an idle machine
 STATE_1 = "/etoc/agent_1/state"
+ACK_1 = "/etoc/agent_1/ack"
 
 
 def _twin(path=PAPER, duration=DURATION) -> dict[int, tuple[int, int]]:
@@ -56,14 +59,14 @@ def _finish(proc: subprocess.Popen, intruders: list[Intruder]) -> str:
     return stdout + stderr
 
 
-def _suspect_and_equal_to_the_twin(proc, output, out) -> dict:
+def _suspect_and_equal_to_the_twin(proc, output, out, duration: float = DURATION) -> dict:
     assert proc.returncode == EXIT_SUSPECT, output
     assert "the run completed but is not clean" in output
     summary = inspect_summary(read_bag(out / "bag"))
     assert summary["ended"] == "suspect" and summary["authenticated"] is True
     assert summary["suspicions"], summary
     # The genuine channels hold only what passed: the run is the twin's, event for event.
-    assert _counts(summary) == _twin()
+    assert _counts(summary) == _twin(duration=duration)
     return summary
 
 
@@ -73,24 +76,63 @@ def _rejected(out) -> list[tuple[str, str]]:
     return [(m.topic, m.reason) for m in rec.messages.get("/etoc/rejected", [])]
 
 
-def test_forged_replayed_and_stop_messages_mid_run_change_nothing(tmp_path):
-    out, domain = tmp_path / "run", fresh_domain_id()
-    proc = start(PAPER, out, "--duration", str(DURATION), domain=domain)
+def _forge_as_agent_1(private: X25519PrivateKey, roster: Keystore, run_id: str) -> bytes:
+    """A broadcast 'from agent 1' tagged for agent 2 and the supervisor with ``private``."""
+    keys = link_keys(Keystore(roster.path, roster.public, {1: private}), [1], run_id)
+    out = StepOutput(7, 0.07, [0.0], 3.0, 3.0, 0.0, 0.0, True, 10**9, False, 0, 0, 0, 0)
+    return keys.seal(1, STATE_1, state_bytes(1, out), [2, 0])
+
+
+MALFORMED = (
+    b"\x00\x07\x00\x00" + bytes(60),  # not plain little-endian CDR
+    b"\x00\x01\x00\x00\x01",  # cut short
+    b"\x00\x01\x00\x00" + bytes(52) + b"\xff" * 8,  # sequences past the end
+)
+BAD_TAG = "bad tag (not the sender's, or not this run's)"
+
+
+@dataclass
+class Attacked:
+    """One keyed lockstep run attacked mid-run in every way a keyless or wrongly keyed
+    process can speak: the tests below each check one kind. One launch serves them all
+    (each had a 120 s run of its own)."""
+
+    proc: subprocess.Popen
+    output: str
+    out: Path
+    store: Path
+
+
+@pytest.fixture(scope="module")
+def attacked(tmp_path_factory) -> Attacked:
+    tmp = tmp_path_factory.mktemp("attacked")
+    store = tmp / "keys"
+    made = subprocess.run(
+        ["etoc", "keys", str(PAPER), "--out", str(store)], capture_output=True, text=True
+    )
+    assert made.returncode == 0, made.stderr
+    run_id = "known-to-the-attacker"
+    # Agent 2's host: its own private key and the roster, but not agent 1's key.
+    host2 = tmp / "host2"
+    host2.mkdir()
+    shutil.copy(store / "roster.json", host2)
+    shutil.copy(store / "agent_2.key", host2)
+    roster = load_keystore(host2, [2], [0, 1, 2, 3, 4])
+    out, domain = tmp / "run", fresh_domain_id()
+    options = ("--duration", str(DURATION), "--keys", str(store), "--run-id", run_id)
+    proc = start(PAPER, out, *options, domain=domain)
     impostor = Intruder(domain, "etoc_agent_1")  # an agent's name: names prove nothing
+    readers = {STATE_1: (StateBroadcast, 2), ACK_1: (Ack, 1), "/etoc/tick": (Tick, 4)}
     try:
         impostor.capture(StateBroadcast, STATE_1)
-        for cls, topic in (
-            (StateBroadcast, STATE_1),
-            (Ack, "/etoc/agent_1/ack"),
-            (Tick, "/etoc/tick"),
-        ):
+        for topic, (cls, _) in readers.items():
             impostor.publisher(cls, topic)  # matched while the run starts, not mid-run
         wait_mid_run(out, ticks=5, proc=proc)
-        # Agent 1's out-neighbour (agent 2) and the recorder read each of these.
+        # Forged without a tag: agent 1's out-neighbour (agent 2) and the recorder read each.
         impostor.send(
             StateBroadcast, STATE_1, StateBroadcast(agent_id=1, seq=10**9, tick=1, z=3.0), 2
         )
-        impostor.send(Ack, "/etoc/agent_1/ack", Ack(agent_id=1, tick=10**6, seq=10**9), 1)
+        impostor.send(Ack, ACK_1, Ack(agent_id=1, tick=10**6, seq=10**9), 1)
         impostor.send(Tick, "/etoc/tick", Tick(tick=5, stop=True), 4)
 
         # A replay of agent 1's own (tagged) broadcast: the capture also holds the forged
@@ -99,64 +141,71 @@ def test_forged_replayed_and_stop_messages_mid_run_change_nothing(tmp_path):
             return [m for m in impostor.captured[STATE_1] if read_state(m).mac_to]
 
         wait_until(genuine, 30, impostor.spin)
-        impostor.send(StateBroadcast, STATE_1, genuine()[0], 2)  # a replay
+        impostor.send(StateBroadcast, STATE_1, genuine()[0], 2)
+        # Bytes that are not the topic's message, on every topic an agent reads.
+        for topic, (cls, count) in readers.items():
+            for data in MALFORMED:
+                impostor.send(cls, topic, data, count)
+        # Tagged by agent 2's host (it has the roster, not agent 1's key) and by an
+        # outsider's own key, for this run's id.
+        impostor.send(
+            StateBroadcast, STATE_1, _forge_as_agent_1(roster.private[2], roster, run_id), 2
+        )
+        outsider = _forge_as_agent_1(X25519PrivateKey.generate(), roster, run_id)
+        impostor.send(StateBroadcast, STATE_1, outsider, 2)
     finally:
         output = _finish(proc, [impostor])
-    summary = _suspect_and_equal_to_the_twin(proc, output, out)
+    return Attacked(proc, output, out, store)
+
+
+def test_every_attack_leaves_the_run_the_twins_and_each_rejection_accounted(attacked):
+    summary = _suspect_and_equal_to_the_twin(attacked.proc, attacked.output, attacked.out)
+    assert "Traceback" not in attacked.output, attacked.output
     link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
     # The forged high sequence number moved nothing: no gap, every broadcast received.
-    assert link["accounted"] and link["gaps"] == 0
-    assert link["invalid"] == 3  # the forged broadcast, the forged ack, the replay
+    # Invalid: the forged broadcast and ack, the replay, 3 + 3 malformed, 2 bad tags.
+    assert link["accounted"] and link["gaps"] == 0 and link["invalid"] == 11, link
     rejected = summary["rejected_messages"]
-    assert rejected[STATE_1]["count"] == 2 and rejected["/etoc/tick"]["count"] == 1
-    reasons = dict.fromkeys(rejected[STATE_1]["reasons"])
+    assert rejected[STATE_1]["count"] == 7 and rejected["/etoc/tick"]["count"] == 4
+    assert sorted(t for t, _ in _rejected(attacked.out)) == [STATE_1] * 7 + ["/etoc/tick"] * 4
+
+
+def test_forged_replayed_and_stop_messages_mid_run_change_nothing(attacked):
+    summary = inspect_summary(read_bag(attacked.out / "bag"))
+    reasons = summary["rejected_messages"][STATE_1]["reasons"]
     assert any("no tag" in r for r in reasons) and any("sequence number" in r for r in reasons)
     # Two publishers named etoc_agent_1, told apart by their GIDs.
-    named = [p for p in rejected[STATE_1]["publishers"] if p.startswith("/etoc_agent_1 gid=")]
-    assert len(named) == 2, rejected[STATE_1]["publishers"]
-    assert sorted(t for t, _ in _rejected(out)) == ["/etoc/agent_1/state"] * 2 + ["/etoc/tick"]
+    publishers = summary["rejected_messages"][STATE_1]["publishers"]
+    named = [p for p in publishers if p.startswith("/etoc_agent_1 gid=")]
+    assert len(named) == 2, publishers
     # An independent reader decodes every channel, the rejected one and the tags included.
-    with AnyReader([out / "bag"]) as reader:
+    with AnyReader([attacked.out / "bag"]) as reader:
         decoded = {}
         for conn, _, raw in reader.messages():
             decoded.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
-    assert len(decoded["/etoc/rejected"]) == 3
+    assert len(decoded["/etoc/rejected"]) == 11
     assert {m.topic for m in decoded["/etoc/rejected"]} == {STATE_1, "/etoc/tick"}
     genuine = decoded[STATE_1]
     assert all(list(m.mac_to) == [2, 0] and len(m.mac) == 32 for m in genuine)
 
 
-def test_malformed_bytes_on_every_topic_an_agent_reads_stop_nothing(tmp_path):
+def test_malformed_bytes_on_every_topic_an_agent_reads_stop_nothing(attacked):
     """Bytes that are not the topic's message (a foreign header, cut short) are rejected
     like a bad tag by the agents and the recorder alike; no node falls over."""
-    out, domain = tmp_path / "run", fresh_domain_id()
-    proc = start(PAPER, out, "--duration", str(DURATION), domain=domain)
-    intruder = Intruder(domain)
-    garbage = {
-        STATE_1: (StateBroadcast, 2),  # agent 2 and the recorder read it
-        "/etoc/agent_1/ack": (Ack, 1),
-        "/etoc/tick": (Tick, 4),
-    }
-    try:
-        for topic, (cls, _) in garbage.items():
-            intruder.publisher(cls, topic)
-        wait_mid_run(out, ticks=5, proc=proc)
-        for topic, (cls, readers) in garbage.items():
-            for data in (
-                b"\x00\x07\x00\x00" + bytes(60),  # not plain little-endian CDR
-                b"\x00\x01\x00\x00\x01",  # cut short
-                b"\x00\x01\x00\x00" + bytes(52) + b"\xff" * 8,  # sequences past the end
-            ):
-                intruder.send(cls, topic, data, readers)
-    finally:
-        output = _finish(proc, [intruder])
-    assert "Traceback" not in output, output
-    summary = _suspect_and_equal_to_the_twin(proc, output, out)
-    link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
-    assert link["accounted"] and link["gaps"] == 0 and link["invalid"] == 6
+    summary = inspect_summary(read_bag(attacked.out / "bag"))
+    for topic in (STATE_1, "/etoc/tick"):
+        reasons = summary["rejected_messages"][topic]["reasons"]
+        malformed = {r: n for r, n in reasons.items() if r.startswith("malformed: ")}
+        assert sum(malformed.values()) == 3, reasons
+    logs = "".join(p.read_text() for p in (attacked.out / "logs").glob("agent_*.log"))
+    assert "Traceback" not in logs
+
+
+def test_an_agent_host_and_an_outsider_cannot_speak_for_agent_1(attacked):
+    summary = inspect_summary(read_bag(attacked.out / "bag"))
     reasons = summary["rejected_messages"][STATE_1]["reasons"]
-    assert sum(reasons.values()) == 3 and all(r.startswith("malformed: ") for r in reasons)
-    assert sorted(t for t, _ in _rejected(out)) == [STATE_1] * 3 + ["/etoc/tick"] * 3
+    assert reasons.get(BAD_TAG) == 2, reasons
+    assert (attacked.store / "agent_1.key").exists()  # a given keystore is the user's: kept
 
 
 def _plan_of(bag) -> bytes:
@@ -165,6 +214,9 @@ def _plan_of(bag) -> bytes:
             assert channel.topic == "/etoc/plan"
             return message.data
     raise AssertionError("no plan in the bag")
+
+
+PLAN_RUN = 20.0  # latched before the start: long enough for every agent to match them
 
 
 def test_forged_and_replayed_plans_latched_first_do_not_stall_or_steer(tmp_path):
@@ -181,9 +233,9 @@ def test_forged_and_replayed_plans_latched_first_do_not_stall_or_steer(tmp_path)
     )
     replayer.publisher(Plan, "/etoc/plan", _latched()).publish(replay)
     out = tmp_path / "run"
-    proc = start(PAPER, out, "--duration", str(DURATION), domain=domain)
+    proc = start(PAPER, out, "--duration", str(PLAN_RUN), domain=domain)
     output = _finish(proc, [forger, replayer])
-    summary = _suspect_and_equal_to_the_twin(proc, output, out)
+    summary = _suspect_and_equal_to_the_twin(proc, output, out, PLAN_RUN)
     plans = summary["rejected_messages"]["/etoc/plan"]
     assert plans["count"] == 2, plans
     assert len(read_bag(out / "bag").messages["/etoc/plan"]) == 1  # the supervisor's own
@@ -198,51 +250,7 @@ def _latched():
     return PLAN_QOS
 
 
-def _forge_as_agent_1(private: X25519PrivateKey, roster: Keystore, run_id: str) -> bytes:
-    """A broadcast 'from agent 1' tagged for agent 2 and the supervisor with ``private``."""
-    keys = link_keys(Keystore(roster.path, roster.public, {1: private}), [1], run_id)
-    out = StepOutput(7, 0.07, [0.0], 3.0, 3.0, 0.0, 0.0, True, 10**9, False, 0, 0, 0, 0)
-    return keys.seal(1, STATE_1, state_bytes(1, out), [2, 0])
-
-
-def test_an_agent_host_and_an_outsider_cannot_speak_for_agent_1(tmp_path):
-    store = tmp_path / "keys"
-    made = subprocess.run(
-        ["etoc", "keys", str(PAPER), "--out", str(store)], capture_output=True, text=True
-    )
-    assert made.returncode == 0, made.stderr
-    run_id = "known-to-the-attacker"
-    # Agent 2's host: its own private key and the roster, but not agent 1's key.
-    host2 = tmp_path / "host2"
-    host2.mkdir()
-    shutil.copy(store / "roster.json", host2)
-    shutil.copy(store / "agent_2.key", host2)
-    roster = load_keystore(host2, [2], [0, 1, 2, 3, 4])
-    out, domain = tmp_path / "run", fresh_domain_id()
-    options = ("--duration", str(DURATION), "--keys", str(store), "--run-id", run_id)
-    proc = start(PAPER, out, *options, domain=domain)
-    intruder = Intruder(domain, "etoc_agent_1")
-    try:
-        intruder.publisher(StateBroadcast, STATE_1)  # matched while the run starts
-        wait_mid_run(out, ticks=5, proc=proc)
-        as_host2 = _forge_as_agent_1(roster.private[2], roster, run_id)
-        outsider = _forge_as_agent_1(X25519PrivateKey.generate(), roster, run_id)
-        intruder.send(StateBroadcast, STATE_1, as_host2, 2)
-        intruder.send(StateBroadcast, STATE_1, outsider, 2)
-    finally:
-        output = _finish(proc, [intruder])
-    summary = _suspect_and_equal_to_the_twin(proc, output, out)
-    seen = summary["rejected_messages"][STATE_1]
-    assert seen["count"] == 2 and list(seen["reasons"]) == [
-        "bad tag (not the sender's, or not this run's)"
-    ]
-    link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
-    assert link["invalid"] == 2 and link["accounted"] and link["gaps"] == 0
-    assert (store / "agent_1.key").exists()  # a given keystore is the user's: kept
-
-
 FLOOD = 20_000  # forged messages per topic, from one process without keys
-ACK_1 = "/etoc/agent_1/ack"
 
 
 def test_a_flood_of_forged_broadcasts_and_acks_loses_nothing_genuine(tmp_path):
@@ -302,7 +310,8 @@ def test_a_forged_broadcast_in_realtime_leaves_the_clean_error(tmp_path):
     twin = run_twin(load_scenario(tuned), duration=duration)
     clean_error = max(abs(twin.final[i]["y"] - twin.y_star) for i in twin.agent_ids)
     out, domain = tmp_path / "run", fresh_domain_id()
-    proc = start(tuned, out, "--clock", "realtime", "--duration", str(duration), domain=domain)
+    options = ("--clock", "realtime", "--real-time-factor", "2", "--duration", str(duration))
+    proc = start(tuned, out, *options, domain=domain)
     intruder = Intruder(domain, "etoc_agent_1")
     try:
         wait_mid_run(out, ticks=2, proc=proc)

@@ -129,7 +129,7 @@ def test_a_forged_sensor_is_named_and_its_lies_are_counted(tmp_path: Path):
     scenario = load_scenario(TUNED)
     order = scenario.agent(2).plant.order
     joints = default_joints(2, order)
-    proc = start(TUNED, out, *EXTERNAL, "--duration", "20", domain=domain)
+    proc = start(TUNED, out, *EXTERNAL, "--duration", "10", domain=domain)
     intruder = Intruder(domain)
     try:
         pub = intruder.publisher(JointState, sensor_topic(2), SENSOR_WRITER_QOS)

@@ -8,7 +8,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from etoc_agent.ros.qos import EVENT_QOS, PLAN_QOS
+from etoc_agent.ros.qos import EVENT_QOS, PLAN_QOS, use_dds_profile
 from tests.support.rosenv import wait_until
 
 __all__ = ["Intruder"]
@@ -18,6 +18,10 @@ class Intruder:
     """A node named ``name`` (an agent's name, say) on ``domain``; close it when done."""
 
     def __init__(self, domain: int, name: str = "etoc_intruder") -> None:
+        # etoc's discovery defaults, as an attacker may well have: a participant made
+        # before the run announces itself for 3 s, not 0.5, so the agents find it soon
+        # (the first participant of this process reads the variable).
+        use_dds_profile()
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
         self.node: Node = rclpy.create_node(name, context=self.context)

@@ -193,3 +193,26 @@ def test_the_supervisors_own_backlog_is_not_an_agents_drift():
         first = SimpleNamespace(tick=[0], latest_seq=[1], clock_seen=[0.01], clock_now=0.01)
         outs = c.on_batch(i, first, 2.0, start + 0.01 + 0.002 + skewed)
     assert outs[0].code == 1 and "agent 3's clock drifts: +1.800 s" in outs[0].detail
+
+
+def test_agents_that_fall_silent_before_the_start_are_named_before_the_timeout():
+    """Agents report every START_REPORT_S until tick 0 and give up after 6 x
+    agent_timeout; a supervisor that waited out its longer start-up timeout for them
+    hung a run across namespaces for 90 s, unnamed."""
+    c = _clock()
+    for i in IDS:
+        c.on_state(i, 1, 0.1, 100.0, True)
+    c.on_report(1, _report(READY), 0.2, 100.0, True)
+    c.on_report(2, _report(READY), 0.2, 100.0, True)
+    for t in (1.2, 2.2, 3.2, 4.2):  # agent 3 keeps reporting what it lacks
+        c.on_report(3, _report(WAITING, waiting_for=[2]), t, 100.0 + t, True)
+        c.on_report(2, _report(READY), t, 100.0 + t, True)
+        assert c.on_watchdog(t + 0.05, 100.0 + t, True) == []
+    outs = c.on_watchdog(5.3, 105.3, True)  # agent 1: silent for 5.1 s
+    assert outs == [
+        RunEnd(
+            1,
+            "agents [1] stopped answering during start-up: no report for 5.0 s; "
+            "agent 3 has no first broadcast from [2]",
+        )
+    ]
