@@ -308,6 +308,8 @@ if [ "$respawn" = 1 ]; then
         pids[idx]=$!
       elif [ "$code" != 0 ]; then
         echo "launch.sh: agent process [$group] died (status $code); no restart left" >&2
+        # The supervisor stops waiting out its respawn grace (supervisor_loop.py).
+        kill -USR1 "$supervisor" 2>/dev/null || true
       fi
       write_pids
     done

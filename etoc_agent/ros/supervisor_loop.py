@@ -34,6 +34,10 @@ def run_supervisor(make_node: Callable[[], SupervisorNode], args: Sequence[str] 
     interrupted: list[str] = []
     signal.signal(signal.SIGINT, lambda *_: interrupted.append("SIGINT"))
     signal.signal(signal.SIGTERM, lambda *_: interrupted.append("SIGTERM"))
+    # launch.sh --respawn: an agent process died with no restart left. A silent agent is
+    # then named after agent_timeout, without the grace a restart gets (it waited 30 s).
+    given_up: list[int] = []
+    signal.signal(signal.SIGUSR1, lambda *_: given_up.append(1))
     node = None
     try:
         node = make_node()
@@ -41,6 +45,8 @@ def run_supervisor(make_node: Callable[[], SupervisorNode], args: Sequence[str] 
         executor.add_node(node)
         while node.exit_code is None and not interrupted:
             executor.spin_once(timeout_sec=0.2)
+            if given_up:
+                node.clock.respawn_grace = 0.0
         if interrupted and node.exit_code is None:
             node.close(EXIT_INTERRUPTED, f"interrupted by {interrupted[0]}")
         # Let the stop tick and the last messages reach everyone before leaving.

@@ -185,5 +185,7 @@ def test_after_three_restarts_a_dead_agent_ends_the_run_naming_it(tmp_path):
     assert proc.returncode == 1, stdout + stderr
     assert "restart 3 of 3" in stderr and "died (status 137); no restart left" in stderr
     assert "etoc-supervisor: error: agent 2 stopped answering" in stderr
+    # No restart left (launch.sh's SIGUSR1): named after agent_timeout, not the 30-s grace.
+    assert "no telemetry for 1.0 s" in stderr, stderr
     summary = inspect_summary(read_bag(out / "bag"))
     assert summary["ended"] == "fault" and "agent 2" in summary["detail"]
