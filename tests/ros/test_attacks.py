@@ -34,7 +34,8 @@ from tests.support.rosenv import fresh_domain_id, wait_until
 
 pytestmark = pytest.mark.ros
 
-DURATION = 120.0  # lockstep: 12000 ticks, long enough to attack mid-run on an idle machine
+DURATION = 60.0  # lockstep: 6000 ticks (9-15 s here); the attacks take 1-2 s of it
+FLOOD_RUN = 120.0  # the flood slows the run: its two bursts need the run to outlast them
 STATE_1 = "/etoc/agent_1/state"
 ACK_1 = "/etoc/agent_1/ack"
 
@@ -153,6 +154,7 @@ def attacked(tmp_path_factory) -> Attacked:
         )
         outsider = _forge_as_agent_1(X25519PrivateKey.generate(), roster, run_id)
         impostor.send(StateBroadcast, STATE_1, outsider, 2)
+        still_running(proc)  # every attack was made mid-run
     finally:
         output = _finish(proc, [impostor])
     return Attacked(proc, output, out, store)
@@ -261,7 +263,7 @@ def test_a_flood_of_forged_broadcasts_and_acks_loses_nothing_genuine(tmp_path):
     broadcast and acknowledgement, lockstep equals the twin, and the bag counts what it
     rejected and how much of that it did not store."""
     out, domain = tmp_path / "run", fresh_domain_id()
-    proc = start(PAPER, out, "--duration", str(DURATION), "--record-acks", domain=domain)
+    proc = start(PAPER, out, "--duration", str(FLOOD_RUN), "--record-acks", domain=domain)
     intruder = Intruder(domain)
     forged = {
         STATE_1: (
@@ -286,10 +288,11 @@ def test_a_flood_of_forged_broadcasts_and_acks_loses_nothing_genuine(tmp_path):
     finally:
         output = _finish(proc, [intruder])
     assert all(b < 5.0 for b in bursts.values()), bursts
-    summary = _suspect_and_equal_to_the_twin(proc, output, out)  # every broadcast in the bag
+    # Every genuine broadcast is in the bag:
+    summary = _suspect_and_equal_to_the_twin(proc, output, out, FLOOD_RUN)
     rec = read_bag(out / "bag")
     acks = sorted(m.tick for m in rec.messages[ACK_1] if m.agent_id == 1)
-    n_ticks = round(DURATION / rec.run["h"])
+    n_ticks = round(FLOOD_RUN / rec.run["h"])
     assert acks == list(range(acks[0], acks[0] + len(acks))) and len(acks) >= n_ticks - 1
     link = next(x for x in summary["links"] if (x["from"], x["to"]) == (1, 2))
     assert link["accounted"] and link["gaps"] == 0 and link["invalid"] > REJECTED_STORED

@@ -19,6 +19,7 @@ from etoc_agent.runtime.contracts import EXIT_SUSPECT
 from tests.support.deploy import (
     FAST,
     PAPER,
+    ROOT,
     alive,
     launch,
     pids,
@@ -71,9 +72,9 @@ def test_a_realtime_run_longer_than_the_agents_patience_ends_normally(tmp_path):
 
 def _kill_agent_mid_run(out, proc, agent_index: int, drop_checkpoint: bool) -> int:
     """SIGKILL the agent process ``agent_index`` (launch.sh's pid order) once the run is
-    30 simulated seconds in; with ``drop_checkpoint`` its checkpoint goes first (the
+    KILLED_AT simulated seconds in; with ``drop_checkpoint`` its checkpoint goes first (the
     process is stopped meanwhile, so it cannot write another). Returns the killed pid."""
-    wait_mid_run(out, ticks=30, timeout=120, proc=proc)
+    wait_mid_run(out, ticks=KILLED_AT, timeout=120, proc=proc)
     pid = pids(out)[agent_index]
     if drop_checkpoint:
         os.kill(pid, signal.SIGSTOP)
@@ -84,14 +85,18 @@ def _kill_agent_mid_run(out, proc, agent_index: int, drop_checkpoint: bool) -> i
     return pid
 
 
-RESPAWN_RUN = ("--clock", "realtime", "--respawn", "--duration", "90", "--real-time-factor", "3")
+# The tuned example settles in about 20 s (the paper's file takes 90 s to 2e-4): killed
+# 10 s in, the team has 35 simulated seconds to reach y* again, 15 s of wall time.
+RESPAWNED = ROOT / "scenarios" / "paper_example_tuned.yaml"
+RESPAWN_RUN = ("--clock", "realtime", "--respawn", "--duration", "45", "--real-time-factor", "3")
+KILLED_AT = 10  # simulated seconds
 
 
 def test_a_killed_agent_is_respawned_resumes_from_its_checkpoint_and_the_team_reaches_y_star(
     tmp_path,
 ):
     out = tmp_path / "respawn"
-    proc = start(PAPER, out, *RESPAWN_RUN)
+    proc = start(RESPAWNED, out, *RESPAWN_RUN)
     try:
         _kill_agent_mid_run(out, proc, 2, drop_checkpoint=False)
         stdout, stderr = proc.communicate(timeout=240)
@@ -130,7 +135,7 @@ def test_an_agent_respawned_without_a_checkpoint_rejoins_from_its_initial_state(
     of the links into it died with it: a link is accounted again only when the latched
     history (100 deep) replayed all its sender had sent, and named where it did not."""
     out = tmp_path / "fresh"
-    proc = start(PAPER, out, *RESPAWN_RUN)
+    proc = start(RESPAWNED, out, *RESPAWN_RUN)
     try:
         _kill_agent_mid_run(out, proc, 2, drop_checkpoint=True)
         stdout, stderr = proc.communicate(timeout=240)
