@@ -1,7 +1,11 @@
 """What a fault does to the optimum, measured on real runs (README, "Faults", the table).
 
-Every run is ``scripts/launch.sh tests/data/fast_consensus.yaml --duration 40`` in lockstep,
-with its own ROS_DOMAIN_ID, compared with the fault-free run of the same scenario.
+Every run is ``scripts/launch.sh tests/data/fast_consensus.yaml --duration 40
+--agents-per-process 3`` in lockstep, with its own ROS_DOMAIN_ID, compared with the
+fault-free run of the same scenario. The faults are injected where each agent takes in
+its in-neighbours' messages (``runtime/inbox.py``), whichever way they came, and lockstep
+equals the twin however the agents are placed (``test_deployment.py``): one process for
+the three agents costs a third of the CPU of three.
 
 - A lost broadcast moves ``sum_i v_i`` but not the optimum: ``z = y* 1`` is an equilibrium
   for every value of the sum. Losses cost broadcasts and time instead.
@@ -44,7 +48,9 @@ class Effect:
 
 
 def measure(out: Path, *options: str, scenario: Path = FAST) -> Effect:
-    status, output = launch(scenario, out, "--duration", f"{DURATION:g}", *options)
+    status, output = launch(
+        scenario, out, "--duration", f"{DURATION:g}", "--agents-per-process", "3", *options
+    )
     assert status == 0, output
     run = read(out / "bag")
     tr, y_star = run.trajectory, run.y_star
