@@ -11,6 +11,7 @@ import sys
 
 __all__ = [
     "AGENT_DEFAULTS",
+    "AGENT_PATIENCE",
     "BATCH_SIM_S",
     "CLOCK_MODES",
     "EXIT_BAD_INPUT",
@@ -141,6 +142,9 @@ LOCKSTEP_BATCH_TICKS = 16
 # liveness (they stop after 6 x agent_timeout without any tick message). At the default
 # agent_timeout of 5 s that is 0.4 messages per second, far inside the traffic budget.
 REALTIME_HEARTBEAT = 0.5
+# An agent gives up after this many agent_timeouts without a tick; a supervisor still
+# starting names agents silent that long as gone.
+AGENT_PATIENCE = 6
 # launch.sh --respawn: restarts per agent process and run before its death is a fault,
 # and how much longer than agent_timeout the supervisor waits for a restarting agent
 # (a Python process with rclpy takes seconds to start on a busy host).

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from etoc_agent.runtime.contracts import (
+    AGENT_PATIENCE,
     BATCH_SIM_S,
     FINAL_WAIT_S,
     HEARTBEAT_S,
@@ -164,7 +165,7 @@ class AgentProtocol:
         self._flush_phase = (
             None if self.clock_mode == "lockstep" else (self.id * 37) % self.batch_ticks
         )
-        self.silence_timeout = self.agent_timeout * 6
+        self.silence_timeout = self.agent_timeout * AGENT_PATIENCE
         self._horizon = -1  # lockstep: the last tick the supervisor has granted
         self._acks: dict[int, dict[int, int]] = {j: {} for j in self.neighbours}
         self._waiting_since: float | None = None

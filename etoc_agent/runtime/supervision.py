@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, TypeAlias
 
 from etoc_agent.runtime.contracts import (
+    AGENT_PATIENCE,
     EXIT_FAULT,
     EXIT_OK,
     LOCKSTEP_LEAD_TICKS,
@@ -344,11 +345,13 @@ class RunClock:
 
     def _not_starting(self, now: float) -> str | None:
         """Why the run cannot start, once it cannot: the start-up timeout has passed, or
-        agents that reported (every START_REPORT_S until tick 0) fell silent. Agents give
-        up after 6 x agent_timeout without a tick; a supervisor that waited out its longer
-        start-up timeout for them left a netns run hanging, unnamed, for 90 s."""
+        agents that reported (every START_REPORT_S until tick 0) have been silent for as
+        long as agents wait for a tick before they give up (6 x agent_timeout): they have
+        left. A supervisor that waited out its longer start-up timeout for them left a
+        netns run hanging, unnamed, for 90 s. (Silence for agent_timeout alone was too
+        eager: a bench run at N = 64 had two agents silent for 30 s at start-up.)"""
         timed_out = now - self.started > self.startup_timeout
-        patience = max(self.agent_timeout, 5 * START_REPORT_S)
+        patience = max(AGENT_PATIENCE * self.agent_timeout, 5 * START_REPORT_S)
         left = [
             i
             for i, a in self.agents.items()

@@ -196,23 +196,23 @@ def test_the_supervisors_own_backlog_is_not_an_agents_drift():
 
 
 def test_agents_that_fall_silent_before_the_start_are_named_before_the_timeout():
-    """Agents report every START_REPORT_S until tick 0 and give up after 6 x
-    agent_timeout; a supervisor that waited out its longer start-up timeout for them
-    hung a run across namespaces for 90 s, unnamed."""
-    c = _clock()
+    """Agents report every START_REPORT_S until tick 0 and give up after AGENT_PATIENCE x
+    agent_timeout without one; a supervisor that waited out its longer start-up timeout
+    for them hung a run across namespaces for 90 s, unnamed."""
+    c = _clock()  # agent_timeout 2 s: agents give up after 12 s; start-up timeout 30 s
     for i in IDS:
         c.on_state(i, 1, 0.1, 100.0, True)
     c.on_report(1, _report(READY), 0.2, 100.0, True)
     c.on_report(2, _report(READY), 0.2, 100.0, True)
-    for t in (1.2, 2.2, 3.2, 4.2):  # agent 3 keeps reporting what it lacks
-        c.on_report(3, _report(WAITING, waiting_for=[2]), t, 100.0 + t, True)
-        c.on_report(2, _report(READY), t, 100.0 + t, True)
-        assert c.on_watchdog(t + 0.05, 100.0 + t, True) == []
-    outs = c.on_watchdog(5.3, 105.3, True)  # agent 1: silent for 5.1 s
+    for t in range(1, 12):  # agents 2 and 3 keep reporting; agent 1 is silent
+        c.on_report(3, _report(WAITING, waiting_for=[2]), t + 0.1, 100.0 + t, True)
+        c.on_report(2, _report(READY), t + 0.1, 100.0 + t, True)
+        assert c.on_watchdog(t + 0.15, 100.0 + t, True) == []
+    outs = c.on_watchdog(12.3, 112.3, True)  # agent 1: silent for 12.1 s
     assert outs == [
         RunEnd(
             1,
-            "agents [1] stopped answering during start-up: no report for 5.0 s; "
+            "agents [1] stopped answering during start-up: no report for 12.0 s; "
             "agent 3 has no first broadcast from [2]",
         )
     ]
