@@ -7,11 +7,18 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$root/scripts/env.sh"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
-for bench in twin_throughput deployment communication peer_disropt codec plant_sensing; do
-  python "$root/bench/$bench.py" --smoke --out "$tmp/$bench.json" >"$tmp/$bench.log" 2>&1 \
-    || { tail -20 "$tmp/$bench.log" >&2; echo "bench smoke: $bench failed" >&2; exit 1; }
-  echo "bench smoke: $bench ok"
+run_smoke() {  # run_smoke BENCH: its --smoke version into $tmp; its log's tail if it fails
+  python "$root/bench/$1.py" --smoke --out "$tmp/$1.json" >"$tmp/$1.log" 2>&1 \
+    || { tail -20 "$tmp/$1.log" >&2; echo "bench smoke: $1 failed" >&2; return 1; }
+  echo "bench smoke: $1 ok"
+}
+# The benches that start no DDS participant run beside those that launch nodes.
+( for bench in twin_throughput communication peer_disropt; do run_smoke "$bench" || exit 1; done ) &
+no_dds=$!
+for bench in deployment codec plant_sensing; do
+  run_smoke "$bench" || { kill "$no_dds" 2>/dev/null || true; exit 1; }
 done
+wait "$no_dds" || exit 1
 # The A/B against an older tree, with this tree standing in for it (one short round).
 python "$root/bench/lockstep_ab.py" --old-tree "$root" --rounds 1 --ticks 50 \
   --out "$tmp/lockstep_ab.json" >"$tmp/lockstep_ab.log" 2>&1 \
