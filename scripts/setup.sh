@@ -27,13 +27,9 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 if [ "$(cat "$venv/.etoc-requirements" 2>/dev/null)" != "$req_hash" ]; then
   mkdir -p "$(dirname "$log")"
-  # --no-compile: Python compiles each module on its first import instead, only those
-  # used (pip's byte-compiling of every file took 30 of 65 s here).
-  "$venv/bin/python" -m pip install --disable-pip-version-check -q --no-compile \
-    -r requirements.txt >"$log" 2>&1 \
+  "$venv/bin/python" -m pip install --disable-pip-version-check -q -r requirements.txt >"$log" 2>&1 \
     || { tail -5 "$log" >&2; die "pip install -r requirements.txt failed (full log: $log)"; }
-  "$venv/bin/python" -m pip install --disable-pip-version-check -q --no-compile --no-deps \
-    -e . >>"$log" 2>&1 \
+  "$venv/bin/python" -m pip install --disable-pip-version-check -q --no-deps -e . >>"$log" 2>&1 \
     || { tail -5 "$log" >&2; die "pip install -e . failed (full log: $log)"; }
   # The wheels' exported CMake targets name the include paths of the machine they were
   # built on; point them at this interpreter's
