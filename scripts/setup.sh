@@ -31,6 +31,12 @@ if [ "$(cat "$venv/.etoc-requirements" 2>/dev/null)" != "$req_hash" ]; then
     || { tail -5 "$log" >&2; die "pip install -r requirements.txt failed (full log: $log)"; }
   "$venv/bin/python" -m pip install --disable-pip-version-check -q --no-deps -e . >>"$log" 2>&1 \
     || { tail -5 "$log" >&2; die "pip install -e . failed (full log: $log)"; }
+  # The project's own modules, compiled once: an editable install leaves them to each
+  # process, and with PYTHONDONTWRITEBYTECODE set (this machine's environment, and CI's)
+  # every process compiled them again (a supervisor's imports: 2.0 -> 1.7 s). A module
+  # edited later is compiled from source again, as before.
+  "$venv/bin/python" -m compileall -q etoc_agent etoc_plant_sim etoc_msgs_schema >>"$log" 2>&1 \
+    || { tail -5 "$log" >&2; die "compileall of the project's modules failed (full log: $log)"; }
   # The wheels' exported CMake targets name the include paths of the machine they were
   # built on; point them at this interpreter's
   # (docs/design.md#the-environment-ros-2-from-wheels).
