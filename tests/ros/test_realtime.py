@@ -103,11 +103,15 @@ def test_a_killed_agent_is_respawned_resumes_from_its_checkpoint_and_the_team_re
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, stdout + stderr
     assert "agent process [2] died (status 137); restart 1 of 3" in stderr
     rec = read_bag(out / "bag")
     summary = inspect_summary(rec)
-    assert summary["ended"] == "normal" and summary["max_abs_error"] < 1e-3, summary
+    # Clean, unless the host starved it: then it says so, and _accounted_unless_overloaded
+    # below checks what it names.
+    overloaded = proc.returncode == EXIT_SUSPECT and summary["overloaded"] is not None
+    assert proc.returncode == 0 or overloaded, stdout + stderr
+    assert summary["ended"] == ("suspect" if overloaded else "normal"), summary
+    assert summary["max_abs_error"] < 1e-3, summary
     (restart,) = rec.result["restarts"]
     assert restart["agent"] == 2 and restart["incarnation"] == 1
     assert restart["checkpoint_tick"] is not None and restart["outage_ticks"] > 0
@@ -118,7 +122,7 @@ def test_a_killed_agent_is_respawned_resumes_from_its_checkpoint_and_the_team_re
     # carried across by the checkpoint (the latched replay of what it had is not counted
     # twice). Realtime does not promise delivery: other links on a loaded host may lose.
     twos = [link for link in rec.result["links"] if 2 in (link["from"], link["to"])]
-    assert twos and all(link["accounted"] for link in twos), rec.result["links"]
+    _accounted_unless_overloaded(rec.result, twos)
     assert summary["invalid_messages"] == 0
     text = subprocess.run(
         [sys.executable, "-m", "etoc_agent.cli.main", "inspect", str(out / "bag")],
@@ -159,8 +163,23 @@ def test_an_agent_respawned_without_a_checkpoint_rejoins_from_its_initial_state(
     # The counters of the links into agent 2 died with it; its own broadcasts, in both
     # incarnations, are accounted (no false gap or invalid from its new sequence numbers).
     from_two = [link for link in rec.result["links"] if link["from"] == 2]
-    assert from_two and all(link["accounted"] for link in from_two), rec.result["links"]
+    _accounted_unless_overloaded(rec.result, from_two)
     assert summary["invalid_messages"] == 0
+
+
+def _accounted_unless_overloaded(result: dict, links: list[dict]) -> None:
+    """Each link is accounted; or the run says it was overloaded and the link names what
+    it lost, all shown sent, none dropped as invalid. A starved receiver loses broadcasts
+    past its reader (256) and its sender's history (500): a CI run lost 178 on 2 -> 3, and
+    four of these runs side by side beside two busy loops lost 228-743 per link, each
+    named and each run "overloaded: ..." (the sequence numbers are no false gap)."""
+    assert links, result["links"]
+    for link in links:
+        if link["accounted"]:
+            continue
+        assert result.get("overloaded"), (link, result["detail"])
+        assert link["missing"] and link["missing_sent"] and not link["invalid"], link
+        assert f"link {link['from']} -> {link['to']}: not accounted: " in result["detail"]
 
 
 NO_CHECKPOINT_TOL = 1e-3  # measured 1.2e-4 twice (docs/realtime.md)
