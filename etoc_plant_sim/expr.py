@@ -77,6 +77,38 @@ _COMPARE = {
 Fn = Callable[[float], object]
 
 
+def _leaf(node: ast.AST, variable: str) -> tuple[str, float] | None:
+    """("s", 0) for the variable, ("c", value) for a number, else None."""
+    if isinstance(node, ast.Name) and node.id == variable:
+        return ("s", 0.0)
+    if isinstance(node, ast.Constant) and type(node.value) in (int, float):
+        return ("c", node.value)
+    return None
+
+
+def _binary(op, left: Fn, right: Fn, lleaf, rleaf) -> Fn:
+    """``op(left(s), right(s))`` with a number or the variable taken in place: a
+    gradient's leaves are most of its nodes, and a call per leaf was half its cost (the
+    same operation on the same floats, so the same bits)."""
+    if rleaf is not None and rleaf[0] == "c":
+        c = rleaf[1]
+        if lleaf is not None and lleaf[0] == "s":
+            return lambda s: op(s, c)
+        return lambda s: op(left(s), c)
+    if lleaf is not None and lleaf[0] == "c":
+        c = lleaf[1]
+        if rleaf is not None and rleaf[0] == "s":
+            return lambda s: op(c, s)
+        return lambda s: op(c, right(s))
+    if lleaf is not None and rleaf is not None:  # s op s
+        return lambda s: op(s, s)
+    if lleaf is not None:
+        return lambda s: op(s, right(s))
+    if rleaf is not None:
+        return lambda s: op(left(s), s)
+    return lambda s: op(left(s), right(s))
+
+
 def _build(node: ast.AST, variable: str, text: str) -> Fn:
     if isinstance(node, ast.Constant) and type(node.value) in (int, float):
         value = node.value
@@ -96,11 +128,9 @@ def _build(node: ast.AST, variable: str, text: str) -> Fn:
         value = _CONSTANTS[node.attr]
         return lambda s: value
     if isinstance(node, ast.BinOp) and type(node.op) in _BINARY:
-        op, left, right = (
-            _BINARY[type(node.op)],
-            *(_build(n, variable, text) for n in (node.left, node.right)),
-        )
-        return lambda s: op(left(s), right(s))
+        op = _BINARY[type(node.op)]
+        left, right = (_build(n, variable, text) for n in (node.left, node.right))
+        return _binary(op, left, right, _leaf(node.left, variable), _leaf(node.right, variable))
     if isinstance(node, ast.UnaryOp) and type(node.op) in _UNARY:
         op, arg = _UNARY[type(node.op)], _build(node.operand, variable, text)
         return lambda s: op(arg(s))

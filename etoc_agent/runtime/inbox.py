@@ -144,7 +144,11 @@ class Inbox:
 
     def latest(self, j: int, k: int) -> tuple[float, float]:
         """Realtime mode: whatever has arrived from ``j`` (and is due, under a delay)."""
-        return self.value(j, self.links[j].last_seq, k) or (math.nan, math.nan)
+        last = self.links[j].last_seq
+        got = self._values[j].get(last)  # the common case, every tick: the newest is due
+        if got is not None and got[0] <= k - self._delay.get(j, 0):
+            return got[1], got[2]
+        return self.value(j, last, k) or (math.nan, math.nan)
 
     def newest(self, j: int) -> tuple[int, float, float] | None:
         """``(tick, z, v)`` of the newest broadcast of ``j`` taken in (a checkpoint's)."""
@@ -166,8 +170,10 @@ class Inbox:
 
     def prune(self, j: int, k: int) -> None:
         """Forget what no tick after ``k`` can use: all but the newest broadcast due by then."""
-        due = k + 1 - self._delay.get(j, 0)
         values = self._values[j]
+        if len(values) < 2:  # the common case, every tick: nothing to forget
+            return
+        due = k + 1 - self._delay.get(j, 0)
         keep = max((seq for seq, got in values.items() if got[0] <= due), default=None)
         if keep is not None:
             for seq in [s for s in values if s < keep]:

@@ -32,7 +32,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from time import perf_counter
+from typing import Any, Literal, NamedTuple
 
 from etoc_agent.runtime.contracts import (
     AGENT_PATIENCE,
@@ -63,9 +64,9 @@ __all__ = [
 READY, FINAL, WAITING = -1, -2, -3
 
 
-@dataclass(frozen=True)
-class Row:
-    """One tick's report: the state after tick ``tick`` (at t_{tick+1})."""
+class Row(NamedTuple):
+    """One tick's report: the state after tick ``tick`` (at t_{tick+1}). A named tuple:
+    made every tick, and a frozen dataclass cost 2.0 us to make against 0.43 (timeit)."""
 
     tick: int
     out: StepOutput
@@ -423,8 +424,6 @@ class AgentProtocol:
     def _advance(
         self, k: int, values: dict[int, tuple[float, float]], clock: float, wall: float
     ) -> list[Publish]:
-        from time import perf_counter
-
         began = perf_counter()
         sensed: tuple = ()
         if self.sensing is not None:
