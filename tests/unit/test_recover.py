@@ -92,9 +92,14 @@ def chunk_layout(mcap: Path) -> list[tuple[int, int]]:
     ]
 
 
+# Four chunks of 64 KiB (checked below): every kind of cut, at and inside each of them.
+# (12 000 messages made 8 chunks, 19 cuts and 23 s of the suite, for the same kinds.)
+MESSAGES = 6000
+
+
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory) -> Path:
-    return write_bag(tmp_path_factory.mktemp("src") / "bag", 12000)
+    return write_bag(tmp_path_factory.mktemp("src") / "bag", MESSAGES)
 
 
 def cut_offsets(mcap: Path) -> dict[str, int]:
@@ -109,7 +114,7 @@ def cut_offsets(mcap: Path) -> dict[str, int]:
 
 def test_the_source_bag_has_several_chunks_and_reads_everywhere(finished):
     assert len(chunk_layout(next(finished.glob("*.mcap")))) >= 4
-    assert len(read_everything(finished)) == 12000
+    assert len(read_everything(finished)) == MESSAGES
 
 
 @pytest.mark.slow  # left out of the fast subset (README: Tests)
@@ -162,9 +167,9 @@ def test_an_intact_bag_is_only_reindexed_and_keeps_its_bytes(finished, tmp_path)
     before = next(bag.glob("*.mcap")).read_bytes()
     (bag / "metadata.yaml").write_text("stale: true\n")
     done = recover(bag)
-    assert done.reindexed_only and done.messages == 12000
+    assert done.reindexed_only and done.messages == MESSAGES
     assert next(bag.glob("*.mcap")).read_bytes() == before
-    assert len(read_everything(bag)) == 12000
+    assert len(read_everything(bag)) == MESSAGES
     assert read_bag(bag).result["ended"] == "normal"
 
 
