@@ -25,7 +25,7 @@ import sympy
 
 from .cost import _NUMPY_EXTRAS, S
 from .scenario import Scenario
-from .step import NOISE_FLOOR
+from .step import NOISE_FLOOR, linear_z_terms
 
 __all__ = ["BatchResult", "run_batch"]
 
@@ -142,10 +142,7 @@ def run_batch(
     alpha, beta = par["alpha"], par["beta"]
     ab = alpha * beta
     if quad:
-        aq = alpha * slope  # (lanes, nq)
-        decay = np.exp(-aq * h)
-        phi = np.where(aq > 0, (1 - decay) / np.where(aq > 0, aq, 1.0), h)
-        aqb = alpha * offset
+        decay, phi, aqb = linear_z_terms(alpha, slope, offset, h)  # (lanes, nq): step.py's
     n_sub = _substeps(runs, float(alpha.max()), h) if other else 1
     dt = h / n_sub
     alpha_o = alpha[:, 0][:, None]

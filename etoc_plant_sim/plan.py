@@ -14,6 +14,7 @@ keep their shapes (a 1 x n ``C`` stays 1 x n, so ``C @ x`` takes the same numpy 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -68,6 +69,9 @@ class AgentPlan:
     a: list = field(default_factory=list)
     b: list = field(default_factory=list)
     plant: dict = field(default_factory=dict)
+    # A quadratic cost's (q2, q1) of f = q2 s^2 + q1 s + q0 (step.py: the exact z update);
+    # empty for other costs, and in plans made before it.
+    quadratic: list = field(default_factory=list)
 
     @property
     def link(self) -> PlantLink:
@@ -122,6 +126,9 @@ class RunPlan:
                 agent = AgentPlan(**a)
                 agents.append(agent)
                 compile_expression(a["grad"])  # reject a bad gradient before anything runs
+                q = agent.quadratic
+                if q and not (len(q) == 2 and all(math.isfinite(float(c)) for c in q)):
+                    raise ValueError(f"quadratic: expected [q2, q1] (finite), got {q!r}")
                 where = f"agents[{n}].plant"
                 if agent.link.mode not in PLANT_MODES:
                     raise ValueError(f"mode {agent.link.mode!r}")
@@ -156,8 +163,9 @@ class _Gains:
 
 
 class _Cost:
-    def __init__(self, text: str) -> None:
+    def __init__(self, text: str, quadratic: list) -> None:
         self.grad = compile_expression(text)
+        self.quadratic = (float(quadratic[0]), float(quadratic[1])) if quadratic else None
 
 
 class _Agent:
@@ -168,7 +176,7 @@ class _Agent:
         self.id = a.id
         self.plant = _Plant(arr(a.ad, dtype=float), arr(a.bd, dtype=float), arr(a.c, dtype=float))
         self.gains = _Gains(arr(a.k1, dtype=float), float(a.k2))
-        self.cost = _Cost(a.grad)
+        self.cost = _Cost(a.grad, a.quadratic)
         self.x0 = arr(a.x0, dtype=float)
         self.z0, self.v0 = float(a.z0), float(a.v0)
 
@@ -232,6 +240,7 @@ def plan_from_scenario(scenario: Any) -> RunPlan:
                 a=np.asarray(spec.plant.A).tolist(),
                 b=np.asarray(spec.plant.B).reshape(-1).tolist(),
                 plant=spec.link.to_dict() if spec.link.external else {},
+                quadratic=list(spec.cost.quadratic or ()),
             )
         )
     return RunPlan(

@@ -45,6 +45,7 @@ __all__ = [
     "generator_update",
     "in_neighbour_list",
     "integrate_z",
+    "linear_z_terms",
     "plant_step",
     "threshold",
 ]
@@ -126,6 +127,17 @@ def integrate_z(
                 raise StepError(f"z ODE: step size underflow at z = {z!r} (h = {h})")
             dt = step * max(0.1, 0.9 * err**-0.2)
     return z, max(proposal, 1e-12 * h)
+
+
+def linear_z_terms(alpha, slope, offset, h: float):
+    """A quadratic cost (``f' = slope s + offset``): ``z' = -alpha f'(z) + drive`` is linear,
+    and over a tick exactly ``z+ = decay z + phi (drive - alpha offset)``. Returns
+    ``(decay, phi, alpha offset)`` (floats, or arrays of lanes); ``expm1`` keeps ``phi``
+    exact as ``alpha slope h`` goes to 0, where it tends to ``h``."""
+    rate = alpha * slope
+    decay = np.exp(-rate * h)
+    phi = np.where(rate != 0, -np.expm1(-rate * h) / np.where(rate != 0, rate, 1.0), h)
+    return decay, phi, alpha * offset
 
 
 def threshold(c0: float, c1: float, gamma: float, t: float) -> float:
@@ -246,6 +258,13 @@ class AgentStep:
         self.seq = 0
         self.tick = -1
         self._dt = params.h
+        # A quadratic cost: the exact update (3 float operations), not Dormand-Prince (7
+        # gradient evaluations and more per tick). The twin and the agents both come here.
+        quadratic = getattr(agent.cost, "quadratic", None)
+        self._linear_z: tuple[float, float, float] | None = None
+        if quadratic is not None:
+            terms = linear_z_terms(params.alpha, 2.0 * quadratic[0], quadratic[1], params.h)
+            self._linear_z = (float(terms[0]), float(terms[1]), float(terms[2]))
 
     @property
     def in_neighbours(self) -> tuple[int, ...]:
@@ -336,7 +355,11 @@ class AgentStep:
             self.x = plant_step(self._ad, self._bd, self.x, self.u)
         else:
             self.x = x_measured
-        self.z, self._dt = integrate_z(self._grad, p.alpha, drive, self.z, p.h, self._dt)
+        if self._linear_z is not None:
+            decay, phi, alpha_offset = self._linear_z
+            self.z = decay * self.z + phi * (drive - alpha_offset)
+        else:
+            self.z, self._dt = integrate_z(self._grad, p.alpha, drive, self.z, p.h, self._dt)
         self.v = v_next
         self.tick = k + 1
         t = self.tick * p.h

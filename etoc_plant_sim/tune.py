@@ -264,9 +264,8 @@ def _reference_run(base: Scenario, params: dict[str, float], tol: float, until: 
     horizon = base.params.duration
     sc = base.with_params(**params, duration=max(until, horizon))
     twin = run_twin_vectorised if len(sc.agents) > 8 else run_twin
-    kw = {"exact_quadratic": False} if twin is run_twin_vectorised else {}
     with np.errstate(all="ignore"):
-        res = twin(sc, sample_every=1, record_events=True, **kw)
+        res = twin(sc, sample_every=1, record_events=True)
     _, err = max_error_series(res)
     n_t = round(horizon / res.h)
     k = settling_index(err[: n_t + 1], tol)

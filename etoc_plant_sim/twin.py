@@ -3,15 +3,11 @@
 ``run_twin`` is the oracle: it drives exactly the ``AgentStep`` the ROS node uses.
 ``run_twin_vectorised`` steps all agents at once with numpy, for sweeps and benchmarks,
 through the same formula functions of ``step.py`` (plant, generator, triggers, control
-law) on zero-padded arrays of agents, and the same ``integrate_z`` per agent (its own
-adaptive step) for every cost that is not quadratic; its coupling sums add the same terms
-in the same order. The one float-level difference left: quadratic costs take the exact
-linear z update over a tick instead of Dormand-Prince to 1e-10. With
-``exact_quadratic=False`` the vectorised run is the reference run, bit for bit. With it,
-the two agree event for event until the first trigger test that the difference tips the
-other way; from there per-agent counts drift apart chaotically
-(docs/design.md#per-agent-event-counts-are-chaotic).
-``tests/test_twin.py`` states the measured divergence and bounds it.
+law) on zero-padded arrays of agents, the same exact linear z update for every quadratic
+cost (``linear_z_terms``, made per agent from the same floats), and the same
+``integrate_z`` per agent (its own adaptive step) for every other cost; its coupling sums
+add the same terms in the same order. So the vectorised run is the reference run, bit for
+bit (``tests/unit/test_twin.py``).
 
 Wall time (best of 3 to 5 on the shared 2-core machine, ``sample_every=0``,
 ``record_events=False``; "before" is the common-step vectorised solver this replaced):
@@ -46,6 +42,7 @@ from .step import (
     generator_update,
     in_neighbour_list,
     integrate_z,
+    linear_z_terms,
     plant_step,
     threshold,
 )
@@ -247,20 +244,15 @@ def _neighbour_slots(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _linear_z_update(
-    grad: StackedGradient, rows: np.ndarray, alpha: float, h: float
+    grad: StackedGradient, alpha: float, h: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(decay, phi, alpha b)`` with ``z(h) = decay z + phi (drive - alpha b)`` on ``rows``.
-
-    For a quadratic cost ``z' = -alpha (a z + b) + drive`` is linear, so that is exact over
-    one tick: ``decay = exp(-alpha a h)``, ``phi`` = the integral of ``exp(-alpha a s)`` over
-    ``[0, h]`` (``h`` for ``a == 0``). Other rows: all zero.
-    """
+    """``(decay, phi, alpha b)`` with ``z(h) = decay z + phi (drive - alpha b)`` on the
+    quadratic rows (others: zero), each made by ``linear_z_terms`` from one agent's
+    floats, as ``AgentStep`` makes its own: the same bits whatever numpy's array paths."""
     decay, phi, aqb = np.zeros(grad.n), np.zeros(grad.n), np.zeros(grad.n)
-    if rows.size:
-        a = grad.slope
-        decay[rows] = np.exp(-alpha * a * h)
-        phi[rows] = np.where(a > 0, (1 - decay[rows]) / np.where(a > 0, alpha * a, 1.0), h)
-        aqb[rows] = alpha * grad.offset
+    for q, r in enumerate(grad.quad_rows.tolist()):
+        terms = linear_z_terms(alpha, float(grad.slope[q]), float(grad.offset[q]), h)
+        decay[r], phi[r], aqb[r] = (float(t) for t in terms)
     return decay, phi, aqb
 
 
@@ -272,15 +264,14 @@ def run_twin_vectorised(
     *,
     sample_every: int = 1,
     record_events: bool = True,
-    exact_quadratic: bool = True,
 ) -> TwinResult:
     """All agents at once with numpy, through the same formulas as ``AgentStep``.
 
     Plants, coupling, triggers and control laws are array operations on zero-padded
     agents, bit for bit those of the reference step. The z ODE: agents with a quadratic
-    cost take the exact linear update over one tick (``exact_quadratic``); every other agent
-    is integrated with ``integrate_z``, with its own adaptive step, exactly as ``AgentStep``
-    does. With ``exact_quadratic=False`` the run is event for event the reference run.
+    cost take the exact linear update over one tick, every other agent ``integrate_z``
+    with its own adaptive step, exactly as ``AgentStep`` does: event for event the
+    reference run.
     """
     sc = scenario.with_overrides(duration, h)
     p = sc.params
@@ -307,8 +298,8 @@ def run_twin_vectorised(
     nb_rows, nb_w = _neighbour_slots(sc)
     alpha, beta, ab = p.alpha, p.beta, p.alpha * p.beta
     grad = stacked_gradient([a.cost for a in sc.agents])
-    exact_rows = grad.quad_rows if exact_quadratic else grad.quad_rows[:0]
-    decay, phi, aqb = _linear_z_update(grad, exact_rows, alpha, hh)
+    exact_rows = grad.quad_rows
+    decay, phi, aqb = _linear_z_update(grad, alpha, hh)
     ode_rows = sorted(set(range(n)) - set(exact_rows.tolist()))
     ode_grads = [sc.agents[r].cost.grad for r in ode_rows]
     ode_dt = [hh] * len(ode_rows)

@@ -65,7 +65,7 @@ def test_generated_scenarios_stay_calm_and_within_tolerance_for_600_s(seed):
     data = random_scenario_dict(5, seed=seed, h=0.01, duration=600.0)
     data["params"].update(c0=TOL / 10, c0_comm=TOL / 10)
     sc = scenario_from_dict(data, f"generated seed {seed}")
-    res = run_twin_vectorised(sc, exact_quadratic=False)  # the reference run, bit for bit
+    res = run_twin_vectorised(sc)  # the reference run, bit for bit
     worst = window_shares(res)
     assert worst["comm"] <= MAX_SHARE and worst["control"] <= MAX_SHARE, worst
     settled = events_to_tolerance(res, TOL)

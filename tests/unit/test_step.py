@@ -21,6 +21,7 @@ from etoc_plant_sim.step import (
     fires,
     generator_update,
     integrate_z,
+    linear_z_terms,
     plant_step,
     threshold,
 )
@@ -39,6 +40,32 @@ def test_integrate_z_meets_tolerance(alpha):
         atol=1e-13,
     )
     assert z1 == pytest.approx(sol.y[0, -1], rel=100 * Z_RTOL, abs=100 * Z_RTOL)
+
+
+@pytest.mark.parametrize("alpha", [1.0, 1000.0, 1e-9])
+def test_the_exact_update_of_a_quadratic_cost_is_the_ode_solution(alpha):
+    """``f = 1.3 (s - 0.4)^2``: ``f' = 2.6 s - 1.04``. One tick of the closed form against
+    Dormand-Prince to 1e-10 and against Radau to 1e-13; ``alpha -> 0`` (phi -> h) too."""
+    c = parse_cost("1.3 * (s - 0.4)**2")
+    slope, offset = 2 * c.quadratic[0], c.quadratic[1]
+    assert (slope, offset) == pytest.approx((2.6, -1.04))
+    decay, phi, alpha_offset = (float(t) for t in linear_z_terms(alpha, slope, offset, 0.05))
+    exact = decay * 1.7 + phi * (3.0 - alpha_offset)
+    dopri, _ = integrate_z(c.grad, alpha, 3.0, 1.7, 0.05, 0.05)
+    sol = scipy.integrate.solve_ivp(
+        lambda t, z: [-alpha * c.grad(z[0]) + 3.0], (0, 0.05), [1.7],
+        method="Radau", rtol=1e-13, atol=1e-13,
+    )  # fmt: skip
+    assert exact == pytest.approx(sol.y[0, -1], rel=1e-12, abs=1e-12)
+    assert exact == pytest.approx(dopri, rel=100 * Z_RTOL, abs=100 * Z_RTOL)
+
+
+def test_a_quadratic_cost_takes_the_exact_update_and_others_dormand_prince(two_agent):
+    """The step's path per cost (the twin and the agents share the step)."""
+    data = two_agent()  # two quadratic costs
+    data["agents"][0]["cost"] = "s**2*log(1+s**2)+(s+1)**2"
+    steps = _steps(scenario_from_dict(data))
+    assert steps[1]._linear_z is None and steps[2]._linear_z is not None
 
 
 def _steps(sc):

@@ -54,39 +54,6 @@ def test_twin_is_deterministic(paper_dict):
     assert a.events == b.events and a.trajectory == b.trajectory
 
 
-def _event_ticks(r) -> dict[tuple[int, str], list[int]]:
-    out: dict[tuple[int, str], list[int]] = {}
-    for e in r.events:
-        out.setdefault((e["agent"], e["kind"]), []).append(e["tick"])
-    return out
-
-
-def _first_divergent_tick(a, b) -> int | None:
-    """The first tick at which some agent's comm or control ticks differ (None: never)."""
-    ta, tb = _event_ticks(a), _event_ticks(b)
-    first = None
-    for key in ta.keys() | tb.keys():
-        la, lb = ta.get(key, []), tb.get(key, [])
-        diff = [min(x, y) for x, y in zip(la, lb, strict=False) if x != y]
-        if not diff and len(la) != len(lb):
-            diff = [max(la, lb, key=len)[min(len(la), len(lb))]]
-        if diff:
-            first = diff[0] if first is None else min(first, diff[0])
-    return first
-
-
-def _max_state_gap(a, b, before: int | None = None) -> float:
-    """Largest |difference| in x, y, z, v, u over the trajectory samples (before a tick)."""
-    gap = 0.0
-    for ra, rb in zip(a.trajectory, b.trajectory, strict=True):
-        assert (ra["tick"], ra["agent"]) == (rb["tick"], rb["agent"])
-        if before is not None and ra["tick"] >= before:
-            break
-        gap = max(gap, *(abs(ra[f] - rb[f]) for f in "yzvu"))
-        gap = max(gap, *(abs(p - q) for p, q in zip(ra["x"], rb["x"], strict=True)))
-    return gap
-
-
 def _agreement_case(name, paper_dict, root):
     if name == "paper":
         return scenario_from_dict(paper_dict, "p"), 30.0
@@ -99,48 +66,15 @@ AGREEMENT_CASES = ("paper", "fast_consensus", "random16")
 
 
 @pytest.mark.parametrize("name", AGREEMENT_CASES)
-def test_vectorised_is_the_reference_bit_for_bit_without_exact_quadratics(name, paper_dict, root):
-    """Same formulas, same order: every event, every sample equal to the last bit."""
-    sc, duration = _agreement_case(name, paper_dict, root)
-    ref = run_twin(sc, duration=duration)
-    vec = run_twin_vectorised(sc, duration=duration, exact_quadratic=False)
-    assert vec.events == ref.events
-    assert vec.trajectory == ref.trajectory
-    assert vec.summary() == ref.summary()
-
-
-# Measured (this machine, h = 10 ms) with the exact linear z update of the quadratic costs,
-# against the reference's Dormand-Prince to rtol = atol = 1e-10 per step: that is the one
-# float-level difference left, and it grows through the closed loop until a trigger test
-# falls the other way (docs/design.md#per-agent-event-counts-are-chaotic). Measured: first
-# divergent event tick; largest gap in x, y, z, v, u before it; over the whole run.
-# - paper, 30 s: none; 8.0e-7 (a 120 s run first diverges at tick 4923, 49 s).
-# - fast_consensus, 40 s: tick 2655 (26.6 s); 3.8e-7; 1.7e-4 (u held from different
-#   ticks); totals 508 vs 507 broadcasts, 117 vs 117 control updates; final gap 9.1e-8.
-# - random16 (seed 0), 10 s: none; 1.0e-9 (a 60 s run first diverges at tick 2944).
-AGREEMENT_BOUNDS = {  # name: (no divergence before tick, gap before it, gap over the run)
-    "paper": (3000, 5e-6, 5e-6),
-    "fast_consensus": (2000, 3e-6, 2e-3),
-    "random16": (1000, 1e-8, 1e-8),
-}
-
-
-@pytest.mark.parametrize("name", AGREEMENT_CASES)
-def test_vectorised_agrees_with_the_reference(name, paper_dict, root):
+def test_vectorised_is_the_reference_bit_for_bit(name, paper_dict, root):
+    """Same formulas, same order, the same exact update for the quadratic costs: every
+    event, every sample equal to the last bit."""
     sc, duration = _agreement_case(name, paper_dict, root)
     ref = run_twin(sc, duration=duration)
     vec = run_twin_vectorised(sc, duration=duration)
-    no_divergence_before, gap_before, gap_all = AGREEMENT_BOUNDS[name]
-    first = _first_divergent_tick(ref, vec)
-    assert first is None or first >= no_divergence_before, first
-    if first is None:  # identical tick lists: so are the per-agent counts
-        assert vec.comm_counts == ref.comm_counts and vec.control_counts == ref.control_counts
-    for counts in ("comm_counts", "control_counts"):
-        tr, tv = sum(getattr(ref, counts).values()), sum(getattr(vec, counts).values())
-        assert abs(tr - tv) <= 0.03 * tr, (counts, tr, tv)
-    assert _max_state_gap(ref, vec, before=first) <= gap_before
-    assert _max_state_gap(ref, vec) <= gap_all
-    assert vec.max_abs_error == pytest.approx(ref.max_abs_error, abs=gap_before)
+    assert vec.events == ref.events
+    assert vec.trajectory == ref.trajectory
+    assert vec.summary() == ref.summary()
 
 
 def test_vectorised_periodic_matches_closely(paper_dict):
