@@ -137,7 +137,7 @@ def test_an_agent_respawned_without_a_checkpoint_rejoins_from_its_initial_state(
     to y*, later than with a checkpoint (measured: see docs/realtime.md). Its state was
     reset, so the run is not clean: it ends "suspect" (exit 3) and says so. The counters
     of the links into it died with it: a link is accounted again only when the latched
-    history (100 deep) replayed all its sender had sent, and named where it did not."""
+    history (500 deep) replayed all its sender had sent, and named where it did not."""
     out = tmp_path / "fresh"
     proc = start(RESPAWNED, out, *RESPAWN_RUN)
     try:
