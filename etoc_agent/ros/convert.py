@@ -103,32 +103,32 @@ def report_msg(agent_id: int, report: Report) -> Telemetry:
 
 def trajectory_msg(agent_id: int, batch: Batch, sensed: bool = False) -> Trajectory:
     """Many tick reports in one message, column by column (``sensed``: an external plant's
-    columns too). Numeric columns as ``array.array``: rclpy takes those without checking
-    every element in Python (100 rows: 190 -> 130 us to make, timeit)."""
+    columns too). Numeric columns as ``array.array``, which rclpy stores as they are, and
+    x joined in numpy, not iterated float by float: 100 rows, 190 -> 130 us to make
+    (timeit; the arrays alone moved it 235 -> 220, x the rest)."""
     rows = batch.rows
     outs = [r.out for r in rows]
-    f64 = _f64
     return Trajectory(
         agent_id=agent_id,
         n_x=len(outs[0].x) if outs else 0,
         clock_now=batch.clock_now if math.isfinite(batch.clock_now) else 0.0,
         tick=array("q", [r.tick for r in rows]),
-        clock_seen=f64([r.clock_seen for r in rows]),
+        clock_seen=_f64([r.clock_seen for r in rows]),
         latest_seq=array("Q", [o.seq for o in outs]),
         x=_f64_bytes(np.concatenate([o.x for o in outs]) if outs else np.zeros(0)),
-        y=f64([o.y for o in outs]),
-        z=f64([o.z for o in outs]),
-        v=f64([o.v for o in outs]),
-        u=f64([o.u for o in outs]),
+        y=_f64([o.y for o in outs]),
+        z=_f64([o.z for o in outs]),
+        v=_f64([o.v for o in outs]),
+        u=_f64([o.u for o in outs]),
         comm_fired=[o.broadcast for o in outs],
         control_fired=[o.control for o in outs],
-        comm_error=f64([o.comm_error for o in outs]),
-        comm_threshold=f64([o.comm_threshold for o in outs]),
-        control_error=f64([o.control_error for o in outs]),
-        control_threshold=f64([o.control_threshold for o in outs]),
+        comm_error=_f64([o.comm_error for o in outs]),
+        comm_threshold=_f64([o.comm_threshold for o in outs]),
+        control_error=_f64([o.control_error for o in outs]),
+        control_threshold=_f64([o.control_threshold for o in outs]),
         comm_events=array("Q", [r.comm_events for r in rows]),
         control_events=array("Q", [r.control_events for r in rows]),
-        compute_seconds=f64([r.compute_seconds for r in rows]),
+        compute_seconds=_f64([r.compute_seconds for r in rows]),
         process_id=os.getpid(),
         process_cpu_s=cpu_seconds(),
         **(_sensed(rows) if sensed else {}),
