@@ -1,8 +1,9 @@
 """An agent process: ``--agent-ids``, one node each, and the one loop that spins them.
 
-The loop empties the local bus after every spin and, in realtime, steps every agent of
-the process whose tick is due (absolute due times, not a timer per node). Apart from
-``agent_node.py`` so that the node holds one agent and this the process.
+The loop empties the local bus after every spin, beats every agent's heartbeat and, in
+realtime, steps every agent of the process whose tick is due (absolute due times, not a
+timer per node). Apart from ``agent_node.py`` so that the node holds one agent and this
+the process.
 """
 
 from __future__ import annotations
@@ -19,7 +20,13 @@ from rclpy.executors import Executor, ExternalShutdownException
 from etoc_agent.ros.agent_io import close_checkpoints
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib, tight_timer_slack
 from etoc_agent.ros.qos import use_dds_profile
-from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_FAULT, EXIT_INTERRUPTED, SETTLE_S
+from etoc_agent.runtime.contracts import (
+    EXIT_BAD_INPUT,
+    EXIT_FAULT,
+    EXIT_INTERRUPTED,
+    HEARTBEAT_S,
+    SETTLE_S,
+)
 from etoc_agent.runtime.local_bus import LocalBus
 from etoc_plant_sim.errors import EtocError
 
@@ -29,12 +36,10 @@ if TYPE_CHECKING:
 __all__ = ["run_agents"]
 
 
-def _wait(nodes: list[AgentNode], longest: float = 0.5) -> float:
-    """How long the process may wait on DDS: until its next realtime tick falls due."""
+def _next_due(nodes: list[AgentNode]) -> float | None:
+    """The Unix time the process's next realtime tick falls due (None: none to come)."""
     dues = [d for n in nodes if (d := n.next_due()) is not None]
-    if not dues:
-        return longest
-    return min(longest, max(0.0, min(dues) - time.time()))
+    return min(dues) if dues else None
 
 
 def _agent_ids(text: str) -> list[int]:
@@ -97,27 +102,36 @@ def run_agents(
 
 
 def _spin(nodes: list[AgentNode], executor: Executor, bus: LocalBus) -> None:
-    """Until every agent of the process is done."""
+    """Until every agent of the process is done: one loop for the process's realtime
+    ticks, its agents' heartbeats (every ``HEARTBEAT_S``, not a timer per node: each timer
+    was a wake of its own, 4 a second per agent) and DDS."""
     realtime = nodes[0].run["clock_mode"] == "realtime"  # lockstep: no due times
+    beat = time.monotonic() + HEARTBEAT_S
     while rclpy.ok() and not all(n.done for n in nodes):
-        executor.spin_once(timeout_sec=_wait(nodes) if realtime else 0.5)
+        due = _next_due(nodes) if realtime else None
+        wait = 0.5 if due is None else due - time.time()
+        executor.spin_once(timeout_sec=max(0.0, min(wait, beat - time.monotonic())))
         # Only callbacks post to the bus: empty it before waiting on DDS again. A
         # ring of co-located agents runs here until it needs a message from outside
         # (at most the supervisor's horizon); py-spy showed a spin_once per round
         # cost more than the deliveries themselves.
         while bus.drain():
             pass
-        if not realtime:
-            continue
-        # Realtime: one loop steps every agent of the process whose tick is due, at
-        # the absolute due times start + (k + 1) h / rtf (not a timer per node).
-        wall = time.time()
-        for node in nodes:
-            due = node.next_due()
-            if due is not None and due <= wall:
-                node.on_due(wall)
-        while bus.drain():
-            pass
+        if realtime:
+            # One loop steps every agent of the process whose tick is due, at the
+            # absolute due times start + (k + 1) h / rtf (not a timer per node).
+            wall = time.time()
+            for node in nodes:
+                due = node.next_due()
+                if due is not None and due <= wall:
+                    node.on_due(wall)
+            while bus.drain():
+                pass
+        if (now := time.monotonic()) >= beat:
+            beat = max(beat + HEARTBEAT_S, now)
+            wall = time.time()
+            for node in nodes:
+                node.heartbeat(now, wall)
 
 
 def _report(nodes: list[AgentNode]) -> None:

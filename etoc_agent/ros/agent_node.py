@@ -28,8 +28,6 @@ from collections.abc import Sequence
 from typing import Any
 
 from etoc_msgs.msg import Ack, Plan, StateBroadcast, Tick
-from rclpy.clock import Clock as RclClock
-from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -43,7 +41,6 @@ from etoc_agent.runtime.checkpoint import checkpoint_path
 from etoc_agent.runtime.checkpoint import read as read_checkpoint
 from etoc_agent.runtime.contracts import (
     AGENT_DEFAULTS,
-    HEARTBEAT_S,
     RUN_DEFAULTS,
     agent_node_name,
 )
@@ -136,7 +133,7 @@ class AgentNode(Node):
             subscribe_sensor(self, io, sensing, lambda: self._begin(plan, p))
 
     def _subscribe(self, remote: list[int], p: AgentProtocol) -> None:
-        """The remote in-neighbours' broadcasts and acks, the ticks, and the heartbeat."""
+        """The remote in-neighbours' broadcasts and acks, and the ticks."""
         for j in remote:
             topic = state_topic(j)
             self.create_subscription(
@@ -165,13 +162,6 @@ class AgentNode(Node):
             self.io.send(p.on_tick(msg, time.monotonic(), time.time()))
 
         self.create_subscription(Tick, TICK_TOPIC, on_tick, READER_QOS, raw=True)
-        # Wall time: these must fire whatever the supervisor does.
-        steady = RclClock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(
-            HEARTBEAT_S,
-            lambda: self.io.send(p.on_heartbeat(time.monotonic(), time.time())),
-            clock=steady,
-        )
 
     def _begin(self, plan: RunPlan, p: AgentProtocol) -> None:
         """t = 0, or (a respawned realtime agent) resume from its checkpoint if it has one."""
@@ -197,6 +187,12 @@ class AgentNode(Node):
     def next_due(self) -> float | None:
         """Realtime: the Unix time this agent's next tick falls due (None: none to come)."""
         return None if self.protocol is None else self.protocol.next_due()
+
+    def heartbeat(self, now: float, wall: float) -> None:
+        """Every HEARTBEAT_S wall seconds, from the process loop, whatever the supervisor
+        does: WAITING reports, the FINAL deadline, liveness."""
+        if self.protocol is not None:
+            self.io.send(self.protocol.on_heartbeat(now, wall))
 
     def on_due(self, wall: float) -> None:
         """Realtime: take every tick due by ``wall`` on this agent's own clock."""

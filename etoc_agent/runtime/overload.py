@@ -55,6 +55,13 @@ class OverloadWatch:
     bound: float = OVERLOAD_LAG_S
     _processes: dict[int, _Process] = field(default_factory=dict)
 
+    def member(self, agent_id: int, pid: int) -> None:
+        """Agent ``agent_id`` runs in process ``pid``; also from a batch that comes after
+        the run ended (an agent of an overloaded process whose first batch came after the
+        fault was left out of its process's name: "agents 2-4 (process 1)")."""
+        if pid:
+            self._processes.setdefault(pid, _Process()).agents.add(agent_id)
+
     def on_batch(self, agent_id: int, pid: int, wall: float, cpu: float, lag: float) -> None:
         """One batch: its agent, process, the wall time and process CPU it was made at
         (0 CPU: an agent from before the field, not counted), and its largest tick lag."""

@@ -194,6 +194,8 @@ class RunClock:
         its clock readings."""
         watch = self.agents[agent_id]
         watch.last_heard = now
+        if not self.lockstep:
+            self.overload.member(agent_id, getattr(msg, "process_id", 0))
         if not len(msg.tick) or self.ended or self.tick < 0:
             return []
         first, last = int(msg.tick[0]), int(msg.tick[-1])

@@ -216,3 +216,25 @@ def test_agents_that_fall_silent_before_the_start_are_named_before_the_timeout()
             "agent 3 has no first broadcast from [2]",
         )
     ]
+
+
+def test_an_agent_whose_first_batch_comes_after_an_overload_fault_is_named_in_its_process():
+    """A CI run named "agents 2-4 (process 1)": agent 1's first batch came after the run
+    had ended on its process-mates' lag, and a batch after the end was not looked at."""
+    c = _started("realtime", n_ticks=1000)
+    behind = [(k + 1) * 0.01 + 30.0 for k in range(3)]  # 30 s behind: beyond the tolerance
+    for i in (2, 3):
+        batch = SimpleNamespace(
+            tick=[0, 1, 2], latest_seq=[1] * 3, clock_seen=behind, clock_now=behind[-1],
+            process_id=77, process_cpu_s=1.0 + i,
+        )  # fmt: skip
+        c.on_batch(i, batch, 1.0, 100.2 + 0.03)
+    assert c.ended
+    late = SimpleNamespace(
+        tick=[0, 1, 2], latest_seq=[1] * 3, clock_seen=behind, clock_now=behind[-1],
+        process_id=77, process_cpu_s=4.0,
+    )  # fmt: skip
+    assert c.on_batch(1, late, 1.1, 100.2 + 0.04) == []
+    (episode,) = c.overload.episodes()
+    assert episode["agents"] == [1, 2, 3] and episode["pid"] == 77
+    assert c.overload.sentence().startswith("overloaded: agents 1-3 (process 1) fell ")
