@@ -6,6 +6,7 @@ Apart from ``supervisor_node.py`` so that the node holds the run and this the pr
 
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 import time
@@ -43,6 +44,11 @@ def run_supervisor(make_node: Callable[[], SupervisorNode], args: Sequence[str] 
         node = make_node()
         executor = make_executor()
         executor.add_node(node)
+        # The scenario, the plan and the modules (sympy, scipy, networkx: 113 000 objects)
+        # live as long as the process: out of the collector's sight, a full collection no
+        # longer walks them (160 ms each; py-spy put 14 % of the supervisor's samples at
+        # N = 64 in the allocations that set them off).
+        gc.freeze()
         while node.exit_code is None and not interrupted:
             executor.spin_once(timeout_sec=0.2)
             if given_up:
