@@ -209,8 +209,9 @@ def test_after_three_restarts_a_dead_agent_ends_the_run_naming_it(tmp_path):
             proc.kill()
     assert proc.returncode == 1, stdout + stderr
     assert "restart 3 of 3" in stderr and "died (status 137); no restart left" in stderr
-    # Under load the detail may lead with an overload (a CI run: "overloaded: agents ...
-    # fell ... behind; that process used 0.04 of a core; agent 2 stopped answering").
+    # Under load the detail may lead with an overload (a suite run beside other work:
+    # "overloaded: agents ... fell ... behind; that process used 0.04 of a core; agent 2
+    # stopped answering").
     assert re.search(r"etoc-supervisor: error: (overloaded: .*; )?agent 2 stopped answering",
                      stderr), stderr  # fmt: skip
     # No restart left (launch.sh's SIGUSR1): named after agent_timeout, not the 30-s grace.

@@ -219,8 +219,9 @@ def test_agents_that_fall_silent_before_the_start_are_named_before_the_timeout()
 
 
 def test_an_agent_whose_first_batch_comes_after_an_overload_fault_is_named_in_its_process():
-    """A CI run named "agents 2-4 (process 1)": agent 1's first batch came after the run
-    had ended on its process-mates' lag, and a batch after the end was not looked at."""
+    """test_overload named "agents 2-4 (process 1)" in 1 of 2 runs: agent 1's first batch
+    came after the run had ended on its process-mates' lag, and a batch after the end was
+    not looked at."""
     c = _started("realtime", n_ticks=1000)
     behind = [(k + 1) * 0.01 + 30.0 for k in range(3)]  # 30 s behind: beyond the tolerance
     for i in (2, 3):
