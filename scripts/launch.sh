@@ -231,6 +231,10 @@ trap 'on_signal SIGTERM' TERM
 # On a terminal, one updating progress line (the supervisor rewrites $out/progress).
 progress=""
 if [ -t 2 ]; then progress="$out/progress"; supervisor_params+=(-p "progress_file:=$progress"); fi
+mapfile -t groups < <(python -m etoc_agent.cli.launch_plan "$scenario" "$per_process") || exit 2
+# Which agents share a process: an overload then names all of them (runtime/overload.py).
+agent_processes=$(IFS=';'; echo "${groups[*]}")
+supervisor_params+=(-p "agent_processes:=$agent_processes")
 mapfile -t own_keys < <(keystore_of supervisor)
 $(in_netns supervisor) etoc-supervisor --ros-args "${params[@]}" ${own_keys[@]+"${own_keys[@]}"} \
   "${supervisor_params[@]}" \
@@ -239,8 +243,7 @@ $(in_netns supervisor) etoc-supervisor --ros-args "${params[@]}" ${own_keys[@]+"
 supervisor=$!
 pids+=("$supervisor")
 # The supervisor resolves the scenario (the slow part of start-up) while the agents start:
-# grouping them needs only their ids.
-mapfile -t groups < <(python -m etoc_agent.cli.launch_plan "$scenario" "$per_process") || exit 2
+# grouping them (above) needs only their ids.
 [ ${#groups[@]} -gt 0 ] || exit 2
 if [ "$auth" = 1 ]; then  # the key agreement, here once: the agent processes only tag and check
   link_groups=()

@@ -102,6 +102,10 @@ SUPERVISOR_DEFAULTS: dict[str, object] = {
     # launch.sh --external-plants: every agent's plant outside it, on etoc's default
     # topics (docs/scenario-format.md#external-plants); realtime only.
     "external_plants": False,
+    # launch.sh: which agents share a process ("1,2,3,4;5,6,7,8"), so that an overload
+    # names all of a process's agents, also those whose batches never came; "" = learn
+    # it from the batches only.
+    "agent_processes": "",
 }
 AGENT_DEFAULTS: dict[str, object] = {
     "agent_id": 0,

@@ -17,7 +17,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["CPU_WINDOW_S", "OVERLOAD_LAG_S", "OverloadWatch", "agent_ranges"]
+__all__ = ["CPU_WINDOW_S", "OVERLOAD_LAG_S", "OverloadWatch", "agent_ranges", "parse_groups"]
 
 OVERLOAD_LAG_S = 0.1  # a tick taken this long after its due time (10 ticks of 10 ms)
 CPU_WINDOW_S = 2.0  # wall seconds a process's CPU rate is taken over
@@ -32,6 +32,17 @@ def agent_ranges(ids: list[int]) -> str:
         else:
             runs.append([i, i])
     return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in runs)
+
+
+def parse_groups(text: str, ids: list[int]) -> dict[int, tuple[int, ...]]:
+    """``"1,2;3,4"`` (launch.sh's ``agent_processes``) as ``{1: (1, 2), 2: (1, 2), ...}``;
+    ids that are not the run's are left out, and "" gives {}."""
+    known = set(ids)
+    groups: dict[int, tuple[int, ...]] = {}
+    for part in text.split(";"):
+        group = tuple(i for i in (int(x) for x in part.split(",") if x.strip()) if i in known)
+        groups.update({i: group for i in group})
+    return groups
 
 
 @dataclass
@@ -53,22 +64,26 @@ class OverloadWatch:
     """Per agent process (its pid): its agents, its recent CPU rate, its worst lag."""
 
     bound: float = OVERLOAD_LAG_S
+    # Agent id -> the ids of its process, as launched (launch.sh's ``agent_processes``).
+    groups: dict[int, tuple[int, ...]] = field(default_factory=dict)
     _processes: dict[int, _Process] = field(default_factory=dict)
 
     def member(self, agent_id: int, pid: int) -> None:
-        """Agent ``agent_id`` runs in process ``pid``; also from a batch that comes after
-        the run ended (an agent of an overloaded process whose first batch came after the
-        fault was left out of its process's name: "agents 2-4 (process 1)")."""
+        """Agent ``agent_id`` runs in process ``pid``, and so does the rest of its launch
+        group; also from a batch that comes after the run ended. Agents of an overloaded
+        process whose batches came after the fault, or never, were left out of its name
+        ("agents 2-4 (process 1)", "agents 4 (process 1)": two test_overload runs)."""
         if pid:
-            self._processes.setdefault(pid, _Process()).agents.add(agent_id)
+            agents = self._processes.setdefault(pid, _Process()).agents
+            agents.update(self.groups.get(agent_id, (agent_id,)))
 
     def on_batch(self, agent_id: int, pid: int, wall: float, cpu: float, lag: float) -> None:
         """One batch: its agent, process, the wall time and process CPU it was made at
         (0 CPU: an agent from before the field, not counted), and its largest tick lag."""
         if not pid:
             return
-        p = self._processes.setdefault(pid, _Process())
-        p.agents.add(agent_id)
+        self.member(agent_id, pid)
+        p = self._processes[pid]
         if cpu > 0 and (not p.samples or wall > p.samples[-1][0]):
             p.samples.append((wall, cpu))
             while len(p.samples) > 2 and wall - p.samples[1][0] >= CPU_WINDOW_S:

@@ -17,6 +17,7 @@ from etoc_agent.runtime.contracts import (
     RESPAWN_GRACE_S,
     SUPERVISOR_NODE,
 )
+from etoc_agent.runtime.overload import parse_groups
 from etoc_agent.runtime.plant_watch import PlantWatch
 from etoc_agent.runtime.supervision import RunClock
 from etoc_plant_sim.errors import EtocError
@@ -93,4 +94,10 @@ def run_clock(
     )
     if plants is not None:
         clock.lacks, clock.sensor_fault = plants.unheard, plants.silent_while
+    try:
+        clock.overload.groups = parse_groups(str(run.get("agent_processes", "")), plan.ids)
+    except ValueError:
+        raise EtocError(
+            f"agent_processes: not ';'-separated lists of agent ids: {run['agent_processes']!r}"
+        ) from None
     return clock

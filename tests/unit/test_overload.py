@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from etoc_agent.runtime.overload import OVERLOAD_LAG_S, OverloadWatch, agent_ranges
+from etoc_agent.runtime.overload import OVERLOAD_LAG_S, OverloadWatch, agent_ranges, parse_groups
 
 
 def test_agent_ranges_are_written_as_runs():
@@ -29,3 +29,20 @@ def test_nothing_is_said_within_the_bound_or_without_a_process_id():
     watch.on_batch(1, 5, 0.0, 0.1, OVERLOAD_LAG_S)
     watch.on_batch(2, 0, 0.0, 0.0, 10.0)  # a batch from before the field: no process
     assert watch.sentence() is None and watch.episodes() == []
+
+
+def test_the_launch_groups_name_every_agent_of_a_process_even_those_never_heard():
+    """A CI run named "agents 4 (process 1)": agents 1-3 of that process sent no batch
+    before the run ended. launch.sh gives the supervisor its groups (agent_processes)."""
+    watch = OverloadWatch(groups=parse_groups("1,2,3,4;5,6", [1, 2, 3, 4, 5, 6]))
+    watch.on_batch(4, 10, 0.0, 0.5, 0.147)
+    watch.on_batch(5, 20, 0.0, 0.1, 0.002)
+    (episode,) = watch.episodes()
+    assert episode["agents"] == [1, 2, 3, 4] and episode["process"] == 1
+    assert watch.sentence().startswith("overloaded: agents 1-4 (process 1) fell 147 ms behind")
+
+
+def test_launch_groups_are_read_from_their_text():
+    assert parse_groups("1,2;3", [1, 2, 3]) == {1: (1, 2), 2: (1, 2), 3: (3,)}
+    assert parse_groups("", [1, 2]) == {}
+    assert parse_groups("1,9", [1, 2]) == {1: (1,)}  # 9 is not the run's
