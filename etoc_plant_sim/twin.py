@@ -28,24 +28,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .cost import StackedGradient, stacked_gradient
 from .scenario import Scenario
-from .step import (
-    AgentStep,
-    StepOutput,
-    comm_error,
-    comm_scale,
-    control_error,
-    control_law,
-    fires,
-    floored,
-    generator_update,
-    in_neighbour_list,
-    integrate_z,
-    linear_z_terms,
-    plant_step,
-    threshold,
-)
+from .stack import StackModel, StackState, by_order, stack_tick
+from .step import AgentStep, StepOutput, control_law
 from .summary import agent_summary, run_summary
 
 __all__ = ["TwinResult", "run_twin", "run_twin_vectorised"]
@@ -223,39 +208,6 @@ def run_twin(
     return rec.finish()
 
 
-def _neighbour_slots(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """In-neighbour rows and weights, each ``(D, n)`` (D: the largest in-degree).
-
-    Slot s holds every agent's s-th in-neighbour in ``in_neighbour_list`` order; unused
-    slots point at the agent itself with weight 0 (they add 0.0). Summed over the slots
-    in order, the coupling is bit for bit ``AgentStep.advance``'s per-neighbour sum.
-    """
-    ids = [a.id for a in sc.agents]
-    row = {i: r for r, i in enumerate(ids)}
-    lists = [in_neighbour_list(sc.in_weights(i)) for i in ids]
-    d = max((len(nb) for nb in lists), default=0)
-    rows = np.tile(np.arange(len(ids)), (d, 1))
-    weights = np.zeros((d, len(ids)))
-    for r, nb in enumerate(lists):
-        for slot, (j, a) in enumerate(nb):
-            rows[slot, r] = row[j]
-            weights[slot, r] = a
-    return rows, weights
-
-
-def _linear_z_update(
-    grad: StackedGradient, alpha: float, h: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(decay, phi, alpha b)`` with ``z(h) = decay z + phi (drive - alpha b)`` on the
-    quadratic rows (others: zero), each made by ``linear_z_terms`` from one agent's
-    floats, as ``AgentStep`` makes its own: the same bits whatever numpy's array paths."""
-    decay, phi, aqb = np.zeros(grad.n), np.zeros(grad.n), np.zeros(grad.n)
-    for q, r in enumerate(grad.quad_rows.tolist()):
-        terms = linear_z_terms(alpha, float(grad.slope[q]), float(grad.offset[q]), h)
-        decay[r], phi[r], aqb[r] = (float(t) for t in terms)
-    return decay, phi, aqb
-
-
 def run_twin_vectorised(
     scenario: Scenario,
     duration: float | None = None,
@@ -276,69 +228,50 @@ def run_twin_vectorised(
     sc = scenario.with_overrides(duration, h)
     p = sc.params
     n_ticks = p.n_ticks
-    hh = p.h
     ids = tuple(a.id for a in sc.agents)
-    n = len(ids)
-    res = TwinResult(sc.name, sc.y_star, hh, n_ticks, ids)
+    res = TwinResult(sc.name, sc.y_star, p.h, n_ticks, ids)
     rec = _Recorder(res, record_events, sample_every)
-    orders = [a.plant.order for a in sc.agents]
-    nmax = max(orders)
-    ad = np.zeros((n, nmax, nmax))
-    bd = np.zeros((n, nmax))
-    cc = np.zeros((n, nmax))
-    k1 = np.zeros((n, nmax))
-    x = np.zeros((n, nmax))
-    for r, a in enumerate(sc.agents):
-        m = orders[r]
-        ad[r, :m, :m], bd[r, :m] = a.plant.discretise(hh)
-        cc[r, :m] = a.plant.C
-        k1[r, :m] = a.gains.K1
-        x[r, :m] = a.x0
-    k2 = np.array([a.gains.K2 for a in sc.agents])
-    nb_rows, nb_w = _neighbour_slots(sc)
-    alpha, beta, ab = p.alpha, p.beta, p.alpha * p.beta
-    grad = stacked_gradient([a.cost for a in sc.agents])
-    exact_rows = grad.quad_rows
-    decay, phi, aqb = _linear_z_update(grad, alpha, hh)
-    ode_rows = sorted(set(range(n)) - set(exact_rows.tolist()))
-    ode_grads = [sc.agents[r].cost.grad for r in ode_rows]
-    ode_dt = [hh] * len(ode_rows)
-    z = np.array([float(a.z0) for a in sc.agents])
-    v = np.array([float(a.v0) for a in sc.agents])
-    held = np.stack([z, v])  # ~z, ~v
-    u = control_law(k1, x, k2, z)
-    comm_periodic = p.comm_mode == "periodic"
-    ctrl_periodic = p.control_mode == "periodic"
+    steps = [AgentStep(a, p, sc.in_weights(a.id)) for a in sc.agents]
+    n = len(ids)
+    row = {i: r for r, i in enumerate(ids)}
+    held = np.empty((2, n))  # every agent's broadcast in effect, (~z, ~v)
+    groups = []  # one stack per plant order: (rows, model, state, in-neighbour rows)
+    for rows in by_order(steps):
+        m = StackModel.from_steps([steps[r] for r in rows])
+        # Slot s of lane q: its s-th in-neighbour's row; unused slots the lane (weight 0).
+        nb_rows = np.tile(np.array(rows), (m.weights.shape[0], 1))
+        for q, slots in enumerate(m.slots):
+            for slot, j in enumerate(slots):
+                nb_rows[slot, q] = row[j]
+        x = np.array([sc.agents[r].x0 for r in rows], dtype=float)
+        z = np.array([float(sc.agents[r].z0) for r in rows])
+        v = np.array([float(sc.agents[r].v0) for r in rows])
+        u = control_law(m.k1, x, m.k2, z)
+        groups.append(
+            (np.array(rows), m, StackState(x, z, v, u, z, v, [p.h] * len(m.ode_rows)), nb_rows)
+        )
 
     def state() -> tuple:
-        ys = np.vecdot(cc, x).tolist()
-        return [x[r, :m] for r, m in enumerate(orders)], ys, z.tolist(), v.tolist(), u.tolist()
+        xs: list = [None] * n
+        cols = np.empty((4, n))
+        for rows, m, st, _ in groups:
+            for q, r in enumerate(rows.tolist()):
+                xs[r] = st.x[q]
+            cols[:, rows] = np.vecdot(m.cc, st.x), st.z, st.v, st.u
+        ys, zs, vs, us = cols.tolist()
+        return xs, ys, zs, vs, us
 
     ones = np.ones(n, dtype=bool)
     rec.record(0, ones, ones, state)
     stride = max(1, n_ticks // 100)
+    fired = np.empty((2, n), dtype=bool)
     for k in range(n_ticks):
-        cz, cv = (nb_w * (held[:, None, :] - held[:, nb_rows])).sum(axis=1)
-        drive, v_next = generator_update(beta, ab, hh, v, cz, cv)
-        x = plant_step(ad, bd, x, u[:, None])
-        z_next = decay * z + phi * (drive - aqb) if exact_rows.size else z
-        if ode_rows:
-            z_in, d_in, z_out = z.tolist(), drive.tolist(), z_next.tolist()
-            for q, r in enumerate(ode_rows):
-                z_out[r], ode_dt[q] = integrate_z(
-                    ode_grads[q], alpha, d_in[r], z_in[r], hh, ode_dt[q]
-                )
-            z_next = np.array(z_out)
-        z, v = z_next, v_next
-        t = (k + 1) * hh
-        comm_thr = floored(threshold(p.c0_comm, p.c1_comm, p.gamma_comm, t), comm_scale(z, v))
-        broadcast = fires(comm_error(z, v, held[0], held[1]), comm_thr, comm_periodic)
-        held = np.where(broadcast, (z, v), held)
-        u_new = control_law(k1, x, k2, z)
-        ctrl_thr = floored(threshold(p.c0, p.c1, p.gamma, t), abs(u_new))
-        control = fires(control_error(u, u_new), ctrl_thr, ctrl_periodic)
-        u = np.where(control, u_new, u)
-        rec.record(k + 1, broadcast, control, state)
+        for rows, _, st, _ in groups:
+            held[0, rows], held[1, rows] = st.zt, st.vt
+        for rows, m, st, nb_rows in groups:
+            f = stack_tick(m, st, held[0, nb_rows], held[1, nb_rows], (k + 1) * p.h)
+            fired[0, rows], fired[1, rows] = f.broadcast, f.control
+        rec.record(k + 1, fired[0], fired[1], state)
         if progress is not None and (k + 1) % stride == 0:
             progress(k + 1, n_ticks)
     return rec.finish()

@@ -59,10 +59,12 @@ def _agreement_case(name, paper_dict, root):
         return scenario_from_dict(paper_dict, "p"), 30.0
     if name == "fast_consensus":
         return load_scenario(root / "tests" / "data" / "fast_consensus.yaml"), 40.0
+    if name == "orders1to4":  # mixed orders up to 4: stacked by order (stack.py), not padded
+        return scenario_from_dict(random_scenario_dict(24, seed=3, orders=(1, 4))), 4.0
     return scenario_from_dict(random_scenario_dict(16, seed=0, duration=10.0)), 10.0
 
 
-AGREEMENT_CASES = ("paper", "fast_consensus", "random16")
+AGREEMENT_CASES = ("paper", "fast_consensus", "random16", "orders1to4")
 
 
 @pytest.mark.parametrize("name", AGREEMENT_CASES)
