@@ -25,7 +25,6 @@ from .step import (
     comm_error,
     comm_scale,
     control_error,
-    control_law,
     fires,
     floored,
     generator_update,
@@ -34,7 +33,7 @@ from .step import (
     threshold,
 )
 
-__all__ = ["StackModel", "StackState", "StepStack", "by_order", "stack_tick"]
+__all__ = ["StackModel", "StackState", "StepStack", "TickFlags", "by_order", "stack_tick"]
 
 
 def by_order(steps: Sequence[AgentStep]) -> list[tuple[int, ...]]:
@@ -47,22 +46,24 @@ def by_order(steps: Sequence[AgentStep]) -> list[tuple[int, ...]]:
 
 @dataclass(frozen=True, eq=False)
 class StackModel:
-    """The constants of a stack of agents of one plant order.
+    """The constants of a stack of agents.
 
-    One order, not zero-padded rows: numpy's ``vecdot`` and ``matvec`` add a row of 4 in
-    another order than a row of 3 (a padded order-3 lane's u differed in the last bit from
-    its scalar step's, tests/unit/test_stack.py), so mixed orders are stacked by order
-    (:func:`by_order`). ``slots``: each lane's in-neighbours in ``in_neighbour_list``
-    order; ``weights`` (D, n) their weights by slot. Unused slots weigh 0 and add 0.0,
-    so the coupling sums are each lane's own sums, term for term.
+    Everything but the plant works on all lanes at once. The plant's products (``Ad x``,
+    ``K1 x``, ``C x``) work on one array per plant order (``by_order``), not on rows
+    zero-padded to the largest order: numpy's ``vecdot`` and ``matvec`` add a row of 4 in
+    another order than a row of 3, and a padded order-3 lane's u differed in the last bit
+    from its scalar step's (tests/unit/test_stack.py). ``slots``: each lane's
+    in-neighbours in ``in_neighbour_list`` order; ``weights`` (D, n) their weights by
+    slot. Unused slots weigh 0 and add 0.0, so the coupling sums are each lane's own sums,
+    term for term.
     """
 
     ids: tuple[int, ...]
-    orders: tuple[int, ...]
-    ad: np.ndarray
-    bd: np.ndarray
-    cc: np.ndarray
-    k1: np.ndarray
+    rows: tuple[np.ndarray, ...]  # the lanes of each plant order
+    ad: tuple[np.ndarray, ...]  # per order: (g, m, m)
+    bd: tuple[np.ndarray, ...]  # (g, m)
+    cc: tuple[np.ndarray, ...]
+    k1: tuple[np.ndarray, ...]
     k2: np.ndarray
     slots: tuple[tuple[int, ...], ...]  # per lane, its in-neighbours' ids in order
     weights: np.ndarray
@@ -84,19 +85,18 @@ class StackModel:
     @classmethod
     def from_steps(cls, steps: Sequence[AgentStep]) -> StackModel:
         """The stack of ``steps``' own constants (their discretisation, gains and z terms,
-        so a lane computes from the same floats as its scalar step). One ``params``, one
-        plant order."""
+        so a lane computes from the same floats as its scalar step). One ``params``."""
         p = steps[0].params
         if any(s.params != p for s in steps):
             raise ValueError("a stack's agents share one set of parameters")
-        if len({len(s.x) for s in steps}) != 1:
-            raise ValueError("a stack's agents share one plant order (by_order)")
         n = len(steps)
-        orders = tuple(len(s.x) for s in steps)
-        ad = np.array([s._ad for s in steps], dtype=float)
-        bd = np.array([s._bd for s in steps], dtype=float)
-        cc = np.array([s._c for s in steps], dtype=float)
-        k1 = np.array([s._k1 for s in steps], dtype=float)
+        groups = by_order(steps)
+
+        def per_order(name: str) -> tuple[np.ndarray, ...]:
+            return tuple(
+                np.array([getattr(steps[r], name) for r in g], dtype=float) for g in groups
+            )
+
         d = max((len(s._nbrs) for s in steps), default=0)
         weights = np.zeros((d, n))
         for r, s in enumerate(steps):
@@ -109,11 +109,11 @@ class StackModel:
         ode = tuple(r for r, s in enumerate(steps) if s._linear_z is None)
         return cls(
             ids=tuple(s.id for s in steps),
-            orders=orders,
-            ad=ad,
-            bd=bd,
-            cc=cc,
-            k1=k1,
+            rows=tuple(np.array(g) for g in groups),
+            ad=per_order("_ad"),
+            bd=per_order("_bd"),
+            cc=per_order("_c"),
+            k1=per_order("_k1"),
             k2=np.array([float(s._k2) for s in steps]),
             slots=tuple(tuple(j for j, _ in s._nbrs) for s in steps),
             weights=weights,
@@ -133,13 +133,21 @@ class StackModel:
             control_periodic=p.control_mode == "periodic",
         )
 
+    def y(self, x: Sequence[np.ndarray]) -> np.ndarray:
+        """Every lane's output ``C x`` (n,), from the per-order ``x``."""
+        y = np.empty(len(self.ids))
+        for rows, cc, xo in zip(self.rows, self.cc, x, strict=True):
+            y[rows] = np.vecdot(cc, xo)
+        return y
+
 
 @dataclass
 class StackState:
-    """The running state of a stack: x (n, m), z, v, u and the broadcast
-    ``(~z, ~v)`` in effect (n,), and each ODE lane's next trial step."""
+    """The running state of a stack: x, one (g, m) array per plant order (the model's
+    ``rows``); z, v, u and the broadcast ``(~z, ~v)`` in effect (n,); and each ODE lane's
+    next trial step."""
 
-    x: np.ndarray
+    x: list[np.ndarray]
     z: np.ndarray
     v: np.ndarray
     u: np.ndarray
@@ -168,7 +176,10 @@ def stack_tick(m: StackModel, s: StackState, zj: np.ndarray, vj: np.ndarray, t: 
     cz = (w * (s.zt - zj)).sum(axis=0)  # slot by slot, in order: the scalar step's sum
     cv = (w * (s.vt - vj)).sum(axis=0)
     drive, v_next = generator_update(m.beta, m.alpha_beta, m.h, s.v, cz, cv)
-    s.x = plant_step(m.ad, m.bd, s.x, s.u[:, None])
+    s.x = [
+        plant_step(ad, bd, xo, s.u[rows, None])
+        for rows, ad, bd, xo in zip(m.rows, m.ad, m.bd, s.x, strict=True)
+    ]
     z_next = m.decay * s.z + m.phi * (drive - m.alpha_offset) if m.quadratic else s.z
     if m.ode_rows:
         z_in, d_in, z_out = s.z.tolist(), drive.tolist(), z_next.tolist()
@@ -183,7 +194,10 @@ def stack_tick(m: StackModel, s: StackState, zj: np.ndarray, vj: np.ndarray, t: 
     broadcast = fires(comm_err, comm_thr, m.comm_periodic)
     s.zt = np.where(broadcast, s.z, s.zt)
     s.vt = np.where(broadcast, s.v, s.vt)
-    u_new = control_law(m.k1, s.x, m.k2, s.z)
+    k1x = np.empty(len(m.ids))  # control_law's K1 x, per order; then + K2 z, as there
+    for rows, k1, xo in zip(m.rows, m.k1, s.x, strict=True):
+        k1x[rows] = np.vecdot(k1, xo)
+    u_new = k1x + m.k2 * s.z
     ctrl_err = control_error(s.u, u_new)
     ctrl_thr = floored(threshold(*m.control, t), abs(u_new))
     control = fires(ctrl_err, ctrl_thr, m.control_periodic)
@@ -192,91 +206,90 @@ def stack_tick(m: StackModel, s: StackState, zj: np.ndarray, vj: np.ndarray, t: 
 
 
 class StepStack:
-    """``steps`` (all at the same tick whenever :meth:`advance` is called) as one stack
-    per plant order."""
+    """``steps`` (all at the same tick whenever :meth:`advance` is called) as one stack."""
 
     def __init__(self, steps: Sequence[AgentStep]) -> None:
         self.steps = tuple(steps)
-        self.groups = [
-            (rows, StackModel.from_steps([self.steps[r] for r in rows]))
-            for rows in by_order(self.steps)
-        ]
+        self.model = StackModel.from_steps(self.steps)
+        self._x_rows = [rows.tolist() for rows in self.model.rows]
 
     def advance(
         self, k: int, neighbours: Sequence[Mapping[int, tuple[float, float]]]
     ) -> list[StepOutput]:
-        """Each lane's ``advance(k, neighbours[r])``, as one stacked tick per order."""
-        for s in self.steps:
+        """Each lane's ``advance(k, neighbours[r])``, as one stacked tick."""
+        m, steps = self.model, self.steps
+        for s in steps:
             if s.tick != k:
                 raise ValueError(f"agent {s.id}: at tick {s.tick}, the stack at {k}")
-        outs: list[StepOutput | None] = [None] * len(self.steps)
-        t = (k + 1) * self.groups[0][1].h if self.groups else 0.0
-        for rows, m in self.groups:
-            steps = [self.steps[r] for r in rows]
-            state = StackState(
-                np.array([s.x for s in steps], dtype=float),
-                np.array([s.z for s in steps]),
-                np.array([s.v for s in steps]),
-                np.array([s.u for s in steps]),
-                zt := np.array([s._zt for s in steps]),
-                vt := np.array([s._vt for s in steps]),
-                [steps[q]._dt for q in m.ode_rows],
-            )
-            depth, n = m.weights.shape
-            zj, vj = np.empty((depth, n)), np.empty((depth, n))
-            for q, slots in enumerate(m.slots):
-                got = neighbours[rows[q]]
-                zj[:, q], vj[:, q] = zt[q], vt[q]
-                for slot, j in enumerate(slots):
-                    zj[slot, q], vj[slot, q] = got[j]
-            f = stack_tick(m, state, zj, vj, t)
-            for r, out in zip(rows, _write_back(steps, m, state, f, t), strict=True):
-                outs[r] = out
-        return outs  # type: ignore[return-value]
-
-
-def _write_back(
-    steps: Sequence[AgentStep], m: StackModel, st: StackState, f: TickFlags, t: float
-) -> list[StepOutput]:
-    """The lanes' new state into their steps, and each lane's output."""
-    for q, r in enumerate(m.ode_rows):
-        steps[r]._dt = st.ode_dt[q]
-    cols = (
-        np.vecdot(m.cc, st.x).tolist(),  # y: the scalar C @ x, bit for bit (test_stack)
-        st.z.tolist(),
-        st.v.tolist(),
-        st.u.tolist(),
-        f.broadcast.tolist(),
-        f.control.tolist(),
-        f.comm_error.tolist(),
-        f.comm_threshold.tolist(),
-        f.control_error.tolist(),
-        f.control_threshold.tolist(),
-    )
-    outs = []
-    for r, (y, z, v, u, bc, ctl, ce, ct, ke, kt) in enumerate(zip(*cols, strict=True)):
-        s = steps[r]
-        s.x = x = st.x[r]
-        s.z, s.v, s.u, s.tick = z, v, u, s.tick + 1
-        if bc:
-            s._zt, s._vt = z, v
-            s.seq += 1
-        out = object.__new__(StepOutput)  # as AgentStep._output (a frozen dataclass)
-        vars(out).update(
-            tick=s.tick,
-            t=t,
-            x=x,
-            y=y,
-            z=z,
-            v=v,
-            u=u,
-            broadcast=bc,
-            seq=s.seq,
-            control=ctl,
-            comm_error=ce,
-            comm_threshold=ct,
-            control_error=ke,
-            control_threshold=kt,
+        zt = [s._zt for s in steps]
+        vt = [s._vt for s in steps]
+        state = StackState(
+            [np.array([steps[r].x for r in rows], dtype=float) for rows in self._x_rows],
+            np.array([s.z for s in steps]),
+            np.array([s.v for s in steps]),
+            np.array([s.u for s in steps]),
+            np.array(zt),
+            np.array(vt),
+            [steps[r]._dt for r in m.ode_rows],
         )
-        outs.append(out)
-    return outs
+        zj, vj = [], []  # by slot, then lane; an unused slot holds the lane's own
+        for slot in range(m.weights.shape[0]):
+            row = [
+                neighbours[r][js[slot]] if slot < len(js) else (zt[r], vt[r])
+                for r, js in enumerate(m.slots)
+            ]
+            zj.append([zv[0] for zv in row])
+            vj.append([zv[1] for zv in row])
+        t = (k + 1) * m.h
+        f = stack_tick(m, state, np.array(zj), np.array(vj), t)
+        return self._write_back(state, f, t)
+
+    def _write_back(self, st: StackState, f: TickFlags, t: float) -> list[StepOutput]:
+        """The lanes' new state into their steps, and each lane's output."""
+        m, steps = self.model, self.steps
+        for q, r in enumerate(m.ode_rows):
+            steps[r]._dt = st.ode_dt[q]
+        xs: list = [None] * len(steps)
+        for rows, xo in zip(self._x_rows, st.x, strict=True):
+            for q, r in enumerate(rows):
+                xs[r] = xo[q]
+        cols = (
+            xs,
+            m.y(st.x).tolist(),  # the scalar C @ x, bit for bit (test_stack)
+            st.z.tolist(),
+            st.v.tolist(),
+            st.u.tolist(),
+            f.broadcast.tolist(),
+            f.control.tolist(),
+            f.comm_error.tolist(),
+            f.comm_threshold.tolist(),
+            f.control_error.tolist(),
+            f.control_threshold.tolist(),
+        )
+        outs = []
+        for s, (x, y, z, v, u, bc, ctl, ce, ct, ke, kt) in zip(
+            steps, zip(*cols, strict=True), strict=True
+        ):
+            s.x, s.z, s.v, s.u, s.tick = x, z, v, u, s.tick + 1
+            if bc:
+                s._zt, s._vt = z, v
+                s.seq += 1
+            out = object.__new__(StepOutput)  # as AgentStep._output (a frozen dataclass)
+            vars(out).update(
+                tick=s.tick,
+                t=t,
+                x=x,
+                y=y,
+                z=z,
+                v=v,
+                u=u,
+                broadcast=bc,
+                seq=s.seq,
+                control=ctl,
+                comm_error=ce,
+                comm_threshold=ct,
+                control_error=ke,
+                control_threshold=kt,
+            )
+            outs.append(out)
+        return outs

@@ -4,9 +4,10 @@ This is the single implementation shared by the in-process twin and the ROS agen
 so both produce the same floating-point operations in the same order
 (docs/design.md#what-lockstep-guarantees).
 
-The formulas of one tick live here once, and the vectorised twin calls the same functions
-on arrays of agents: ``plant_step``, ``generator_update``, ``integrate_z`` (per agent),
-``comm_error``, ``control_error``, ``threshold``, ``fires`` and ``control_law``. They are
+The formulas of one tick live here once, and the stacked step (``stack.py``: the vectorised
+twin's and a realtime agent process's) calls the same functions on arrays of agents:
+``plant_step``, ``generator_update``, ``integrate_z`` (per agent), ``comm_error``,
+``control_error``, ``threshold``, ``fires`` and ``control_law``'s two terms. They are
 written with numpy ufuncs and operators (``np.matvec``, ``np.vecdot``: numpy >= 2.2), so
 the same call works on one agent's floats and on a stack of agents, with the same result
 bit for bit (``tests/test_step.py`` checks it).

@@ -2,12 +2,13 @@
 
 ``run_twin`` is the oracle: it drives exactly the ``AgentStep`` the ROS node uses.
 ``run_twin_vectorised`` steps all agents at once with numpy, for sweeps and benchmarks,
-through the same formula functions of ``step.py`` (plant, generator, triggers, control
-law) on zero-padded arrays of agents, the same exact linear z update for every quadratic
-cost (``linear_z_terms``, made per agent from the same floats), and the same
-``integrate_z`` per agent (its own adaptive step) for every other cost; its coupling sums
-add the same terms in the same order. So the vectorised run is the reference run, bit for
-bit (``tests/unit/test_twin.py``).
+through ``stack.py``'s ``stack_tick`` (the one stacked step a realtime agent process
+uses too): the formula functions of ``step.py`` (plant, generator, triggers, control
+law) on arrays of agents, the plant's products per plant order, the same exact linear
+z update for every quadratic cost (``linear_z_terms``, made per agent from the same
+floats), and the same ``integrate_z`` per agent (its own adaptive step) for every other
+cost; its coupling sums add the same terms in the same order. So the vectorised run is
+the reference run, bit for bit (``tests/unit/test_twin.py``).
 
 Wall time (best of 3 to 5 on the shared 2-core machine, ``sample_every=0``,
 ``record_events=False``; "before" is the common-step vectorised solver this replaced):
@@ -29,8 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .scenario import Scenario
-from .stack import StackModel, StackState, by_order, stack_tick
-from .step import AgentStep, StepOutput, control_law
+from .stack import StackModel, StackState, stack_tick
+from .step import AgentStep, StepOutput
 from .summary import agent_summary, run_summary
 
 __all__ = ["TwinResult", "run_twin", "run_twin_vectorised"]
@@ -219,11 +220,11 @@ def run_twin_vectorised(
 ) -> TwinResult:
     """All agents at once with numpy, through the same formulas as ``AgentStep``.
 
-    Plants, coupling, triggers and control laws are array operations on zero-padded
-    agents, bit for bit those of the reference step. The z ODE: agents with a quadratic
-    cost take the exact linear update over one tick, every other agent ``integrate_z``
-    with its own adaptive step, exactly as ``AgentStep`` does: event for event the
-    reference run.
+    Plants, coupling, triggers and control laws are array operations on a stack of
+    agents (``stack.py``), bit for bit those of the reference step. The z ODE: agents
+    with a quadratic cost take the exact linear update over one tick, every other agent
+    ``integrate_z`` with its own adaptive step, exactly as ``AgentStep`` does: event for
+    event the reference run.
     """
     sc = scenario.with_overrides(duration, h)
     p = sc.params
@@ -232,46 +233,32 @@ def run_twin_vectorised(
     res = TwinResult(sc.name, sc.y_star, p.h, n_ticks, ids)
     rec = _Recorder(res, record_events, sample_every)
     steps = [AgentStep(a, p, sc.in_weights(a.id)) for a in sc.agents]
-    n = len(ids)
+    m = StackModel.from_steps(steps)
     row = {i: r for r, i in enumerate(ids)}
-    held = np.empty((2, n))  # every agent's broadcast in effect, (~z, ~v)
-    groups = []  # one stack per plant order: (rows, model, state, in-neighbour rows)
-    for rows in by_order(steps):
-        m = StackModel.from_steps([steps[r] for r in rows])
-        # Slot s of lane q: its s-th in-neighbour's row; unused slots the lane (weight 0).
-        nb_rows = np.tile(np.array(rows), (m.weights.shape[0], 1))
-        for q, slots in enumerate(m.slots):
-            for slot, j in enumerate(slots):
-                nb_rows[slot, q] = row[j]
-        x = np.array([sc.agents[r].x0 for r in rows], dtype=float)
-        z = np.array([float(sc.agents[r].z0) for r in rows])
-        v = np.array([float(sc.agents[r].v0) for r in rows])
-        u = control_law(m.k1, x, m.k2, z)
-        groups.append(
-            (np.array(rows), m, StackState(x, z, v, u, z, v, [p.h] * len(m.ode_rows)), nb_rows)
-        )
+    # Slot s of lane r: its s-th in-neighbour's row; unused slots the lane itself (weight 0).
+    nb_rows = np.tile(np.arange(len(ids)), (m.weights.shape[0], 1))
+    for r, slots in enumerate(m.slots):
+        for slot, j in enumerate(slots):
+            nb_rows[slot, r] = row[j]
+    x = [np.array([sc.agents[r].x0 for r in rows.tolist()], dtype=float) for rows in m.rows]
+    z = np.array([float(a.z0) for a in sc.agents])
+    v = np.array([float(a.v0) for a in sc.agents])
+    u = np.array([s.start().u for s in steps])  # u = K1 x0 + K2 z0, the scalar steps' own
+    st = StackState(x, z, v, u, z, v, [p.h] * len(m.ode_rows))
 
     def state() -> tuple:
-        xs: list = [None] * n
-        cols = np.empty((4, n))
-        for rows, m, st, _ in groups:
+        xs: list = [None] * len(ids)
+        for rows, xo in zip(m.rows, st.x, strict=True):
             for q, r in enumerate(rows.tolist()):
-                xs[r] = st.x[q]
-            cols[:, rows] = np.vecdot(m.cc, st.x), st.z, st.v, st.u
-        ys, zs, vs, us = cols.tolist()
-        return xs, ys, zs, vs, us
+                xs[r] = xo[q]
+        return xs, m.y(st.x).tolist(), st.z.tolist(), st.v.tolist(), st.u.tolist()
 
-    ones = np.ones(n, dtype=bool)
+    ones = np.ones(len(ids), dtype=bool)
     rec.record(0, ones, ones, state)
     stride = max(1, n_ticks // 100)
-    fired = np.empty((2, n), dtype=bool)
     for k in range(n_ticks):
-        for rows, _, st, _ in groups:
-            held[0, rows], held[1, rows] = st.zt, st.vt
-        for rows, m, st, nb_rows in groups:
-            f = stack_tick(m, st, held[0, nb_rows], held[1, nb_rows], (k + 1) * p.h)
-            fired[0, rows], fired[1, rows] = f.broadcast, f.control
-        rec.record(k + 1, fired[0], fired[1], state)
+        f = stack_tick(m, st, st.zt[nb_rows], st.vt[nb_rows], (k + 1) * p.h)
+        rec.record(k + 1, f.broadcast, f.control, state)
         if progress is not None and (k + 1) % stride == 0:
             progress(k + 1, n_ticks)
     return rec.finish()

@@ -28,6 +28,7 @@ from etoc_agent.runtime.contracts import (
     SETTLE_S,
 )
 from etoc_agent.runtime.local_bus import LocalBus
+from etoc_agent.runtime.process_clock import ProcessClock
 from etoc_plant_sim.errors import EtocError
 
 if TYPE_CHECKING:
@@ -106,6 +107,7 @@ def _spin(nodes: list[AgentNode], executor: Executor, bus: LocalBus) -> None:
     ticks, its agents' heartbeats (every ``HEARTBEAT_S``, not a timer per node: each timer
     was a wake of its own, 4 a second per agent) and DDS."""
     realtime = nodes[0].run["clock_mode"] == "realtime"  # lockstep: no due times
+    ticks = ProcessClock()
     beat = time.monotonic() + HEARTBEAT_S
     while rclpy.ok() and not all(n.done for n in nodes):
         due = _next_due(nodes) if realtime else None
@@ -119,12 +121,15 @@ def _spin(nodes: list[AgentNode], executor: Executor, bus: LocalBus) -> None:
             pass
         if realtime:
             # One loop steps every agent of the process whose tick is due, at the
-            # absolute due times start + (k + 1) h / rtf (not a timer per node).
+            # absolute due times start + (k + 1) h / rtf (not a timer per node), and
+            # those due on the same tick as one stack (process_clock.py).
             wall = time.time()
-            for node in nodes:
-                due = node.next_due()
-                if due is not None and due <= wall:
-                    node.on_due(wall)
+            ticking = [n for n in nodes if (d := n.next_due()) is not None and d <= wall]
+            protocols = [n.protocol for n in ticking if n.protocol is not None]  # all of them
+            if protocols:
+                sent = ticks.on_clock(protocols, time.monotonic(), wall, time.time)
+                for node, out in zip(ticking, sent, strict=True):
+                    node.io.send(out)
             while bus.drain():
                 pass
         if (now := time.monotonic()) >= beat:

@@ -165,7 +165,7 @@ class AgentNode(Node):
 
     def _begin(self, plan: RunPlan, p: AgentProtocol) -> None:
         """t = 0, or (a respawned realtime agent) resume from its checkpoint if it has one."""
-        # Realtime ticks: the process loop (agent_loop) wakes at p.next_due(), calls on_due.
+        # Realtime ticks: the process loop (agent_loop) wakes at p.next_due() and ticks p.
         if p.incarnation > 0 and p.clock_mode == "realtime":
             saved: dict[str, Any] | None = None
             why = "no checkpoint folder given"
@@ -193,11 +193,6 @@ class AgentNode(Node):
         does: WAITING reports, the FINAL deadline, liveness."""
         if self.protocol is not None:
             self.io.send(self.protocol.on_heartbeat(now, wall))
-
-    def on_due(self, wall: float) -> None:
-        """Realtime: take every tick due by ``wall`` on this agent's own clock."""
-        assert self.protocol is not None
-        self.io.send(self.protocol.on_clock(time.monotonic(), wall))
 
     def _on_state(self, j: int, topic: str, data: bytes) -> None:
         assert self.protocol is not None  # subscribed once the plan made it

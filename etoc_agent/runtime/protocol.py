@@ -279,10 +279,22 @@ class AgentProtocol:
         return self._advance_lockstep()
 
     def on_clock(self, now: float, wall: float) -> list[Publish]:
-        """Realtime: take every tick that is due on this agent's own clock."""
+        """Realtime: take every tick that is due on this agent's own clock (the agents of
+        a process take theirs together: ``process_clock.py``, through the same parts)."""
+        out = self.clock_begin(now, wall)
+        if out is None:
+            return []
+        while (due := self.due_tick(wall)) is not None:
+            k, values, clock = due
+            out += self._advance(k, values, clock, wall)
+            self.took_tick(k)
+        return out + self.clock_end(wall)
+
+    def clock_begin(self, now: float, wall: float) -> list[Publish] | None:
+        """The start of a realtime wake: None if the agent takes no ticks now."""
         self.now = now
         if self._realtime is None or self.done or self._stop is not None:
-            return []
+            return None
         out: list[Publish] = []
         if self._command_pending and self.clock(wall) >= 0.0:
             self._command_pending = False
@@ -291,23 +303,34 @@ class AgentProtocol:
             self._fresh_join = False
             self.step.tick = min(self.n_ticks, max(0, int(self.clock(wall) / self.h + 1e-9)))
         self._hold_flush = True
-        while self.step.tick < self.n_ticks and not self.frozen:
-            clock = self.clock(wall)
-            if (self.step.tick + 1) * self.h > clock + 1e-9:
-                break
-            k = self.step.tick
-            values = {j: self.inbox.latest(j, k) for j in self.neighbours}
-            if any(math.isnan(zv[0]) for zv in values.values()):
-                break  # respawned: a neighbour's broadcast is still on its way (latched)
-            out += self._advance(k, values, clock, wall)
-            for j in self.neighbours:
-                self.inbox.prune(j, k)
+        return out
+
+    def due_tick(self, wall: float) -> tuple[int, dict[int, tuple[float, float]], float] | None:
+        """The next tick if it is due by ``wall``: ``(k, the broadcasts in effect, clock)``."""
+        if self.step.tick >= self.n_ticks or self.frozen:
+            return None
+        clock = self.clock(wall)
+        k = self.step.tick
+        if (k + 1) * self.h > clock + 1e-9:
+            return None
+        values = {j: self.inbox.latest(j, k) for j in self.neighbours}
+        for zv in values.values():
+            if zv[0] != zv[0]:  # nan: respawned, a neighbour's broadcast is on its way
+                return None
+        return k, values, clock
+
+    def took_tick(self, k: int) -> None:
+        for j in self.neighbours:
+            self.inbox.prune(j, k)
+
+    def clock_end(self, wall: float) -> list[Publish]:
+        """The end of a realtime wake: the batch, once (a catch-up after a respawn ends in
+        one batch whose last tick is on time; at the last tick, without waiting for the
+        batch period)."""
         self._hold_flush = False
         if self._rows and (self._flush_due or self.step.tick >= self.n_ticks):
-            # Once per call: a catch-up after a respawn ends in one batch whose last tick
-            # is on time; at the last tick there is no need to wait for the batch period.
-            out += self._flush(wall)
-        return out
+            return self._flush(wall)
+        return []
 
     def next_due(self) -> float | None:
         """Realtime: the Unix time at which this agent's next tick falls due on its own
@@ -431,6 +454,12 @@ class AgentProtocol:
             out = self.step.advance(k, values, sensed[0])
         else:
             out = self.step.advance(k, values)
+        return self.stepped(k, out, perf_counter() - began, clock, wall, sensed)
+
+    def stepped(
+        self, k: int, out: StepOutput, took: float, clock: float, wall: float, sensed: tuple = ()
+    ) -> list[Publish]:
+        """After tick ``k``'s step (``took`` seconds): its events, its row, the batch."""
         events = self._events(out)
         if sensed and out.control:
             events += self._command(out.u, wall)
@@ -438,7 +467,7 @@ class AgentProtocol:
             k,
             out,
             out.t if math.isnan(clock) else clock,
-            perf_counter() - began,
+            took,
             self.comm_events,
             self.control_events,
             *sensed[1:],

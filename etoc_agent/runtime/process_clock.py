@@ -1,0 +1,95 @@
+"""Realtime: a process's agents take their due ticks together, as one stacked step.
+
+The agents of one process fall due on the same ticks (one start time, one h). Each
+agent's scalar ``AgentStep.advance`` cost 36 us of CPU right after the process's wake
+(16 agents per process, N = 64, ``time.thread_time`` around the calls); the stack
+(``etoc_plant_sim/stack.py``) runs the same formulas once per plant order for all of
+them, bit for bit each agent's own step. Everything around the step (the inbox, the
+events, the rows, the batches) is each agent's protocol's own, through the parts its
+:meth:`~etoc_agent.runtime.protocol.AgentProtocol.on_clock` uses, so one agent alone
+ticks exactly as before. An agent with an external plant takes its scalar step (its x
+comes from its sensor); so does a lane that is alone on its tick.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from time import perf_counter
+
+from etoc_agent.runtime.protocol import AgentProtocol, Publish
+from etoc_plant_sim.stack import StepStack
+from etoc_plant_sim.step import AgentStep
+
+__all__ = ["STACKS_KEPT", "ProcessClock"]
+
+STACKS_KEPT = 32  # sets of lanes whose stacks are kept (one, while every agent keeps time)
+
+
+class ProcessClock:
+    """The stacks of one process's agents, made once per set of lanes that tick together."""
+
+    def __init__(self) -> None:
+        self._stacks: dict[tuple[AgentStep, ...], StepStack] = {}
+
+    def _stack(self, steps: tuple[AgentStep, ...]) -> StepStack:
+        stack = self._stacks.get(steps)
+        if stack is None:
+            if len(self._stacks) >= STACKS_KEPT:  # lanes that keep changing (a skewed clock)
+                self._stacks.clear()
+            stack = self._stacks[steps] = StepStack(steps)
+        return stack
+
+    def on_clock(
+        self,
+        protocols: Sequence[AgentProtocol],
+        now: float,
+        wall: float,
+        wall_now: Callable[[], float] | None = None,
+    ) -> list[list[Publish]]:
+        """Every tick due by ``wall`` on each agent's own clock; what each publishes.
+
+        ``wall_now``: the Unix time once the ticks are taken, which the batches are then
+        stamped with (their ``clock_now``), as their process CPU is taken when they are
+        sent. Stamped with ``wall``, a long catch-up's batches put its CPU into the time
+        before it: 4.4 cores for one process in a test_overload run."""
+        outs: list[list[Publish]] = []
+        active: list[int] = []
+        for r, p in enumerate(protocols):
+            begun = p.clock_begin(now, wall)
+            outs.append(begun or [])
+            if begun is not None:
+                active.append(r)
+        ticking = list(active)
+        while ticking:
+            by_tick: dict[int, list[tuple[int, dict, float]]] = {}
+            for r in ticking:
+                p = protocols[r]
+                due = p.due_tick(wall)
+                if due is None:
+                    continue
+                k, values, clock = due
+                by_tick.setdefault(-1 if p.sensing is not None else k, []).append(
+                    (r, values, clock)
+                )
+            ticking = []
+            for k, lanes in by_tick.items():
+                if k < 0 or len(lanes) == 1:  # a sensed plant, or alone: the scalar step
+                    for r, values, clock in lanes:
+                        p = protocols[r]
+                        outs[r] += p._advance(p.step.tick, values, clock, wall)
+                        p.took_tick(p.step.tick - 1)
+                        ticking.append(r)
+                    continue
+                steps = tuple(protocols[r].step for r, _, _ in lanes)
+                began = perf_counter()
+                stepped = self._stack(steps).advance(k, [values for _, values, _ in lanes])
+                took = (perf_counter() - began) / len(lanes)  # the stack's share per lane
+                for (r, _, clock), out in zip(lanes, stepped, strict=True):
+                    p = protocols[r]
+                    outs[r] += p.stepped(k, out, took, clock, wall)
+                    p.took_tick(k)
+                    ticking.append(r)
+        ended = wall if wall_now is None else max(wall, wall_now())
+        for r in active:
+            outs[r] += protocols[r].clock_end(ended)
+        return outs
