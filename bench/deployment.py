@@ -601,10 +601,12 @@ def soak(n: int, seconds: float, workdir: Path, window: float = 60.0) -> dict:
     }
 
 
-def _size_and_seconds(text: str, seconds: float) -> tuple[int, float]:
-    """``N`` or ``N:SECONDS`` of ``--realtime`` (N = 128 runs 60 s: the issue's target)."""
-    n, _, own = text.partition(":")
-    return int(n), float(own) if own else seconds
+def _size_and_seconds(text: str, seconds: float) -> tuple[int, float, int]:
+    """``N``, ``N:SECONDS`` or ``N:SECONDS:PER_PROCESS`` of ``--realtime`` (N = 128 runs
+    60 s: the issue's target; N = 256 at 32 agents per process: the issue allows 16 or 32)."""
+    n, _, rest = text.partition(":")
+    own, _, per = rest.partition(":")
+    return int(n), float(own) if own else seconds, int(per) if per else per_process(int(n))
 
 
 def realtime_only(args: argparse.Namespace) -> int:
@@ -619,8 +621,8 @@ def realtime_only(args: argparse.Namespace) -> int:
         else tempfile.TemporaryDirectory(prefix="etoc-bench-")
     ) as tmp:
         rows = [
-            {**realtime(n, seconds, per_process(n), Path(tmp)), "repeat": r}
-            for n, seconds in sizes
+            {**realtime(n, seconds, per, Path(tmp)), "repeat": r}
+            for n, seconds, per in sizes
             for r in range(args.repeat)
         ]
         soaks = [soak(16, args.soak_seconds, Path(tmp))] if args.soak_seconds else []
@@ -641,7 +643,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--realtime",
         default="4,16",
-        help="N of the realtime traffic runs; with --realtime-only N[:SECONDS] each",
+        help="N of the realtime traffic runs; with --realtime-only N[:SECONDS[:PER_PROCESS]]",
     )
     parser.add_argument(
         "--record-acks",

@@ -33,6 +33,7 @@ import numpy as np
 
 __all__ = [
     "FORMAT",
+    "WRITE_PERIOD_S",
     "CheckpointWriter",
     "capture",
     "checkpoint_path",
@@ -42,6 +43,11 @@ __all__ = [
 ]
 
 FORMAT = "etoc.checkpoint/1"
+# The writer thread wakes this often and writes what was queued (the newest per agent),
+# not once per checkpoint: 16 agents per process queued 16 a second, each a notify on the
+# tick path and a wake of the thread. At rtf 1 a resumed agent is then at most this much
+# older than its last batch, on top of the batch period (BATCH_SIM_S).
+WRITE_PERIOD_S = 0.25
 
 
 def checkpoint_path(directory: str | Path, agent_id: int) -> Path:
@@ -99,10 +105,11 @@ def write(path: str | Path, data: dict[str, Any]) -> None:
 
 
 class CheckpointWriter:
-    """Writes checkpoints on a thread of its own; ``submit`` only queues (the newest per
-    path wins), ``close`` writes what is queued and stops the thread."""
+    """Writes checkpoints on a thread of its own, every ``period`` seconds; ``submit`` only
+    queues (the newest per path wins), ``close`` writes what is queued and stops."""
 
-    def __init__(self) -> None:
+    def __init__(self, period: float = WRITE_PERIOD_S) -> None:
+        self._period = period
         self._pending: dict[Path, dict[str, Any]] = {}
         self._wake = threading.Condition()
         self._closed = False
@@ -111,9 +118,8 @@ class CheckpointWriter:
         self._thread.start()
 
     def submit(self, path: str | Path, data: dict[str, Any]) -> None:
-        with self._wake:
+        with self._wake:  # no notify: the thread comes round within its period
             self._pending[Path(path)] = data
-            self._wake.notify()
 
     def take_errors(self) -> list[str]:
         """The writes that failed since the last call (a full or vanished disk)."""
@@ -130,7 +136,7 @@ class CheckpointWriter:
     def _run(self) -> None:
         while True:
             with self._wake:
-                self._wake.wait_for(lambda: self._pending or self._closed)
+                self._wake.wait_for(lambda: self._closed, timeout=self._period)
                 batch, self._pending = self._pending, {}
                 closing = self._closed
             for path, data in batch.items():

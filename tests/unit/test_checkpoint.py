@@ -4,6 +4,7 @@ agent continues like the one that died, and receivers order (incarnation, seq)."
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -127,3 +128,18 @@ def test_the_writer_thread_writes_the_newest_checkpoint_of_each_agent_and_names_
         "agent_2.json",
         "not_a_folder",
     ]  # no temp file left behind
+
+
+def test_the_writer_writes_within_its_period_without_being_woken(tmp_path):
+    """``submit`` does not wake the thread (a notify per checkpoint on the tick path);
+    the thread comes round every ``period`` and writes what was queued."""
+    writer = checkpoint.CheckpointWriter(period=0.05)
+    path = checkpoint.checkpoint_path(tmp_path, 1)
+    try:
+        writer.submit(path, {"agent_id": 1, "tick": 7})
+        deadline = time.monotonic() + 5.0
+        while not path.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)  # polling a condition, with a deadline
+        assert json.loads(path.read_text()) == {"agent_id": 1, "tick": 7}
+    finally:
+        writer.close()
