@@ -805,10 +805,10 @@ def headline(results: Path) -> str:
             f"| lockstep tick, N = {r['agents']} ({r['agents_per_process']} per process) | "
             f"{r['tick_cost_s'] * 1e3:.2f} ms = {r['tick_cost_over_round_trip']:.1f} round trips "
             f"(real-time factor {r['real_time_factor']:.2f}) | "
-            + ("2 round trips |" if r["agents"] == 4 else "real-time factor >= 1 |")
+            + ("3 round trips |" if r["agents"] == 4 else "real-time factor >= 2 |")
         )
     rt = _load(results, "realtime")
-    targets = {16: "5 / 20 ms", 64: "10 / 30 ms", 128: "20 ms / -"}
+    targets = {16: "5 / 20 ms", 64: "10 / 30 ms", 128: "5 ms / -"}
     by_n: dict[int, list[dict]] = {}
     for r in (rt or {}).get("realtime", []):
         by_n.setdefault(r["agents"], []).append(r)
@@ -822,6 +822,15 @@ def headline(results: Path) -> str:
             f"{_range([r['lag_s']['p99'] for r in ok], 1e3)} / "
             f"{_range([r['lag_s']['max'] for r in ok], 1e3)} ms | {targets.get(n, '-')} |"
         )
+        cpu = [r for r in ok if r.get("supervisor_cpu_s_per_agent_tick")]
+        if n == 128 and cpu:
+            rows.append(
+                f"| realtime CPU per agent-tick, N = 128, agents / supervisor "
+                f"({cpu[0]['agents_per_process']} agents per process) | "
+                f"{_range([r['cpu_s_per_agent_tick'] for r in cpu], 1e6)} / "
+                f"{_range([r['supervisor_cpu_s_per_agent_tick'] for r in cpu], 1e6)} us | "
+                "30 / 8 us |"
+            )
     for soak in (rt or {}).get("soak", []):
         rss, growth = soak["rss_all_processes"], soak.get("lag_growth")
         windows = [w for w in soak.get("lag_by_window_s") or [] if w]

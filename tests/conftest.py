@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import os
 from pathlib import Path
 
 import pytest
@@ -12,6 +13,13 @@ from tests.support.scenario_data import SMALL_PARAMS
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper_example.yaml"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _plan_cache(tmp_path_factory):
+    """The suite's own plan cache (runtime/plan_cache.py): its supervisors neither read
+    the user's plans nor leave theirs among them."""
+    os.environ["ETOC_PLAN_CACHE"] = str(tmp_path_factory.mktemp("plans"))
 
 
 @pytest.fixture

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
 
 from etoc_agent.ros.agent_io import close_checkpoints
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib, tight_timer_slack
@@ -35,6 +36,8 @@ if TYPE_CHECKING:
     from etoc_agent.ros.agent_node import AgentNode
 
 __all__ = ["run_agents"]
+
+RCLError = rclpy_implementation.RCLError
 
 
 def _next_due(nodes: list[AgentNode]) -> float | None:
@@ -91,6 +94,12 @@ def run_agents(
         print(f"etoc-agent: error: {exc}", file=sys.stderr)
         status = EXIT_BAD_INPUT
     except (KeyboardInterrupt, ExternalShutdownException):
+        status = EXIT_INTERRUPTED
+    except RCLError:
+        if rclpy.ok():
+            raise
+        # A signal shut the context down while a message was being published (a
+        # traceback in a test_overload run's agent log): interrupted, like the others.
         status = EXIT_INTERRUPTED
     finally:
         for error in close_checkpoints():

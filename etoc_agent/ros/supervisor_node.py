@@ -80,7 +80,7 @@ class SupervisorNode(Node):
             self, self.auth, self.ids, str(run["run_id"]), lambda: self.exit_code is None
         )
         self._endpoints()
-        self.plan = run_plan(scenario_file, run, self.ids)
+        self.plan = run_plan(scenario_file, run, self.ids, self.get_logger().info)
         self.h, self.n_ticks = self.plan.params.h, self.plan.params.n_ticks
         plants = self.rec.record_plants(self.plan)
         self.clock = run_clock(self.plan, run, self.costs.started, plants)

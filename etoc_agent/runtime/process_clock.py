@@ -20,9 +20,14 @@ from etoc_agent.runtime.protocol import AgentProtocol, Publish
 from etoc_plant_sim.stack import StepStack
 from etoc_plant_sim.step import AgentStep
 
-__all__ = ["STACKS_KEPT", "ProcessClock"]
+__all__ = ["STACKS_KEPT", "WAKE_BUDGET_S", "ProcessClock"]
 
 STACKS_KEPT = 32  # sets of lanes whose stacks are kept (one, while every agent keeps time)
+# A wake that has taken ticks for this long (wall seconds) leaves the rest to the next
+# one: its batches go out and DDS is served in between. Four agents catching up in one
+# wake at rtf 100 sent nothing for over 1 s, and the supervisor ended the run ("did not
+# report the last tick"). A respawned agent's catch-up is not cut (``resuming``).
+WAKE_BUDGET_S = 0.05
 
 
 class ProcessClock:
@@ -48,10 +53,11 @@ class ProcessClock:
     ) -> list[list[Publish]]:
         """Every tick due by ``wall`` on each agent's own clock; what each publishes.
 
-        ``wall_now``: the Unix time once the ticks are taken, which the batches are then
-        stamped with (their ``clock_now``), as their process CPU is taken when they are
-        sent. Stamped with ``wall``, a long catch-up's batches put its CPU into the time
-        before it: 4.4 cores for one process in a test_overload run."""
+        ``wall_now``: the Unix time now. A wake ends after ``WAKE_BUDGET_S`` of it, and its
+        batches are stamped (their ``clock_now``) when its ticks are done, as their
+        process CPU is taken when they are sent. Stamped with ``wall``, a long catch-up's
+        batches put its CPU into the time before it: 4.4 cores for one process in a
+        test_overload run. None: no budget, stamped ``wall`` (each agent's ``on_clock``)."""
         outs: list[list[Publish]] = []
         active: list[int] = []
         for r, p in enumerate(protocols):
@@ -60,26 +66,32 @@ class ProcessClock:
             if begun is not None:
                 active.append(r)
         ticking = list(active)
+        until = None if wall_now is None else wall_now() + WAKE_BUDGET_S
         while ticking:
+            late = until is not None and wall_now is not None and wall_now() > until
+            if late and not any(protocols[r].resuming for r in ticking):
+                break
             by_tick: dict[int, list[tuple[int, dict, float]]] = {}
+            alone: list[tuple[int, int, dict, float]] = []  # a sensed plant: its own step
             for r in ticking:
-                p = protocols[r]
-                due = p.due_tick(wall)
+                due = protocols[r].due_tick(wall)
                 if due is None:
                     continue
                 k, values, clock = due
-                by_tick.setdefault(-1 if p.sensing is not None else k, []).append(
-                    (r, values, clock)
-                )
+                if protocols[r].sensing is None:
+                    by_tick.setdefault(k, []).append((r, values, clock))
+                else:
+                    alone.append((r, k, values, clock))
+            for k, lanes in list(by_tick.items()):
+                if len(lanes) == 1:  # alone on its tick: the scalar step is cheaper
+                    alone.append((lanes[0][0], k, lanes[0][1], lanes[0][2]))
+                    del by_tick[k]
             ticking = []
+            for r, k, values, clock in alone:
+                outs[r] += protocols[r].advance(k, values, clock, wall)
+                protocols[r].took_tick(k)
+                ticking.append(r)
             for k, lanes in by_tick.items():
-                if k < 0 or len(lanes) == 1:  # a sensed plant, or alone: the scalar step
-                    for r, values, clock in lanes:
-                        p = protocols[r]
-                        outs[r] += p._advance(p.step.tick, values, clock, wall)
-                        p.took_tick(p.step.tick - 1)
-                        ticking.append(r)
-                    continue
                 steps = tuple(protocols[r].step for r, _, _ in lanes)
                 began = perf_counter()
                 stepped = self._stack(steps).advance(k, [values for _, values, _ in lanes])

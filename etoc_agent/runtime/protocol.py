@@ -181,6 +181,7 @@ class AgentProtocol:
         self._fresh_join = False  # respawned without a checkpoint: join at the current tick
         self._hold_flush = False  # realtime: a catch-up in progress flushes once at its end
         self._flush_due = False
+        self._batches = 0  # sent so far (a resumed agent's first one ends its catch-up)
         # An external plant gets its t = 0 input at t = 0 of the run, not when the agent
         # starts (seconds earlier, while the others start): it would run on it meanwhile.
         self._command_pending = False
@@ -286,7 +287,7 @@ class AgentProtocol:
             return []
         while (due := self.due_tick(wall)) is not None:
             k, values, clock = due
-            out += self._advance(k, values, clock, wall)
+            out += self.advance(k, values, clock, wall)
             self.took_tick(k)
         return out + self.clock_end(wall)
 
@@ -331,6 +332,12 @@ class AgentProtocol:
         if self._rows and (self._flush_due or self.step.tick >= self.n_ticks):
             return self._flush(wall)
         return []
+
+    @property
+    def resuming(self) -> bool:
+        """A respawned agent before its first batch: its catch-up is one batch (the
+        supervisor takes that batch's lags as the outage, not as lag)."""
+        return self.incarnation > 0 and self._batches == 0
 
     def next_due(self) -> float | None:
         """Realtime: the Unix time at which this agent's next tick falls due on its own
@@ -434,7 +441,7 @@ class AgentProtocol:
                     return out
                 values[j] = value
             self._waiting_since = None
-            out += self._advance(k, values, math.nan, math.nan)
+            out += self.advance(k, values, math.nan, math.nan)
             out.append(Publish("ack", (k, self.step.seq)))
             for j in self.neighbours:
                 self.inbox.prune(j, k)
@@ -444,9 +451,10 @@ class AgentProtocol:
             out += self._flush(math.nan)  # the supervisor must know, to move the horizon on
         return out
 
-    def _advance(
+    def advance(
         self, k: int, values: dict[int, tuple[float, float]], clock: float, wall: float
     ) -> list[Publish]:
+        """Tick ``k`` with the broadcasts in effect ``values``: the step, then :meth:`stepped`."""
         began = perf_counter()
         sensed: tuple = ()
         if self.sensing is not None:
@@ -521,6 +529,7 @@ class AgentProtocol:
         self._flush_due = False
         if not self._rows:
             return []
+        self._batches += 1
         rows, self._rows = tuple(self._rows), []
         clock = self.clock(wall)
         out = [Publish("batch", Batch(rows, rows[-1].out.t if math.isnan(clock) else clock))]

@@ -7,7 +7,7 @@ the parameters and hands them here.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +18,7 @@ from etoc_agent.runtime.contracts import (
     SUPERVISOR_NODE,
 )
 from etoc_agent.runtime.overload import parse_groups
+from etoc_agent.runtime.plan_cache import cached_plan
 from etoc_agent.runtime.plant_watch import PlantWatch
 from etoc_agent.runtime.supervision import RunClock
 from etoc_plant_sim.errors import EtocError
@@ -61,13 +62,24 @@ def check_external(plan: RunPlan, clock_mode: str, rtf: float) -> None:
         raise EtocError(f"{plan.scenario}: agents {plan.external_ids}: {EXTERNAL_RTF}")
 
 
-def run_plan(scenario_file: str, run: Mapping[str, Any], ids: list[int]) -> RunPlan:
-    """The run's plan; ``ids``: the agents whose endpoints were made from the same file."""
+def run_plan(
+    scenario_file: str,
+    run: Mapping[str, Any],
+    ids: list[int],
+    note: Callable[[str], object] | None = None,
+) -> RunPlan:
+    """The run's plan, resolved or from the plan cache (``plan_cache.py``; ``note`` is told
+    which); ``ids``: the agents whose endpoints were made from the same file."""
     # A ROS parameter cannot be None: its 0 default means "not given".
-    given = {k: float(run[k]) or None for k in ("duration", "h")}
-    plan = resolve_plan(
-        scenario_file, given["duration"], given["h"], bool(run.get("external_plants", False))
+    duration, h = (float(run[k]) or None for k in ("duration", "h"))
+    external = bool(run.get("external_plants", False))
+    plan, source = cached_plan(
+        scenario_file,
+        (duration, h, external),
+        lambda: resolve_plan(scenario_file, duration, h, external),
     )
+    if note is not None:
+        note(f"plan {source}")
     check_external(plan, str(run["clock_mode"]), float(run["real_time_factor"]))
     if plan.ids != ids:  # the same file read twice: only if it changed
         raise EtocError(f"{scenario_file}: agents: changed while the supervisor read it")

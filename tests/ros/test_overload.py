@@ -1,8 +1,9 @@
 """A deliberately overloaded realtime run says so: which process, how far behind, its CPU.
 
-Four agents in one process at a real-time factor of 100 must take 40 000 ticks a second
-on one core. They cannot (at 40, a fast moment of a CI machine kept up), and fall behind,
-some runs far enough to end on the lag tolerance. Its record, ``etoc inspect`` and the
+Four agents in one process at a real-time factor of 300 must take 120 000 ticks a second
+on one core. They cannot (at 40, a fast moment of a CI machine kept up; at 100, once the
+process stepped its agents as one stack, it kept within 65 ms), and fall behind, some
+runs far enough to end on the lag tolerance. Its record, ``etoc inspect`` and the
 launcher's last line all name the overload; a failed run's detail leads with it.
 """
 
@@ -29,8 +30,8 @@ WORDS = re.compile(
 
 def test_an_overloaded_run_names_the_process_its_lag_and_its_cpu(tmp_path):
     out = tmp_path / "run"
-    options = ("--clock", "realtime", "--real-time-factor", "100", "--agents-per-process", "4")
-    status, output = launch(TUNED, out, *options, "--duration", "120")
+    options = ("--clock", "realtime", "--real-time-factor", "300", "--agents-per-process", "4")
+    status, output = launch(TUNED, out, *options, "--duration", "240")
     assert status in (0, EXIT_FAULT), output
     (last,) = [line for line in output.splitlines() if line.startswith("launch.sh: bag: ")]
     assert WORDS.search(last), last
@@ -42,8 +43,9 @@ def test_an_overloaded_run_names_the_process_its_lag_and_its_cpu(tmp_path):
         assert result["detail"].startswith(result["overloaded"]), result["detail"]
     (episode,) = result["overload"]
     assert episode["agents"] == [1, 2, 3, 4] and episode["max_lag_s"] > OVERLOAD_LAG_S
-    # One single-threaded process trying to do the work of more than one core.
-    assert 0.3 < episode["cpu_cores"] <= 1.6, episode
+    # One single-threaded process trying to do the work of more than one core: 1.05 and
+    # 1.07 of a core alone on this machine, 0.27 beside the suite's other worker.
+    assert 0.1 < episode["cpu_cores"] <= 1.6, episode
     assert int(words.group(1)) == round(episode["max_lag_s"] * 1e3)
     shown = subprocess.run(
         ["etoc", "inspect", str(out / "bag")], capture_output=True, text=True, check=True

@@ -96,3 +96,58 @@ def test_ticking_together_publishes_what_each_agent_publishes(case, fault):
     assert all(
         len([1 for s, k, _ in new.published if s == i and k == "batch"]) >= 3 for i in plan.ids
     )
+
+
+class _Ticking:
+    """A wall clock that moves on by ``step`` each time it is read (a slow machine)."""
+
+    def __init__(self, start: float, step: float) -> None:
+        self.now, self.step = start, step
+
+    def __call__(self) -> float:
+        self.now += self.step
+        return self.now
+
+
+def test_a_long_catch_up_is_cut_into_wakes_whose_batches_go_out_in_between():
+    plan = _plan("orders1to4")
+    agents = _agents(plan, "realtime", "")
+    wire = Wire(agents)
+    for i, a in agents.items():
+        wire.send(i, a.start(0.0))
+    for i, a in agents.items():
+        wire.send(i, a.on_tick(wire.tick(0, start_unix=START), 0.0, START - 0.1))
+    clock, wall = ProcessClock(), START + 2.0  # 200 ticks due at once
+    ids = list(agents)
+    wakes: list[dict[int, int]] = []  # per wake, each agent's batches
+    while any(a.step.tick < 200 for a in agents.values()) and len(wakes) < 100:
+        outs = clock.on_clock([agents[i] for i in ids], 0.0, wall, _Ticking(wall, 0.002))
+        wakes.append(
+            {i: [p.kind for p in out].count("batch") for i, out in zip(ids, outs, strict=True)}
+        )
+        assert len({a.step.tick for a in agents.values()}) == 1  # the lanes keep together
+    assert {a.step.tick for a in agents.values()} == {200}
+    assert 4 <= len(wakes) < 100  # the budget ended each wake after about 25 ticks
+    for i in ids:  # every agent's batches went out in several wakes, not all at the end
+        assert sum(1 for w in wakes if w[i]) >= 2, [w[i] for w in wakes]
+
+
+def test_a_respawned_agents_catch_up_is_one_wake_and_one_batch():
+    plan = _plan("orders1to4")
+    agents = _agents(plan, "realtime", "")
+    wire = Wire(agents)
+    for i, a in agents.items():
+        a.incarnation = 1
+        wire.send(i, a.resume(0.0, None))  # no checkpoint: joins at the current tick
+    for i, a in agents.items():
+        wire.send(i, a.on_tick(wire.tick(0, start_unix=START), 0.0, START - 0.1))
+    for a in agents.values():  # it joined at tick 0; now 2 s have passed
+        a._fresh_join = False
+    assert all(a.resuming for a in agents.values())
+    ids = list(agents)
+    outs = ProcessClock().on_clock(
+        [agents[i] for i in ids], 0.0, START + 2.0, _Ticking(START, 0.01)
+    )
+    assert {a.step.tick for a in agents.values()} == {200}
+    assert all([p.kind for p in out].count("batch") == 1 for out in outs)
+    assert not any(a.resuming for a in agents.values())
