@@ -10,16 +10,20 @@ floats), and the same ``integrate_z`` per agent (its own adaptive step) for ever
 cost; its coupling sums add the same terms in the same order. So the vectorised run is
 the reference run, bit for bit (``tests/unit/test_twin.py``).
 
-Wall time (best of 3 to 5 on the shared 2-core machine, ``sample_every=0``,
-``record_events=False``; "before" is the common-step vectorised solver this replaced):
+Wall time (best of 4 on the shared 2-core machine, 2026-12-22, ``sample_every=0``,
+``record_events=False``; the machine was slower that day: ``bench/twin_throughput.py``'s
+reference twin ran at 70 000 agent-steps/s against 118 000 when its JSON was made before):
 
     scenario                                reference twin   vectorised twin
-    paper_example.yaml, h = 10 ms, 30 s     0.15 s           0.13 s  (before: 1.30 s)
-    paper_example_theorem.yaml, h = 1 ms,   0.12 s           0.10 s  (before: 2.86 s)
+    paper_example.yaml, h = 10 ms, 30 s     0.26 s           0.28 s
+    paper_example_theorem.yaml, h = 1 ms,   0.18 s           0.19 s
       1 s simulated (stiff: alpha = 1000)
 
 Every agent here but agent 1 has a non-quadratic cost, so both twins spend most of a tick
-in ``integrate_z``; the vectorised twin saves the per-agent Python around it.
+in ``integrate_z``, and the paper's plants have three orders, three plant stacks. Taking
+the plant per order (``stack.py``) cost the vectorised twin 25 % at N = 4 and 10 % at
+N = 64 in the bench (old and new code in one session); it is now the reference bit for bit
+at mixed orders, which zero-padding was not.
 """
 
 from __future__ import annotations
