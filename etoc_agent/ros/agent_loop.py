@@ -15,11 +15,17 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import rclpy
-from rclpy.executors import Executor, ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.executors import Executor
 
 from etoc_agent.ros.agent_io import close_checkpoints
-from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib, tight_timer_slack
+from etoc_agent.ros.executor import (
+    STOPPED,
+    cpu_seconds,
+    interrupted,
+    make_executor,
+    peak_rss_mib,
+    tight_timer_slack,
+)
 from etoc_agent.ros.qos import use_dds_profile
 from etoc_agent.runtime.contracts import (
     EXIT_BAD_INPUT,
@@ -36,8 +42,6 @@ if TYPE_CHECKING:
     from etoc_agent.ros.agent_node import AgentNode
 
 __all__ = ["run_agents"]
-
-RCLError = rclpy_implementation.RCLError
 
 
 def _next_due(nodes: list[AgentNode]) -> float | None:
@@ -93,13 +97,9 @@ def run_agents(
     except EtocError as exc:
         print(f"etoc-agent: error: {exc}", file=sys.stderr)
         status = EXIT_BAD_INPUT
-    except (KeyboardInterrupt, ExternalShutdownException):
-        status = EXIT_INTERRUPTED
-    except RCLError:
-        if rclpy.ok():
+    except STOPPED as exc:
+        if not interrupted(exc):
             raise
-        # A signal shut the context down while a message was being published (a
-        # traceback in a test_overload run's agent log): interrupted, like the others.
         status = EXIT_INTERRUPTED
     finally:
         for error in close_checkpoints():

@@ -6,11 +6,15 @@ import resource
 import time
 from typing import Any
 
-from rclpy.executors import Executor, SingleThreadedExecutor
+import rclpy
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
 
 __all__ = [
+    "STOPPED",
     "RunCosts",
     "cpu_seconds",
+    "interrupted",
     "make_executor",
     "peak_rss_mib",
     "rss_mib",
@@ -18,6 +22,18 @@ __all__ = [
 ]
 
 _PR_SET_TIMERSLACK = 29  # linux/prctl.h
+
+# What a signal's shutdown raises in a process's loop (``interrupted`` tells which it was).
+STOPPED = (KeyboardInterrupt, ExternalShutdownException, rclpy_implementation.RCLError)
+
+
+def interrupted(exc: BaseException) -> bool:
+    """Ctrl-C, a shutdown from outside, or an rcl call (a publish) that found the context
+    already shut down by the signal: "publisher's context is invalid" was a traceback in
+    an overloaded agent's log, stopped mid-catch-up."""
+    if isinstance(exc, rclpy_implementation.RCLError):
+        return not rclpy.ok()
+    return True
 
 
 def tight_timer_slack(ns: int = 1) -> bool:

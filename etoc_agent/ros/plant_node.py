@@ -28,14 +28,13 @@ from typing import Any
 import numpy as np
 import rclpy
 from etoc_msgs.msg import Plan, Tick
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from etoc_agent.ros.agent_loop import _agent_ids
 from etoc_agent.ros.auth import load_auth
-from etoc_agent.ros.executor import make_executor, tight_timer_slack
+from etoc_agent.ros.executor import STOPPED, interrupted, make_executor, tight_timer_slack
 from etoc_agent.ros.params import declare
 from etoc_agent.ros.qos import COMMAND_QOS, READER_QOS, SENSOR_WRITER_QOS, use_dds_profile
 from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_INTERRUPTED, RUN_DEFAULTS
@@ -202,7 +201,9 @@ def main(args: Sequence[str] | None = None) -> int:
     except EtocError as exc:
         print(f"etoc-plant: error: {exc}", file=sys.stderr)
         status = EXIT_BAD_INPUT
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except STOPPED as exc:
+        if not interrupted(exc):
+            raise
         status = EXIT_INTERRUPTED
     finally:
         if host is not None:

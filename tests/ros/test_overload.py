@@ -51,3 +51,6 @@ def test_an_overloaded_run_names_the_process_its_lag_and_its_cpu(tmp_path):
         ["etoc", "inspect", str(out / "bag")], capture_output=True, text=True, check=True
     )
     assert "OVERLOADED: agents 1-4 (process 1)" in shown.stdout, shown.stdout
+    # Stopped mid-catch-up, an agent once printed rcl's "publisher's context is invalid".
+    for log in (out / "logs").glob("agent_*.log"):
+        assert "Traceback" not in log.read_text(), log.read_text()[-2000:]
