@@ -274,22 +274,6 @@ class StepStack:
             if bc:
                 s._zt, s._vt = z, v
                 s.seq += 1
-            out = object.__new__(StepOutput)  # as AgentStep._output (a frozen dataclass)
-            vars(out).update(
-                tick=s.tick,
-                t=t,
-                x=x,
-                y=y,
-                z=z,
-                v=v,
-                u=u,
-                broadcast=bc,
-                seq=s.seq,
-                control=ctl,
-                comm_error=ce,
-                comm_threshold=ct,
-                control_error=ke,
-                control_threshold=kt,
-            )
+            out = s._output(t, (bc, ctl), (ce, ct, ke, kt), x, y)
             outs.append(out)
         return outs

@@ -277,15 +277,23 @@ class AgentStep:
         """``(~z_i, ~v_i)``: this agent's latest broadcast, in effect for its receivers."""
         return self._zt, self._vt
 
-    def _output(self, t: float, fired: tuple[bool, bool], errs: tuple[float, ...]) -> StepOutput:
+    def _output(
+        self,
+        t: float,
+        fired: tuple[bool, bool],
+        errs: tuple[float, ...],
+        x: np.ndarray | None = None,
+        y: float | None = None,
+    ) -> StepOutput:
+        """The output of the state now; ``x`` and ``y`` as a stack (stack.py) made them."""
         # Filled through the instance dict: a frozen dataclass's __init__ sets each field
         # with object.__setattr__, which is a sixth of the whole tick's cost.
         out = object.__new__(StepOutput)
         vars(out).update(
             tick=self.tick,
             t=t,
-            x=self.x.copy(),
-            y=float(self._c @ self.x),
+            x=self.x.copy() if x is None else x,
+            y=float(self._c @ self.x) if y is None else y,
             z=self.z,
             v=self.v,
             u=self.u,

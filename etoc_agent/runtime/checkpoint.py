@@ -113,6 +113,7 @@ class CheckpointWriter:
         self._pending: dict[Path, dict[str, Any]] = {}
         self._wake = threading.Condition()
         self._closed = False
+        self.written = 0  # checkpoints written so far (``wait_written``)
         self._errors: list[str] = []  # writes that failed, until taken
         self._thread = threading.Thread(target=self._run, name="checkpoints", daemon=True)
         self._thread.start()
@@ -126,6 +127,11 @@ class CheckpointWriter:
         with self._wake:
             errors, self._errors = self._errors, []
         return errors
+
+    def wait_written(self, count: int, timeout: float) -> bool:
+        """Until ``count`` checkpoints have been written, or ``timeout`` seconds."""
+        with self._wake:
+            return self._wake.wait_for(lambda: self.written >= count, timeout=timeout)
 
     def close(self) -> None:
         with self._wake:
@@ -145,6 +151,10 @@ class CheckpointWriter:
                 except OSError as exc:  # a full or vanished disk: say so, keep ticking
                     with self._wake:
                         self._errors.append(f"checkpoint {path}: {exc}")
+            if batch:
+                with self._wake:
+                    self.written += len(batch)
+                    self._wake.notify_all()
             if closing and not batch:
                 return
 

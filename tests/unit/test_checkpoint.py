@@ -4,7 +4,6 @@ agent continues like the one that died, and receivers order (incarnation, seq)."
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -137,9 +136,7 @@ def test_the_writer_writes_within_its_period_without_being_woken(tmp_path):
     path = checkpoint.checkpoint_path(tmp_path, 1)
     try:
         writer.submit(path, {"agent_id": 1, "tick": 7})
-        deadline = time.monotonic() + 5.0
-        while not path.exists() and time.monotonic() < deadline:
-            time.sleep(0.01)  # polling a condition, with a deadline
+        assert writer.wait_written(1, timeout=5.0)
         assert json.loads(path.read_text()) == {"agent_id": 1, "tick": 7}
     finally:
         writer.close()
