@@ -241,7 +241,8 @@ class StepStack:
             zj.append([zv[0] for zv in row])
             vj.append([zv[1] for zv in row])
         t = (k + 1) * m.h
-        f = stack_tick(m, state, np.array(zj), np.array(vj), t)
+        shape = m.weights.shape  # (0, n) too: lanes without in-neighbours
+        f = stack_tick(m, state, np.array(zj).reshape(shape), np.array(vj).reshape(shape), t)
         return self._write_back(state, f, t)
 
     def _write_back(self, st: StackState, f: TickFlags, t: float) -> list[StepOutput]:

@@ -5,7 +5,7 @@ Resolving a scenario (its costs' derivatives, ``y*``, the gains, each plant's
 discretisation) costs the supervisor more CPU than the rest of a short run: it imports
 sympy, scipy.optimize and networkx for it. The plan it makes is plain JSON
 (``RunPlan.to_json``), and the same inputs give the same plan. So it is kept under a key
-that covers every input: the scenario file's bytes, the run's overrides, and the source
+that covers every input: the scenario file's path and bytes, the run's overrides, and the source
 of the package that resolves it (``etoc_plant_sim``; a change to the resolver is a new
 key). A plan that does not read back is resolved again; a cache that cannot be written
 costs only the time. ``ETOC_PLAN_CACHE`` names the folder ("" or "off": no cache).
@@ -49,8 +49,10 @@ def cache_folder() -> Path | None:
 
 
 def plan_key(scenario_file: str, overrides: tuple[object, ...]) -> str:
-    """A key covering everything the plan is made from."""
-    digest = hashlib.sha256(f"{FORMAT}\0{overrides!r}\0{_resolver_digest()}\0".encode())
+    """A key covering everything the plan is made from, the file's path too: the plan
+    names its scenario by the path it was read from."""
+    text = f"{FORMAT}\0{scenario_file}\0{overrides!r}\0{_resolver_digest()}\0"
+    digest = hashlib.sha256(text.encode())
     digest.update(Path(scenario_file).read_bytes())
     return digest.hexdigest()
 

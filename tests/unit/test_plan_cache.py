@@ -61,6 +61,21 @@ def test_another_file_content_or_override_is_another_plan(cache, tmp_path):
     assert calls == [1, 1, 1] and len(list(cache.iterdir())) == 3
 
 
+def test_the_same_bytes_under_another_name_are_another_plan(cache, tmp_path):
+    """A scenario without a ``name`` is named by its path in the plan (and the bag): a
+    copy under another name is a miss, and each plan names its own file."""
+    kept = [line for line in FAST.read_text().splitlines() if not line.startswith("name:")]
+    calls: list = []
+    for name in ("a.yaml", "b.yaml"):
+        scenario = tmp_path / name
+        scenario.write_text("\n".join(kept) + "\n")
+        plan, _ = plan_cache.cached_plan(
+            str(scenario), (None, None, False), _resolving(scenario, calls)
+        )
+        assert plan.scenario == resolve_plan(str(scenario), None, None).scenario
+    assert calls == [1, 1]
+
+
 def test_a_damaged_plan_is_resolved_again_and_an_unwritable_cache_costs_only_time(cache, tmp_path):
     scenario = tmp_path / "s.yaml"
     shutil.copy(FAST, scenario)

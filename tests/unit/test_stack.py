@@ -99,3 +99,17 @@ def test_a_lane_at_another_tick_is_refused(root):
     steps[0].advance(0, {j: held[j] for j in steps[0].in_neighbours})
     with pytest.raises(ValueError, match="at tick 1, the stack at 0"):
         StepStack(steps).advance(0, [{j: held[j] for j in s.in_neighbours} for s in steps])
+
+
+def test_lanes_without_in_neighbours_stack_too():
+    """No slot at all (D = 0): the coupling sums are 0.0, as the scalar step's."""
+    sc = scenario_from_dict(random_scenario_dict(3, seed=4))
+    ref = [AgentStep(a, sc.params, {}) for a in sc.agents]
+    new = [AgentStep(a, sc.params, {}) for a in sc.agents]
+    for s in ref + new:
+        s.start()
+    stack = StepStack(new)
+    for k in range(30):
+        want = [s.advance(k, {}) for s in ref]
+        got = stack.advance(k, [{} for _ in new])
+        assert [(o.z, o.v, o.u, o.y) for o in got] == [(o.z, o.v, o.u, o.y) for o in want]
