@@ -1,10 +1,12 @@
 """The wire format of the messages the nodes build (and read) by the byte, the one place.
 
-Three messages go out so often that an rclpy message object and its serialisation were a
+Four messages go out so often that an rclpy message object and its serialisation were a
 visible share of the sender's time (py-spy, bench/): the lockstep acknowledgement
 (``Ack``, one per agent and tick; 47 vs 38 us per publish), the state broadcast (whose
 bytes are tagged before publishing, and ``serialize_message`` cost 18 us a message
-here) and ``/clock`` (one per batch). They are packed here with one precompiled
+here), the control update (on 93 % of the paper example's ticks, 124 us a send with a
+message object, the largest share of an agent's lockstep tick) and ``/clock`` (one per
+batch). They are packed here with one precompiled
 :class:`struct.Struct` each, in the wire format :mod:`etoc_msgs_schema.cdr` reads
 (plain little-endian CDR, alignment counted from the end of the 4-byte header); tests
 compare them byte for byte with ``rclpy.serialization.serialize_message``. The
@@ -37,6 +39,7 @@ __all__ = [
     "ack_bytes",
     "ack_tick",
     "clock_bytes",
+    "control_bytes",
     "read_ack",
     "read_plan",
     "read_state",
@@ -58,6 +61,10 @@ _ACK_TICK_AT = _HEAD + 8  # after agent_id and its padding
 _CLOCK = struct.Struct("<iI")
 # StateBroadcast: agent_id, padding, seq, tick, stamp (sec, nanosec), z, v, incarnation.
 _STATE = struct.Struct("<I4xQQiIddI")
+# ControlUpdate up to x's elements: agent_id, padding, seq, tick, stamp, u, len(x), padding
+# (the doubles align to 8); then x, z and incarnation (_CONTROL_TAIL, by len(x)).
+_CONTROL_HEAD = struct.Struct("<I4xQQiIdI4x")
+_CONTROL_TAIL: dict[int, struct.Struct] = {}
 _EMPTY_MACS = struct.pack("<II", 0, 0)  # mac_to and mac with no elements
 _COUNT = struct.Struct("<I")
 _ENCAPSULATION = CDR_LE_HEADER[:2]
@@ -100,6 +107,26 @@ def state_bytes(
     ns = round(t * 1e9)
     body = _STATE.pack(agent_id, seq, tick, ns // 10**9, ns % 10**9, z, v, incarnation)
     return CDR_LE_HEADER + body + _EMPTY_MACS
+
+
+def control_bytes(
+    agent_id: int,
+    seq: int,
+    tick: int,
+    t: float,
+    u: float,
+    x: Sequence[float],
+    z: float,
+    incarnation: int = 0,
+) -> bytes:
+    """The serialized ``ControlUpdate`` of a control event at simulated time ``t`` (no MACs)."""
+    ns = round(t * 1e9)
+    n = len(x)
+    tail = _CONTROL_TAIL.get(n)
+    if tail is None:
+        tail = _CONTROL_TAIL[n] = struct.Struct(f"<{n}ddI")
+    head = _CONTROL_HEAD.pack(agent_id, seq, tick, ns // 10**9, ns % 10**9, u, n)
+    return CDR_LE_HEADER + head + tail.pack(*x, z, incarnation) + _EMPTY_MACS
 
 
 def ack_tick(data: bytes) -> int:

@@ -21,7 +21,13 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from etoc_agent.ros.auth import load_auth
-from etoc_agent.ros.convert import ack_bytes, control_msg, report_msg, state_bytes, trajectory_msg
+from etoc_agent.ros.convert import (
+    ack_bytes,
+    control_bytes,
+    report_msg,
+    state_bytes,
+    trajectory_msg,
+)
 from etoc_agent.ros.qos import ACK_QOS, COMMAND_QOS, EVENT_QOS, STATE_QOS
 from etoc_agent.runtime.checkpoint import CheckpointWriter
 from etoc_agent.runtime.local_bus import LocalAck, LocalBus
@@ -158,13 +164,13 @@ class AgentIO:
                 if self._local_out:
                     self.bus.post("state", i, read_state(raw), self._local_out)
             elif kind == "control":
-                msg = control_msg(i, data[0], data[1])
-                msg.incarnation = incarnation
-                self._pubs["control"].publish(self._to_supervisor(self._topics["control"], msg))
+                raw = control_bytes(i, data[0], data[1], incarnation)
+                self._pubs["control"].publish(self._to_supervisor(self._topics["control"], raw))
             elif kind == "ack":
-                raw = ack_bytes(i, data[0], data[1], incarnation)
-                topic = self._topics["ack"]
-                self._pubs["ack"].publish(self.auth.seal(i, topic, raw, self._ack_out))
+                if self._ack_out:  # else nobody reads it over DDS (co-located, not recorded)
+                    raw = ack_bytes(i, data[0], data[1], incarnation)
+                    topic = self._topics["ack"]
+                    self._pubs["ack"].publish(self.auth.seal(i, topic, raw, self._ack_out))
                 if self._local_out:
                     self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
             elif kind == "batch":

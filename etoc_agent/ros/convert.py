@@ -8,7 +8,7 @@ from array import array
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from etoc_msgs.msg import ControlUpdate, RunStatus, StateBroadcast, Telemetry, Tick, Trajectory
+from etoc_msgs.msg import RunStatus, StateBroadcast, Telemetry, Tick, Trajectory
 
 from etoc_agent.ros.executor import cpu_seconds
 from etoc_agent.runtime.protocol import Batch, Report, Row
@@ -19,7 +19,7 @@ from etoc_plant_sim.step import StepOutput
 
 __all__ = [
     "ack_bytes",
-    "control_msg",
+    "control_bytes",
     "report_msg",
     "seconds",
     "state_bytes",
@@ -47,16 +47,10 @@ def state_msg(agent_id: int, out: StepOutput) -> StateBroadcast:
     )
 
 
-def control_msg(agent_id: int, seq: int, out: StepOutput) -> ControlUpdate:
-    return ControlUpdate(
-        agent_id=agent_id,
-        seq=seq,
-        tick=out.tick,
-        stamp=time_msg(out.t),
-        u=out.u,
-        x=[float(v) for v in out.x],
-        z=out.z,
-    )
+def control_bytes(agent_id: int, seq: int, out: StepOutput, incarnation: int = 0) -> bytes:
+    """The serialized ControlUpdate of a control event (to be tagged, then sent)."""
+    x = out.x.tolist() if hasattr(out.x, "tolist") else [float(v) for v in out.x]
+    return encode.control_bytes(agent_id, seq, out.tick, out.t, out.u, x, out.z, incarnation)
 
 
 def state_bytes(agent_id: int, out: StepOutput, incarnation: int = 0) -> bytes:

@@ -353,3 +353,48 @@ def test_the_tick_and_plan_readers_agree_with_rosbags(mac_to: list[int], n: int)
         for cut in range(len(data)):
             with pytest.raises(ValueError, match=name):
                 read(data[:cut])
+
+
+@pytest.mark.parametrize("order", [0, 1, 2, 3, 4, 7])
+def test_the_hand_packed_control_update_is_what_rclpy_serializes(order: int) -> None:
+    """control_bytes against rclpy's serializer for every plant order the agents use (and
+    an empty x): the doubles after x's length align to 8 whatever its parity."""
+    from builtin_interfaces.msg import Time
+    from etoc_msgs.msg import ControlUpdate
+    from rclpy.serialization import serialize_message
+
+    from etoc_msgs_schema.encode import control_bytes
+
+    x = [(-1.5) ** k * 1e-3 * (k + 1) for k in range(order)]
+    for agent_id, seq, tick, t, inc in [(1, 1, 0, 0.0, 0), (2**32 - 1, 2**63, 2**40, 12.34, 9)]:
+        data = control_bytes(agent_id, seq, tick, t, -0.25 * order, x, 3.5, inc)
+        ns = round(t * 1e9)
+        want = ControlUpdate(
+            agent_id=agent_id,
+            seq=seq,
+            tick=tick,
+            stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9),
+            u=-0.25 * order,
+            x=x,
+            z=3.5,
+            incarnation=inc,
+        )
+        ros = serialize_message(want)
+        # Bytes 8..11 pad agent_id to the uint64, 48..51 x's length to its doubles: ours
+        # are zero, Fast DDS's whatever its buffer held.
+        assert data[8:12] == data[48:52] == bytes(4) and len(data) == len(ros)
+        assert data[:8] + data[12:48] + data[52:] == ros[:8] + ros[12:48] + ros[52:]
+        back = decoder("etoc_msgs/msg/ControlUpdate")(data)
+        assert (back.agent_id, back.seq, back.tick, back.u, list(back.x)) == (
+            agent_id,
+            seq,
+            tick,
+            -0.25 * order,
+            x,
+        )
+        assert (back.z, back.incarnation, back.stamp.sec, back.stamp.nanosec) == (
+            3.5,
+            inc,
+            ns // 10**9,
+            ns % 10**9,
+        )
