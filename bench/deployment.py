@@ -45,6 +45,7 @@ from results_io import machine, use_own_domain, write_json  # noqa: E402
 
 from etoc_agent.records.inspect import traffic  # noqa: E402
 from etoc_agent.records.reader import read_bag  # noqa: E402
+from etoc_agent.runtime import cpu_split  # noqa: E402
 from etoc_plant_sim.generate import random_scenario_dict  # noqa: E402
 
 H = 0.01
@@ -278,10 +279,13 @@ def wait_idle(threshold: float = 0.10, timeout: float = 60.0) -> float:
             return busy
 
 
-def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
+def realtime(
+    n: int, seconds: float, per_process: int, workdir: Path, arithmetic_us: float = 0.0
+) -> dict:
     """A realtime run at the default agent_timeout: how it ended, the traffic that is not
     events per simulated second, each tick's lag on its agent's own clock and the skew
-    estimates (the result record's bounded summaries), and the CPU per agent-tick."""
+    estimates (the result record's bounded summaries), and the CPU per agent-tick (and where
+    it went: ``arithmetic_us``, the step's arithmetic per lane, for the floor)."""
     ticks = round(seconds / H)
     busy_before = wait_idle()
     load_before = os.getloadavg()[0]
@@ -308,6 +312,7 @@ def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
         "agents_per_process": per_process,
         "processes": -(-n // per_process),
         "simulated_s": seconds,
+        "cpu_split_us_per_agent_tick": _cpu_split(out, n * done, arithmetic_us),
         "h_s": H,
         "launch_total_s": total,
         "traffic": traffic(rec),
@@ -329,6 +334,61 @@ def realtime(n: int, seconds: float, per_process: int, workdir: Path) -> dict:
         "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
         "cpu_busy_before": busy_before,
         **_beside_pauses(rec, pauses, 0.0, seconds + H),
+    }
+
+
+def _cpu_split(out: Path, agent_ticks: int, arithmetic_us: float) -> dict | None:
+    """Where the agent processes' CPU went while ticking (etoc_agent/runtime/cpu_split.py),
+    summed over them, in us per agent-tick. ``messages``: DDS's wake and callbacks, the
+    sends and DDS's threads, what one DDS message per event and one wake per tick cost;
+    ``floor_with_these_messages``: that and the step's arithmetic alone (``arithmetic_us``,
+    ``stack_tick`` warm: :func:`stack_step_warm`), as if no Python surrounded them."""
+    splits = [cpu_split.parse(log.read_text()) for log in (out / "logs").glob("agent_*.log")]
+    if not agent_ticks or not splits or None in splits:
+        return None
+    total = {k: sum(s[k] for s in splits if s) * 1e6 / agent_ticks for k in splits[0] or {}}
+    messages = sum(total.get(k, 0.0) for k in ("receive", "send", "dds_threads"))
+    return {**total, "messages": messages, "floor_with_these_messages": messages + arithmetic_us}
+
+
+def stack_step_warm(lanes: int = 16, ticks: int = 2000) -> dict:
+    """One process's stacked step in a warm loop (no DDS, no wake): ``advance`` as the agents
+    call it, and ``stack_tick`` (the arithmetic) within it, in us per lane and tick."""
+    from etoc_plant_sim import stack
+    from etoc_plant_sim.plan import RunPlan, make_step, plan_from_scenario
+    from etoc_plant_sim.scenario import scenario_from_dict
+
+    scenario = scenario_from_dict(random_scenario_dict(128, seed=128, h=H, duration=60.0))
+    plan = RunPlan.from_json(plan_from_scenario(scenario).to_json())
+    steps = [make_step(plan, i) for i in plan.ids[:lanes]]
+    for step in steps:
+        step.start()
+    stacked = stack.StepStack(steps)
+    values = [{j: (0.1, 0.2) for j in js} for js in stacked.model.slots]
+    arithmetic = [0.0]
+    tick = stack.stack_tick
+
+    def timed(*args):
+        began = time.thread_time()
+        flags = tick(*args)
+        arithmetic[0] += time.thread_time() - began
+        return flags
+
+    for k in range(200):  # warm-up
+        stacked.advance(k, values)
+    stack.stack_tick, arithmetic[0] = timed, 0.0
+    try:
+        began = time.thread_time()
+        for k in range(200, 200 + ticks):
+            stacked.advance(k, values)
+        took = time.thread_time() - began
+    finally:
+        stack.stack_tick = tick
+    per = 1e6 / (ticks * lanes)
+    return {
+        "lanes": lanes,
+        "advance_us_per_lane": took * per,
+        "stack_tick_us_per_lane": arithmetic[0] * per,
     }
 
 
@@ -620,8 +680,9 @@ def realtime_only(args: argparse.Namespace) -> int:
         if args.keep is not None
         else tempfile.TemporaryDirectory(prefix="etoc-bench-")
     ) as tmp:
+        warm = stack_step_warm()
         rows = [
-            {**realtime(n, seconds, per, Path(tmp)), "repeat": r}
+            {**realtime(n, seconds, per, Path(tmp), warm["stack_tick_us_per_lane"]), "repeat": r}
             for n, seconds, per in sizes
             for r in range(args.repeat)
         ]
@@ -633,6 +694,7 @@ def realtime_only(args: argparse.Namespace) -> int:
         rows = json.loads(out.read_text()).get("realtime", [])
         print(f"kept the {len(rows)} realtime rows of {out}")
     doc = {"benchmark": "realtime", **machine(), "realtime": rows, "soak": soaks}
+    doc["stack_step_warm"] = warm
     write_json(doc, out, indent=2)
     return 0
 
@@ -721,7 +783,11 @@ def main(argv: list[str] | None = None) -> int:
             runs.append(deployment(n, ticks, per_process(n), Path(tmp), record_acks=True))
         realtime_sizes = [4] if args.smoke else [int(s) for s in args.realtime.split(",") if s]
         seconds = 1.0 if args.smoke else args.realtime_seconds
-        rt_runs = [realtime(n, seconds, per_process(n), Path(tmp)) for n in realtime_sizes]
+        warm = stack_step_warm(ticks=200 if args.smoke else 2000)
+        arithmetic = warm["stack_tick_us_per_lane"]
+        rt_runs = [
+            realtime(n, seconds, per_process(n), Path(tmp), arithmetic) for n in realtime_sizes
+        ]
         auth_sizes = [4] if args.smoke else [int(s) for s in args.auth_sizes.split(",") if s]
         auth = auth_cost(auth_sizes, ticks, 1 if args.smoke else args.auth_repeats, Path(tmp))
     for run in runs:
@@ -748,6 +814,7 @@ def main(argv: list[str] | None = None) -> int:
         "lockstep": runs,
         "memory": memory,
         "realtime": rt_runs,
+        "stack_step_warm": warm,
         "auth_cost": auth,
     }
     write_json(report, args.out, indent=2)

@@ -424,6 +424,7 @@ def _realtime_table(doc: dict) -> list[str]:
             f"{_pauses(r.get('machine_pauses'))} | {_fmt(beyond and beyond * 1e3, 1)} |"
         )
     out.append("")
+    out += _cpu_split_table(doc.get("realtime", []))
 
     def _work(window: dict | None) -> str:
         if not window or "broadcasts" not in window:
@@ -474,6 +475,33 @@ def _realtime_table(doc: dict) -> list[str]:
                 "",
             ]
     return out
+
+
+def _cpu_split_table(runs: list[dict]) -> list[str]:
+    """Where the agents' CPU per agent-tick went (``cpu_split_us_per_agent_tick``), and the
+    floor it implies with one DDS message per event (issue 25's profile)."""
+    rows = [r for r in runs if r.get("cpu_split_us_per_agent_tick")]
+    if not rows:
+        return []
+    cols = ["receive", "bus", "due", "stack", "protocol", "send", "heartbeat"]
+    cols += ["dds_threads", "other_threads", "messages", "floor_with_these_messages"]
+    out = [
+        "Where the agent processes' CPU per agent-tick went (us; `etoc_agent/runtime/"
+        "cpu_split.py`: `time.thread_time` at each phase of the process loop, the threads "
+        "from `/proc`). receive: DDS's wake and the callbacks; stack: the stacked step; "
+        "protocol: the rest of the ticks; send: packing, tagging, publishing. messages: "
+        "receive + send + DDS's threads, what one DDS message per event and one wake per "
+        "tick cost; the floor adds the step's arithmetic alone (`stack_tick` in a warm "
+        "loop, `stack_step_warm`): what stays however little Python surrounds them.",
+        "",
+        "| N | per process | " + " | ".join(c.replace("_", " ") for c in cols) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in cols) + " |",
+    ]
+    for r in rows:
+        split = r["cpu_split_us_per_agent_tick"]
+        cells = " | ".join(_fmt(split.get(c), 1) for c in cols)
+        out.append(f"| {r['agents']} | {r['agents_per_process']} | {cells} |")
+    return [*out, ""]
 
 
 def _plant_sensing(doc: dict) -> list[str]:

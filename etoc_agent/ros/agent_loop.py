@@ -34,6 +34,7 @@ from etoc_agent.runtime.contracts import (
     HEARTBEAT_S,
     SETTLE_S,
 )
+from etoc_agent.runtime.cpu_split import CpuSplit
 from etoc_agent.runtime.local_bus import LocalBus
 from etoc_agent.runtime.process_clock import ProcessClock
 from etoc_plant_sim.errors import EtocError
@@ -82,7 +83,7 @@ def run_agents(
             node = make_node(agent_id, bus)
             nodes.append(node)
             executor.add_node(node)
-        _spin(nodes, executor, bus)
+        split = _spin(nodes, executor, bus)
         settled = time.monotonic() + SETTLE_S
         for node in nodes:
             if late := node.io.settle(settled):
@@ -93,7 +94,7 @@ def run_agents(
             if node.failed:
                 node.get_logger().error(node.failed)
                 status = EXIT_FAULT
-        _report(nodes)
+        _report(nodes, split)
     except EtocError as exc:
         print(f"etoc-agent: error: {exc}", file=sys.stderr)
         status = EXIT_BAD_INPUT
@@ -111,23 +112,31 @@ def run_agents(
     return status
 
 
-def _spin(nodes: list[AgentNode], executor: Executor, bus: LocalBus) -> None:
+def _spin(nodes: list[AgentNode], executor: Executor, bus: LocalBus) -> CpuSplit | None:
     """Until every agent of the process is done: one loop for the process's realtime
     ticks, its agents' heartbeats (every ``HEARTBEAT_S``, not a timer per node: each timer
-    was a wake of its own, 4 a second per agent) and DDS."""
+    was a wake of its own, 4 a second per agent) and DDS. Returns where the main thread's
+    CPU went once the first tick came (None: it never did)."""
     realtime = nodes[0].run["clock_mode"] == "realtime"  # lockstep: no due times
     ticks = ProcessClock()
     beat = time.monotonic() + HEARTBEAT_S
+    split: CpuSplit | None = None
+    books = CpuSplit()  # the start's, dropped when the first tick comes
     while rclpy.ok() and not all(n.done for n in nodes):
         due = _next_due(nodes) if realtime else None
         wait = 0.5 if due is None else due - time.time()
+        books.mark("due")
         executor.spin_once(timeout_sec=max(0.0, min(wait, beat - time.monotonic())))
+        books.mark("receive")
         # Only callbacks post to the bus: empty it before waiting on DDS again. A
         # ring of co-located agents runs here until it needs a message from outside
         # (at most the supervisor's horizon); py-spy showed a spin_once per round
         # cost more than the deliveries themselves.
         while bus.drain():
             pass
+        books.mark("bus")
+        if split is None and any(n.cpu_at_start is not None for n in nodes):
+            split = books = CpuSplit()
         if realtime:
             # One loop steps every agent of the process whose tick is due, at the
             # absolute due times start + (k + 1) h / rtf (not a timer per node), and
@@ -135,21 +144,31 @@ def _spin(nodes: list[AgentNode], executor: Executor, bus: LocalBus) -> None:
             wall = time.time()
             ticking = [n for n in nodes if (d := n.next_due()) is not None and d <= wall]
             protocols = [n.protocol for n in ticking if n.protocol is not None]  # all of them
+            books.mark("due")
             if protocols:
                 sent = ticks.on_clock(protocols, time.monotonic(), wall, time.time)
+                books.mark("protocol")
+                books.add("stack", ticks.take_stack_seconds(), within="protocol")
                 for node, out in zip(ticking, sent, strict=True):
                     node.io.send(out)
+                books.mark("send")
             while bus.drain():
                 pass
+            books.mark("bus")
         if (now := time.monotonic()) >= beat:
             beat = max(beat + HEARTBEAT_S, now)
             wall = time.time()
             for node in nodes:
                 node.heartbeat(now, wall)
+            books.mark("heartbeat")
+    return split
 
 
-def _report(nodes: list[AgentNode]) -> None:
-    """The process's last log line: events, memory and CPU (the benchmarks read it)."""
+def _report(nodes: list[AgentNode], split: CpuSplit | None) -> None:
+    """The process's last log lines: where its CPU went while ticking, then events, memory
+    and CPU (the benchmarks read both)."""
+    if split is not None:
+        nodes[0].get_logger().info(split.render())
     protocols = [n.protocol for n in nodes if n.protocol is not None]
     started = min((n.cpu_at_start for n in nodes if n.cpu_at_start is not None), default=None)
     ticking = cpu_seconds() - started if started is not None else 0.0

@@ -14,7 +14,7 @@ comes from its sensor); so does a lane that is alone on its tick.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from time import perf_counter
+from time import perf_counter, thread_time
 
 from etoc_agent.runtime.protocol import AgentProtocol, Publish
 from etoc_plant_sim.stack import StepStack
@@ -35,6 +35,12 @@ class ProcessClock:
 
     def __init__(self) -> None:
         self._stacks: dict[tuple[AgentStep, ...], StepStack] = {}
+        self._stack_seconds = 0.0  # CPU in the stacked steps since the last take
+
+    def take_stack_seconds(self) -> float:
+        """CPU seconds (this thread's) spent in stacked steps since the last call."""
+        taken, self._stack_seconds = self._stack_seconds, 0.0
+        return taken
 
     def _stack(self, steps: tuple[AgentStep, ...]) -> StepStack:
         stack = self._stacks.get(steps)
@@ -93,8 +99,9 @@ class ProcessClock:
                 ticking.append(r)
             for k, lanes in by_tick.items():
                 steps = tuple(protocols[r].step for r, _, _ in lanes)
-                began = perf_counter()
+                began, cpu = perf_counter(), thread_time()
                 stepped = self._stack(steps).advance(k, [values for _, values, _ in lanes])
+                self._stack_seconds += thread_time() - cpu
                 took = (perf_counter() - began) / len(lanes)  # the stack's share per lane
                 for (r, _, clock), out in zip(lanes, stepped, strict=True):
                     p = protocols[r]

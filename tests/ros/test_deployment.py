@@ -19,6 +19,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from etoc_agent.records.inspect import inspect_summary, traffic
 from etoc_agent.records.reader import read_bag
+from etoc_agent.runtime import cpu_split
 from etoc_agent.runtime.contracts import LOCKSTEP_BATCH_TICKS
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import threshold
@@ -188,6 +189,14 @@ def test_realtime_mode_converges_and_counts_stay_near_the_twin(tmp_path, per_pro
     figure = traffic(rec)
     assert figure["non_events_per_s"] <= figure["budget_per_s"], figure
     assert summary["topics"]["/clock"] <= figure["simulated_s"] + 2
+    # Each process logs where its CPU went while ticking (the bench's profile): its phases
+    # are the main thread's time, to /proc's 10-ms clock ticks and a few marks' worth.
+    for log in (out / "logs").glob("agent_*.log"):
+        split = cpu_split.parse(log.read_text())
+        assert split is not None, log.name
+        phases = sum(split[p] for p in cpu_split.PHASES)
+        assert split["stack" if per_process == "3" else "protocol"] > 0, split
+        assert abs(phases - split["main_threads"]) <= 0.02 + 0.1 * phases, split
 
 
 def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):
