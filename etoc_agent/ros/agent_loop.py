@@ -45,12 +45,6 @@ if TYPE_CHECKING:
 __all__ = ["run_agents"]
 
 
-def _next_due(nodes: list[AgentNode]) -> float | None:
-    """The Unix time the process's next realtime tick falls due (None: none to come)."""
-    dues = [d for n in nodes if (d := n.next_due()) is not None]
-    return min(dues) if dues else None
-
-
 def _agent_ids(text: str) -> list[int]:
     try:
         ids = [int(part) for part in text.split(",") if part.strip()]
@@ -123,7 +117,12 @@ def _spin(nodes: list[AgentNode], executor: Executor, bus: LocalBus) -> CpuSplit
     split: CpuSplit | None = None
     books = CpuSplit()  # the start's, dropped when the first tick comes
     while rclpy.ok() and not all(n.done for n in nodes):
-        due = _next_due(nodes) if realtime else None
+        # Each agent's due time, once a wake: a callback in the spin below may move one
+        # (a tick message, a stop), and due_tick decides from the agent's clock whether
+        # its tick is due, so a stale due time at most leaves a tick to the next round,
+        # whose wait is then zero.
+        dues = [n.next_due() for n in nodes] if realtime else []
+        due = min((d for d in dues if d is not None), default=None)
         wait = 0.5 if due is None else due - time.time()
         books.mark("due")
         executor.spin_once(timeout_sec=max(0.0, min(wait, beat - time.monotonic())))
@@ -142,7 +141,7 @@ def _spin(nodes: list[AgentNode], executor: Executor, bus: LocalBus) -> CpuSplit
             # absolute due times start + (k + 1) h / rtf (not a timer per node), and
             # those due on the same tick as one stack (process_clock.py).
             wall = time.time()
-            ticking = [n for n in nodes if (d := n.next_due()) is not None and d <= wall]
+            ticking = [n for n, d in zip(nodes, dues, strict=True) if d is not None and d <= wall]
             protocols = [n.protocol for n in ticking if n.protocol is not None]  # all of them
             books.mark("due")
             if protocols:
