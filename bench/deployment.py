@@ -389,6 +389,45 @@ def stack_step_warm(lanes: int = 16, ticks: int = 2000) -> dict:
         "lanes": lanes,
         "advance_us_per_lane": took * per,
         "stack_tick_us_per_lane": arithmetic[0] * per,
+        # Where the stack pays (process_clock.STACK_MIN_LANES): per lane, by lanes.
+        "by_lanes": [_stack_against_scalar(plan, n, ticks // 2) for n in (2, 4, 8, 12, 16, 32)],
+    }
+
+
+def _stack_against_scalar(plan, lanes: int, ticks: int) -> dict:
+    """us per lane and tick of ``lanes`` agents as one stack and as scalar steps (warm)."""
+    from etoc_plant_sim import stack
+    from etoc_plant_sim.plan import make_step
+
+    def started() -> list:
+        steps = [make_step(plan, i) for i in plan.ids[:lanes]]
+        for step in steps:
+            step.start()
+        return steps
+
+    stacked = stack.StepStack(started())
+    values = [{j: (0.1, 0.2) for j in js} for js in stacked.model.slots]
+    scalar = list(zip(started(), values, strict=True))
+
+    def run_stack(k: int) -> None:
+        stacked.advance(k, values)
+
+    def run_scalar(k: int) -> None:
+        for step, v in scalar:
+            step.advance(k, v)
+
+    cost = {}
+    for name, run in (("stack", run_stack), ("scalar", run_scalar)):
+        for k in range(100):
+            run(k)
+        began = time.thread_time()
+        for k in range(100, 100 + ticks):
+            run(k)
+        cost[name] = (time.thread_time() - began) * 1e6 / (ticks * lanes)
+    return {
+        "lanes": lanes,
+        "stack_us_per_lane": cost["stack"],
+        "scalar_us_per_lane": cost["scalar"],
     }
 
 

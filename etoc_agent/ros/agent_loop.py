@@ -9,6 +9,7 @@ the process.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -36,13 +37,29 @@ from etoc_agent.runtime.contracts import (
 )
 from etoc_agent.runtime.cpu_split import CpuSplit
 from etoc_agent.runtime.local_bus import LocalBus
-from etoc_agent.runtime.process_clock import ProcessClock
+from etoc_agent.runtime.process_clock import STACK_MIN_LANES, ProcessClock
 from etoc_plant_sim.errors import EtocError
 
 if TYPE_CHECKING:
     from etoc_agent.ros.agent_node import AgentNode
 
 __all__ = ["run_agents"]
+
+
+def stack_min_lanes() -> int:
+    """``$ETOC_STACK_MIN_LANES`` (an integer >= 2), or ``STACK_MIN_LANES``: the fewest
+    lanes due on one tick that take it as one stack (a machine whose break-even differs;
+    the tests, to stack a few agents)."""
+    text = os.environ.get("ETOC_STACK_MIN_LANES", "")
+    if not text:
+        return STACK_MIN_LANES
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 2:
+        raise EtocError(f"ETOC_STACK_MIN_LANES: expected an integer >= 2, got {text!r}")
+    return value
 
 
 def _agent_ids(text: str) -> list[int]:
@@ -73,11 +90,12 @@ def run_agents(
         bus.host(agent_id)
     status = 0
     try:
+        min_lanes = stack_min_lanes()  # a bad value: one line, before any node starts
         for agent_id in options.agent_ids:
             node = make_node(agent_id, bus)
             nodes.append(node)
             executor.add_node(node)
-        split = _spin(nodes, executor, bus)
+        split = _spin(nodes, executor, bus, min_lanes)
         settled = time.monotonic() + SETTLE_S
         for node in nodes:
             if late := node.io.settle(settled):
@@ -106,13 +124,15 @@ def run_agents(
     return status
 
 
-def _spin(nodes: list[AgentNode], executor: Executor, bus: LocalBus) -> CpuSplit | None:
+def _spin(
+    nodes: list[AgentNode], executor: Executor, bus: LocalBus, min_lanes: int
+) -> CpuSplit | None:
     """Until every agent of the process is done: one loop for the process's realtime
     ticks, its agents' heartbeats (every ``HEARTBEAT_S``, not a timer per node: each timer
     was a wake of its own, 4 a second per agent) and DDS. Returns where the main thread's
     CPU went once the first tick came (None: it never did)."""
     realtime = nodes[0].run["clock_mode"] == "realtime"  # lockstep: no due times
-    ticks = ProcessClock()
+    ticks = ProcessClock(min_lanes)
     beat = time.monotonic() + HEARTBEAT_S
     split: CpuSplit | None = None
     books = CpuSplit()  # the start's, dropped when the first tick comes

@@ -8,7 +8,8 @@ them, bit for bit each agent's own step. Everything around the step (the inbox, 
 events, the rows, the batches) is each agent's protocol's own, through the parts its
 :meth:`~etoc_agent.runtime.protocol.AgentProtocol.on_clock` uses, so one agent alone
 ticks exactly as before. An agent with an external plant takes its scalar step (its x
-comes from its sensor); so does a lane that is alone on its tick.
+comes from its sensor); so do lanes too few on their tick for a stack to pay
+(``STACK_MIN_LANES``).
 """
 
 from __future__ import annotations
@@ -20,7 +21,13 @@ from etoc_agent.runtime.protocol import AgentProtocol, Publish
 from etoc_plant_sim.stack import StepStack
 from etoc_plant_sim.step import AgentStep
 
-__all__ = ["STACKS_KEPT", "WAKE_BUDGET_S", "ProcessClock"]
+__all__ = ["STACKS_KEPT", "STACK_MIN_LANES", "WAKE_BUDGET_S", "ProcessClock"]
+
+# Fewer lanes due on one tick take their scalar steps: numpy's cost per call does not
+# shrink with the lanes, and a warm loop (bench/deployment.py ``stack_step_warm``, N = 128's
+# scenario) put the stack at 33 / 16 / 9.9 / 6.8 us per lane for 4 / 8 / 16 / 32 lanes
+# against 18 / 14 / 14 / 14 us for the scalar steps: the stack pays from about 10.
+STACK_MIN_LANES = 12
 
 STACKS_KEPT = 32  # sets of lanes whose stacks are kept (one, while every agent keeps time)
 # A wake that has taken ticks for this long (wall seconds) leaves the rest to the next
@@ -33,8 +40,9 @@ WAKE_BUDGET_S = 0.05
 class ProcessClock:
     """The stacks of one process's agents, made once per set of lanes that tick together."""
 
-    def __init__(self) -> None:
+    def __init__(self, min_lanes: int = STACK_MIN_LANES) -> None:
         self._stacks: dict[tuple[AgentStep, ...], StepStack] = {}
+        self.min_lanes = max(2, min_lanes)  # fewer due on a tick: their scalar steps
         self._stack_seconds = 0.0  # CPU in the stacked steps since the last take
 
     def take_stack_seconds(self) -> float:
@@ -89,8 +97,8 @@ class ProcessClock:
                 else:
                     alone.append((r, k, values, clock))
             for k, lanes in list(by_tick.items()):
-                if len(lanes) == 1:  # alone on its tick: the scalar step is cheaper
-                    alone.append((lanes[0][0], k, lanes[0][1], lanes[0][2]))
+                if len(lanes) < self.min_lanes:  # too few on the tick: scalar is cheaper
+                    alone += [(r, k, values, clock) for r, values, clock in lanes]
                     del by_tick[k]
             ticking = []
             for r, k, values, clock in alone:

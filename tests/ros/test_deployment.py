@@ -168,8 +168,10 @@ def test_the_bag_opens_with_mcap_ros2_and_rosbags_and_every_message_decodes(lock
 
 
 @pytest.mark.parametrize("per_process", ["1", "3"])  # 3: one process, the local bus
-def test_realtime_mode_converges_and_counts_stay_near_the_twin(tmp_path, per_process):
+def test_realtime_mode_converges_and_counts_stay_near_the_twin(tmp_path, monkeypatch, per_process):
     out = tmp_path / "rt"
+    # 3: the three agents tick as one stack (below STACK_MIN_LANES they would not)
+    monkeypatch.setenv("ETOC_STACK_MIN_LANES", "2" if per_process == "3" else "")
     status, output = launch(
         FAST, out, "--clock", "realtime", "--real-time-factor", "2",
         "--agents-per-process", per_process,

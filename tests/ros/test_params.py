@@ -51,3 +51,20 @@ def test_a_bad_parameter_is_one_line_naming_it(context, name, value, match):
     with pytest.raises(EtocError, match=match):
         declare(node, {**RUN_DEFAULTS, **SUPERVISOR_DEFAULTS})
     node.destroy_node()
+
+
+@pytest.mark.parametrize("value", ["1", "x", "-3", "2.5"])
+def test_a_bad_stack_threshold_is_one_line_and_exit_2(tmp_path, value):
+    """``$ETOC_STACK_MIN_LANES`` is checked before any agent node starts."""
+    import os
+    import subprocess
+
+    env = {**os.environ, "ETOC_STACK_MIN_LANES": value, "ROS_DOMAIN_ID": str(fresh_domain_id())}
+    proc = subprocess.run(
+        ["etoc-agent", "--agent-ids", "1"], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert lines == [
+        f"etoc-agent: error: ETOC_STACK_MIN_LANES: expected an integer >= 2, got {value!r}"
+    ]

@@ -56,7 +56,7 @@ def _run(plan: RunPlan, fault: str, together: bool, walls: list[float]) -> Wire:
         wire.send(i, a.start(0.0))
     for i, a in agents.items():
         wire.send(i, a.on_tick(wire.tick(0, start_unix=START), 0.0, START - 0.1))
-    clock = ProcessClock()
+    clock = ProcessClock(min_lanes=2)  # every tick with two lanes or more as a stack
     for wall in walls:
         wire.wall = wall
         if together:
@@ -117,7 +117,7 @@ def test_a_long_catch_up_is_cut_into_wakes_whose_batches_go_out_in_between():
         wire.send(i, a.start(0.0))
     for i, a in agents.items():
         wire.send(i, a.on_tick(wire.tick(0, start_unix=START), 0.0, START - 0.1))
-    clock, wall = ProcessClock(), START + 2.0  # 200 ticks due at once
+    clock, wall = ProcessClock(min_lanes=2), START + 2.0  # 200 ticks due at once
     ids = list(agents)
     wakes: list[dict[int, int]] = []  # per wake, each agent's batches
     while any(a.step.tick < 200 for a in agents.values()) and len(wakes) < 100:
@@ -145,7 +145,7 @@ def test_a_respawned_agents_catch_up_is_one_wake_and_one_batch():
         a._fresh_join = False
     assert all(a.resuming for a in agents.values())
     ids = list(agents)
-    outs = ProcessClock().on_clock(
+    outs = ProcessClock(min_lanes=2).on_clock(
         [agents[i] for i in ids], 0.0, START + 2.0, _Ticking(START, 0.01)
     )
     assert {a.step.tick for a in agents.values()} == {200}
