@@ -489,7 +489,8 @@ def _cpu_split_table(runs: list[dict]) -> list[str]:
         "Where the agent processes' CPU per agent-tick went (us; `etoc_agent/runtime/"
         "cpu_split.py`: `time.thread_time` at each phase of the process loop, the threads "
         "from `/proc`). receive: DDS's wake and the callbacks; stack: the stacked step; "
-        "protocol: the rest of the ticks; send: packing, tagging, publishing. messages: "
+        "protocol: the rest of the ticks, scalar steps included; send: packing, tagging, "
+        "publishing. messages: "
         "receive + send + DDS's threads, what one DDS message per event and one wake per "
         "tick cost; the floor adds the step's arithmetic alone (`stack_tick` in a warm "
         "loop, `stack_step_warm`): what stays however little Python surrounds them.",
