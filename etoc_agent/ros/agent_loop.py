@@ -35,7 +35,7 @@ from etoc_agent.runtime.contracts import (
     HEARTBEAT_S,
     SETTLE_S,
 )
-from etoc_agent.runtime.cpu_split import CpuSplit
+from etoc_agent.runtime.cpu_split import CpuSplit, NoBooks
 from etoc_agent.runtime.local_bus import LocalBus
 from etoc_agent.runtime.process_clock import STACK_MIN_LANES, ProcessClock
 from etoc_plant_sim.errors import EtocError
@@ -130,12 +130,12 @@ def _spin(
     """Until every agent of the process is done: one loop for the process's realtime
     ticks, its agents' heartbeats (every ``HEARTBEAT_S``, not a timer per node: each timer
     was a wake of its own, 4 a second per agent) and DDS. Returns where the main thread's
-    CPU went once the first tick came (None: it never did)."""
+    CPU went once the first tick came (realtime; None: lockstep, or no tick came)."""
     realtime = nodes[0].run["clock_mode"] == "realtime"  # lockstep: no due times
     ticks = ProcessClock(min_lanes)
     beat = time.monotonic() + HEARTBEAT_S
     split: CpuSplit | None = None
-    books = CpuSplit()  # the start's, dropped when the first tick comes
+    books = CpuSplit() if realtime else NoBooks()  # the start's, dropped at the first tick
     while rclpy.ok() and not all(n.done for n in nodes):
         # Each agent's due time, once a wake: a callback in the spin below may move one
         # (a tick message, a stop), and due_tick decides from the agent's clock whether
@@ -154,7 +154,7 @@ def _spin(
         while bus.drain():
             pass
         books.mark("bus")
-        if split is None and any(n.cpu_at_start is not None for n in nodes):
+        if realtime and split is None and any(n.cpu_at_start is not None for n in nodes):
             split = books = CpuSplit()
         if realtime:
             # One loop steps every agent of the process whose tick is due, at the

@@ -14,7 +14,7 @@ import os
 import re
 from time import thread_time
 
-__all__ = ["PHASES", "CpuSplit", "parse", "thread_seconds"]
+__all__ = ["PHASES", "CpuSplit", "NoBooks", "parse", "thread_seconds"]
 
 #: The main thread's phases, in loop order. ``receive``: DDS's wait and every callback it
 #: runs (messages taken in, checked, given to the protocols); ``bus``: co-located agents'
@@ -49,6 +49,20 @@ class CpuSplit:
         parts = [f"{p} {s:.3f}" for p, s in self.seconds.items()]
         parts += [f"{name}_threads {s:.3f}" for name, s in threads.items()]
         return "CPU split (s): " + ", ".join(parts)
+
+
+class NoBooks(CpuSplit):
+    """Books that keep nothing. Lockstep's loop turns once per message and its work is all
+    callbacks: five ``thread_time`` calls a turn (1.6 us each here) would be its cost."""
+
+    def __init__(self) -> None:
+        self.seconds = dict.fromkeys(PHASES, 0.0)
+
+    def mark(self, phase: str) -> None:
+        pass
+
+    def add(self, phase: str, seconds: float, within: str) -> None:
+        pass
 
 
 def thread_seconds() -> dict[str, float]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import threading
 import time
 
-from etoc_agent.runtime.cpu_split import PHASES, CpuSplit, parse, thread_seconds
+from etoc_agent.runtime.cpu_split import PHASES, CpuSplit, NoBooks, parse, thread_seconds
 
 
 def _burn(seconds: float) -> None:
@@ -48,3 +48,11 @@ def test_thread_seconds_names_this_thread_main():
     before = thread_seconds()["main"]
     _burn(0.05)
     assert thread_seconds()["main"] - before >= 0.03
+
+
+def test_lockstep_keeps_no_books():
+    books = NoBooks()
+    _burn(0.01)
+    books.mark("receive")
+    books.add("stack", 1.0, within="protocol")
+    assert set(books.seconds) == set(PHASES) and not any(books.seconds.values())
