@@ -16,6 +16,7 @@ from pathlib import Path
 
 __all__ = [
     "CLOCK_TOPIC",
+    "DIAGNOSTICS_TOPIC",
     "MSG_DIR",
     "PACKAGE",
     "PLAN_TOPIC",
@@ -44,6 +45,8 @@ PLAN_TOPIC = f"{TOPIC_PREFIX}/plan"
 # A channel of the bag only (never on DDS): what failed its check (Rejected.msg).
 REJECTED_TOPIC = f"{TOPIC_PREFIX}/rejected"
 CLOCK_TOPIC = "/clock"
+# The supervisor's health, diagnostic_msgs/DiagnosticArray, where ROS tools look for it.
+DIAGNOSTICS_TOPIC = "/diagnostics"
 
 _AGENT_TOPIC = re.compile(rf"^{TOPIC_PREFIX}/agent_(\d+)/(state|control|telemetry|trajectory|ack)$")
 _SEPARATOR = "=" * 80

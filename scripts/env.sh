@@ -16,5 +16,11 @@ source "$_etoc_root/ros_ws/install/local_setup.bash"
 [ "$_etoc_nounset" = 1 ] && set -u
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+# scripts/bin first: its fast-discovery-server runs the venv's binary with its libraries.
+# Ahead of the venv's bin/ also when sourced again (activate puts that first): moved, not repeated.
+_etoc_path=":$PATH:"
+_etoc_path="${_etoc_path//:$_etoc_root\/scripts\/bin:/:}"
+_etoc_path="${_etoc_path#:}"
+export PATH="$_etoc_root/scripts/bin:${_etoc_path%:}"
 export ETOC_ROOT="$_etoc_root"
-unset _etoc_root _etoc_nounset
+unset _etoc_root _etoc_nounset _etoc_path

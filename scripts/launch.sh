@@ -10,6 +10,7 @@
 #                     [--keys DIR] [--keys-for WHO=DIR]... [--run-id ID] [--no-auth]
 #                     [--netns WHO=NAMESPACE]... [--external-plants] [--no-plant-standins]
 #                     [--sensing-rate HZ] [--sensor-noise SD] [--sensor-latency S]
+#                     [--discovery-server auto|HOST:PORT[;HOST:PORT...]]
 #
 # Every message is authenticated (docs/security.md). --keys names a keystore made by
 # `etoc keys`; without it, a fresh one is made in the run folder for this run only and
@@ -32,11 +33,17 @@
 # stand-in is hardware: --respawn does not restart it, and one that dies ends the run
 # once its sensor is silent for the plant's sensor_timeout (exit 1). --netns pN=NAMESPACE
 # starts the stand-in of agent N's plant in a namespace of its own.
+# --discovery-server makes every node a client of a Fast DDS discovery server instead of
+# multicast discovery (docs/deployment.md#a-discovery-server); the supervisor makes itself
+# a super client, so it still sees every publisher. auto starts one here, on the
+# supervisor's side (in its namespace under --netns), and stops it by pid at the end;
+# HOST:PORT (;-separated for several, in ROS_DISCOVERY_SERVER's order) uses servers that
+# are there already. A ROS_DISCOVERY_SERVER in the environment counts as HOST:PORT.
 # --fault injects a fault for an experiment (see README, "Faults"); it is announced and
 # recorded in the bag, and never read from a scenario file.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() { sed -n '6,12p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
+usage() { sed -n '6,13p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
 die() { echo "launch.sh: error: $*" >&2; exit 2; }
 
 [ $# -ge 1 ] || usage
@@ -44,7 +51,7 @@ scenario="$1"; shift
 [ -f "$scenario" ] || die "$scenario: no such scenario file"
 # Defaults are the nodes' own (etoc_agent/runtime/contracts.py): an option not given is not passed.
 out="" clock=lockstep domain="" per_process=1 fault="" keys="" run_id="" auth=1 respawn=0
-external=scenario standins=1 rtf=1
+external=scenario standins=1 rtf=1 discovery="${ROS_DISCOVERY_SERVER:-}"
 run_params=() supervisor_params=() plant_params=()
 declare -A netns_of=() keys_of=()
 keys_for=()
@@ -82,6 +89,7 @@ while [ $# -gt 0 ]; do
       for who in "${whos[@]}"; do keys_of[$who]="$(cd "${2#*=}" && pwd)"; done
       ;;
     --run-id) run_id="$2" ;;
+    --discovery-server) discovery="$2" ;;
     --startup-timeout) supervisor_params+=(-p "startup_timeout:=$2") ;;
     --clock-tolerance) supervisor_params+=(-p "clock_tolerance:=$2") ;;
     --netns)
@@ -102,6 +110,20 @@ if [ -n "$domain" ]; then
 fi
 if [ "$respawn" = 1 ] && [ "$clock" != realtime ]; then
   die "--respawn: needs --clock realtime (a lockstep run ends naming a dead agent; docs/realtime.md)"
+fi
+if [ -n "$discovery" ] && [ "$discovery" != auto ]; then
+  # ROS_DISCOVERY_SERVER's syntax: servers by position (server id), empty positions allowed.
+  IFS=';' read -r -a servers <<<"$discovery"
+  named=0
+  for server in ${servers[@]+"${servers[@]}"}; do
+    [ -n "$server" ] || continue
+    named=1
+    if ! [[ "$server" =~ ^[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?:([0-9]{1,5})$ ]] ||
+      [ "${BASH_REMATCH[2]}" -lt 1025 ] || [ "${BASH_REMATCH[2]}" -gt 65535 ]; then
+      die "--discovery-server: expected auto or HOST:PORT (PORT 1025..65535), got $server"
+    fi
+  done
+  [ "$named" = 1 ] || die "--discovery-server: expected auto or HOST:PORT, got '$discovery'"
 fi
 
 if [ ${#netns_of[@]} -gt 0 ]; then
@@ -210,9 +232,15 @@ stop_children() {  # [GRACE]: tenths of a second they get to leave on their own 
 }
 on_signal() {
   echo "launch.sh: $1: stopping the run" >&2
-  # The supervisor first, so that it finishes the bag, then everyone else.
-  kill -INT "$supervisor" 2>/dev/null || true
-  wait "$supervisor" 2>/dev/null || true
+  # The supervisor first, so that it finishes the bag, then everyone else. One still
+  # importing has SIGINT ignored (so a non-interactive shell starts a background child)
+  # until it sets its handler, and would wait out its start-up timeout: TERM after 5 s.
+  if [ -n "${supervisor:-}" ]; then
+    kill -INT "$supervisor" 2>/dev/null || true
+    for _ in $(seq 50); do kill -0 "$supervisor" 2>/dev/null || break; sleep 0.1; done
+    kill -TERM "$supervisor" 2>/dev/null || true
+    wait "$supervisor" 2>/dev/null || true
+  fi
   stop_children
   exit 130
 }
@@ -221,8 +249,58 @@ finish() {  # on every exit: the children by pid, then this run's own keys
   # to SETTLE_S (2 s, contracts.py) for its last messages to be acknowledged. Give them
   # 3 s before TERM. After a fault or a signal they are stopped at once, as before.
   case "${status:-}" in 0 | 3) stop_children 30 ;; *) stop_children ;; esac
+  stop_discovery_server
   rm -rf "$out/links"  # this run's link keys: secrets, of no use once it ends
   if [ -n "$ephemeral_keys" ]; then rm -rf "$ephemeral_keys"; fi
+}
+discovery_pid=""  # the server --discovery-server auto started
+stop_discovery_server() {  # last: the nodes leaving still announce it
+  [ -n "$discovery_pid" ] || return 0
+  kill -TERM "$discovery_pid" 2>/dev/null || true
+  for _ in $(seq 30); do kill -0 "$discovery_pid" 2>/dev/null || break; sleep 0.1; done
+  kill -KILL "$discovery_pid" 2>/dev/null || true
+  wait "$discovery_pid" 2>/dev/null || true
+  discovery_pid=""
+}
+start_discovery_server() {  # --discovery-server auto: sets $discovery to its address
+  local ns_address="" listen=127.0.0.1 port log="$out/logs/discovery_server.log"
+  if [ -n "${netns_of[supervisor]:-}" ]; then
+    ns_address=$(ip -n "${netns_of[supervisor]}" -4 -o addr show scope global | awk '{ sub("/.*", "", $4); print $4; exit }')
+    [ -n "$ns_address" ] || die "--discovery-server auto: namespace ${netns_of[supervisor]} has no IPv4 address for the server"
+    listen="$ns_address"
+  elif [ "${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}" != LOCALHOST ]; then
+    listen=0.0.0.0  # other hosts may be clients too: at this host's addresses, same port
+  fi
+  for _ in 1 2 3; do  # a port the kernel finds free (another run may take it first)
+    port=$($(in_netns supervisor) python -c 'import socket; s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("", 0)); print(s.getsockname()[1])')
+    $(in_netns supervisor) "$root/scripts/bin/fast-discovery-server" -i 0 -l "$listen" -p "$port" >"$log" 2>&1 &
+    discovery_pid=$!
+    for _ in $(seq 100); do  # until it says it runs, or has exited (10 s at most)
+      grep -q "Server is running" "$log" 2>/dev/null && break
+      kill -0 "$discovery_pid" 2>/dev/null || break
+      sleep 0.1
+    done
+    if grep -q "Server is running" "$log" 2>/dev/null && kill -0 "$discovery_pid" 2>/dev/null; then
+      discovery="${ns_address:-127.0.0.1}:$port"
+      echo "$discovery" >"$out/discovery_server"
+      echo "$discovery_pid" >"$out/discovery_server.pid"
+      return 0
+    fi
+    local why=""
+    if kill -0 "$discovery_pid" 2>/dev/null; then
+      kill -KILL "$discovery_pid" 2>/dev/null || true
+      why="silent for 10 s"
+    fi
+    wait "$discovery_pid" 2>/dev/null && why="${why:-exited}" || why="${why:-status $?}"
+    discovery_pid=""
+    grep -q "allocate the specified listening port" "$log" || break
+  done
+  # Its own words: the line that says why (the server writes several), else its last one.
+  local said
+  said=$(sed 's/\x1b\[[0-9;]*m//g' "$log" | grep -v '^[[:space:]]*$' || true)
+  said=$(grep -m1 "failed" <<<"$said" || grep -m1 -i -E "error while loading|cannot" <<<"$said" ||
+    tail -1 <<<"$said")
+  die "--discovery-server auto: the server did not start ($why): $said ($log)"
 }
 trap finish EXIT
 trap 'on_signal SIGINT' INT
@@ -235,6 +313,14 @@ mapfile -t groups < <(python -m etoc_agent.cli.launch_plan "$scenario" "$per_pro
 # Which agents share a process: an overload then names all of them (runtime/overload.py).
 agent_processes=$(IFS=';'; echo "${groups[*]}")
 supervisor_params+=(-p "agent_processes:=$agent_processes")
+if [ "$discovery" = auto ]; then start_discovery_server; fi
+if [ -n "$discovery" ]; then
+  # Every node a client of the server(s); the supervisor makes itself a super client.
+  export ROS_DISCOVERY_SERVER="$discovery"
+  unset ROS_SUPER_CLIENT
+  [ -z "$discovery_pid" ] || supervisor_params+=(-p "discovery_server_pid:=$discovery_pid")
+  echo "launch.sh: discovery server ${discovery_pid:+(started here, pid $discovery_pid) }at $discovery" >&2
+fi
 mapfile -t own_keys < <(keystore_of supervisor)
 $(in_netns supervisor) etoc-supervisor --ros-args "${params[@]}" ${own_keys[@]+"${own_keys[@]}"} \
   "${supervisor_params[@]}" \

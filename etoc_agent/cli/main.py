@@ -239,7 +239,12 @@ def _print_event_rate(rate: dict) -> None:
 
 @_command("inspect")
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from etoc_agent.records.inspect import inspect_summary, realtime_line, restart_lines
+    from etoc_agent.records.inspect import (
+        health_lines,
+        inspect_summary,
+        realtime_line,
+        restart_lines,
+    )
     from etoc_agent.records.plants import plant_lines
     from etoc_agent.records.reader import read_bag
 
@@ -307,6 +312,8 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     if line:
         print(line)
     for line in restart_lines(summary["restarts"]):
+        print(line)
+    for line in health_lines(summary["health"], summary["discovery"]):
         print(line)
     if summary["overloaded"]:
         print(f"OVERLOADED: {summary['overloaded'].removeprefix('overloaded: ')}")

@@ -78,7 +78,31 @@ def inspect_summary(rec: Recording) -> dict[str, Any]:
         "overloaded": result.get("overloaded"),
         "overload": result.get("overload", []),
         "event_rate": event_rate(comm_ticks, ctrl_ticks, h, last_tick),
+        # /diagnostics (runtime/health.py): per status, its worst level and when it began;
+        # the discovery server, if there was one (older bags: neither).
+        "health": result.get("health", {}),
+        "discovery": result.get("discovery"),
     }
+
+
+def health_lines(health: dict[str, dict[str, Any]], discovery: dict[str, Any] | None) -> list[str]:
+    """``etoc inspect``: each status's worst level on /diagnostics and when it began (the
+    OK ones on one line), then the discovery server and whether it was lost."""
+    lines = []
+    if health:
+        fine = [name.removeprefix("etoc/") for name, w in health.items() if w["worst"] == "OK"]
+        lines.append(f"health (worst level on /diagnostics): OK: {', '.join(fine) or 'none'}")
+        for name, w in health.items():
+            if w["worst"] != "OK":
+                lines.append(
+                    f"  {name.removeprefix('etoc/')}: {w['worst']} from t = "
+                    f"{w['since_s']:.2f} s: {w['message']}"
+                )
+    if discovery:
+        lost = discovery.get("lost_at_s")
+        also = f", lost at t = {lost:.2f} s" if lost is not None else ", up to the end"
+        lines.append(f"discovery: through the server {discovery['server']}{also}")
+    return lines
 
 
 def restart_lines(restarts: list[dict[str, Any]]) -> list[str]:

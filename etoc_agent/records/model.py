@@ -149,6 +149,11 @@ class ResultRecord(TypedDict, total=False):
     overloaded: str | None
     # Per agent with an external plant (runtime/plant_watch.py; absent: internal only).
     plants: dict[str, dict[str, Any]]
+    # Under a discovery server (ros/discovery.py): its address, and the simulated time it
+    # was lost at (None: it lasted); absent with multicast discovery.
+    discovery: dict[str, Any]
+    # /diagnostics (runtime/health.py): per status name, its worst level and when it began.
+    health: dict[str, dict[str, Any]]
 
 
 @dataclass(frozen=True)
@@ -183,6 +188,8 @@ class RunEnding:
     # The exit status of a completed run that is not clean (the runtime's EXIT_SUSPECT).
     suspect_code: int = 3
     plants: Mapping[str, dict[str, Any]] = field(default_factory=dict)
+    # Operating the run (ros/operations.py): discovery and health, keys as named above.
+    operations: Mapping[str, Any] = field(default_factory=dict)
 
     def record(self) -> ResultRecord:
         """The record; a completed run with :func:`suspicions` is "suspect", not "normal"."""
@@ -208,6 +215,7 @@ class RunEnding:
         }
         if self.plants:
             result["plants"] = dict(self.plants)
+        result.update(self.operations)  # type: ignore[typeddict-item]
         if self.realtime is not None:
             result.update(self.realtime)  # type: ignore[typeddict-item]
             result["restarts"] = list(self.restarts or [])

@@ -1,6 +1,6 @@
-"""The intruder check: any publisher on an /etoc topic, or on an external plant's sensor
-or command topic wherever it lives, that the scenario does not account for is named once
-(a warning and a RUNNING status note) and kept for the result record.
+"""The intruder check: any publisher on an /etoc topic, on /diagnostics, or on an external
+plant's sensor or command topic wherever it lives, that the scenario does not account for
+is named once (a warning and a RUNNING status note) and kept for the result record.
 
 Apart from the supervisor node because it is its own concern (the ROS graph, not the
 messages), with its own pacing (a slice of the topics per second).
@@ -15,6 +15,7 @@ from rclpy.node import Node
 
 from etoc_agent.runtime.contracts import SUPERVISOR_NODE, agent_node_name
 from etoc_msgs_schema import (
+    DIAGNOSTICS_TOPIC,
     PLAN_TOPIC,
     STATUS_TOPIC,
     TICK_TOPIC,
@@ -58,7 +59,7 @@ def plant_publishers(plan: RunPlan) -> dict[str, set[str]]:
 def expected_publishers(ids: list[int]) -> dict[str, set[str]]:
     """Topic -> the node names that may publish on it."""
     mine = {SUPERVISOR_NODE}
-    expected = {TICK_TOPIC: mine, STATUS_TOPIC: mine, PLAN_TOPIC: mine}
+    expected = {TICK_TOPIC: mine, STATUS_TOPIC: mine, PLAN_TOPIC: mine, DIAGNOSTICS_TOPIC: mine}
     for i in ids:
         for topic in (state_topic(i), control_topic(i), telemetry_topic(i)):
             expected[topic] = {agent_node_name(i)}
@@ -79,7 +80,8 @@ class GraphWatch:
     ) -> None:
         self.node, self.ids, self.note = node, ids, note
         self.expected = {**expected_publishers(ids), **(plants or {})}
-        self._plant_topics = frozenset(plants or ())
+        # Watched outside /etoc: the plants' topics, and /diagnostics (the supervisor's).
+        self._outside = frozenset(plants or ()) | {DIAGNOSTICS_TOPIC}
         self.intruders: dict[str, list[str]] = {}
         self._last_check = 0.0
         self._turn = 0  # where the next graph check starts in the list of topics
@@ -100,8 +102,8 @@ class GraphWatch:
         expected = self.expected
         now = time.monotonic()
         topics = sorted(t for t, _ in self.node.get_topic_names_and_types())
-        plants = self._plant_topics
-        topics = [t for t in topics if t.startswith(TOPIC_PREFIX + "/") or t in plants]
+        outside = self._outside
+        topics = [t for t in topics if t.startswith(TOPIC_PREFIX + "/") or t in outside]
         if not every_topic and len(topics) > GRAPH_CHECK_TOPICS:
             first = self._turn % len(topics)
             self._turn = first + GRAPH_CHECK_TOPICS

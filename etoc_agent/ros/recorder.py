@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +49,7 @@ from etoc_agent.runtime.supervision import RunClock
 from etoc_agent.runtime.tags import SUPERVISOR_ID
 from etoc_msgs_schema import (
     CLOCK_TOPIC,
+    DIAGNOSTICS_TOPIC,
     PLAN_TOPIC,
     REJECTED_TOPIC,
     TICK_TOPIC,
@@ -103,7 +105,7 @@ class Recorder:
         return self.node.create_publisher(cls, topic, qos)
 
     def publish(self, pub: Publisher, topic: str, msg: object) -> None:
-        if topic == CLOCK_TOPIC:  # ROS's own clock topic, for tools: not an etoc message
+        if topic in (CLOCK_TOPIC, DIAGNOSTICS_TOPIC):  # ROS's own topics, for tools: untagged
             data = msg if isinstance(msg, bytes) else serialized(msg)
         else:
             data = self.auth.seal(SUPERVISOR_ID, topic, msg, self.ids)
@@ -154,12 +156,12 @@ class Recorder:
 
     def record_agents(
         self,
-        on_state: Callable[[int], Handler],
-        on_telemetry: Callable[[int], Handler],
-        on_trajectory: Callable[[int], Handler],
+        on_state: Callable[[int, Any], None],
+        on_telemetry: Callable[[int, Any], None],
+        on_trajectory: Callable[[int, Any], None],
         record_acks: bool,
     ) -> list[Any]:
-        """Every agent's topics, recorded; the handlers (made per agent id) get what passes.
+        """Every agent's topics, recorded; the handlers get (agent id, message) for what passes.
         Returns the trajectory subscriptions: the start waits for them to match."""
         batch_subs = []
         # Not the per-tick acknowledgements, unless asked: only each agent's out-neighbours
@@ -168,13 +170,13 @@ class Recorder:
             if record_acks:
                 self.record_raw(Ack, ack_topic(i), None, ACK_QOS)
             check = self.state_check(i)
-            self.record_raw(StateBroadcast, state_topic(i), on_state(i), STATE_QOS, check)
+            self.record_raw(StateBroadcast, state_topic(i), partial(on_state, i), STATE_QOS, check)
             self.record_raw(ControlUpdate, control_topic(i), None, STATE_QOS)
             topic = telemetry_topic(i)
-            self.record_raw(Telemetry, topic, self._named(i, topic, on_telemetry(i)))
+            self.record_raw(Telemetry, topic, self._named(i, topic, partial(on_telemetry, i)))
             topic = trajectory_topic(i)
             batch_subs.append(
-                self.record_raw(Trajectory, topic, self._named(i, topic, on_trajectory(i)))
+                self.record_raw(Trajectory, topic, self._named(i, topic, partial(on_trajectory, i)))
             )
         if self.auth.on:  # forged plans and ticks are recorded too (ours are checked, skipped)
             self.watch_own(Plan, PLAN_TOPIC)

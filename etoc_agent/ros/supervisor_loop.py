@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
+from etoc_agent.ros.discovery import become_super_client
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
 from etoc_agent.ros.qos import use_dds_profile
 from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_SUSPECT
@@ -31,6 +32,7 @@ def run_supervisor(make_node: Callable[[], SupervisorNode], args: Sequence[str] 
     """``etoc-supervisor``: bad input exits 2 with one line, a signal ends the run cleanly."""
     argv = list(sys.argv if args is None else ["etoc-supervisor", *args])
     use_dds_profile()
+    become_super_client()
     rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     interrupted: list[str] = []
     signal.signal(signal.SIGINT, lambda *_: interrupted.append("SIGINT"))
@@ -85,6 +87,8 @@ def _report(node: SupervisorNode) -> int:
         f"CPU {cpu_seconds():.2f} s"
     )
     print(f"etoc-supervisor: bag: {node.bag.directory}", flush=True)
+    if node.ops.server.words:  # the run went on; what comes next would not find its peers
+        print(f"etoc-supervisor: warning: {node.ops.server.words}", file=sys.stderr, flush=True)
     overloaded = node.result.get("overloaded")
     if overloaded and not node.exit_code:  # a failed run's detail leads with it
         print(f"etoc-supervisor: warning: {overloaded}", file=sys.stderr, flush=True)

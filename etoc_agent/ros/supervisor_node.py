@@ -2,17 +2,16 @@
 
 Lockstep (default): once every agent has broadcast at t = 0 and reported ready, the tick
 message grants a horizon (the last tick the agents may take, with each agent's latest
-broadcast sequence number); the agents then pace each other with their acknowledgements
-(a decentralised barrier the supervisor is not on). The supervisor follows each agent's
-trajectory batches: ``/clock`` moves to the slowest agent's completed tick, one message
-per batch, and the horizon moves on with it. Realtime: a tick-0 message announces the
-wall time of t = 0, the agents step on their own clocks, ``/clock`` goes out once per
-simulated second for tools, and each agent's lag and clock skew (and any overload), read
-from its batches, are measured and reported (docs/design.md#the-clock-protocol).
+broadcast sequence number); the agents pace each other with their acknowledgements (a
+barrier the supervisor is not on), and ``/clock`` and the horizon follow the slowest
+agent's trajectory batches. Realtime: a tick-0 message announces the wall time of t = 0,
+the agents step on their own clocks, and each agent's lag and skew (and any overload) are
+read from its batches (docs/design.md#the-clock-protocol).
 
 An agent silent for ``agent_timeout`` seconds ends the run, named; the bag is finished on
 every exit path. The recording is ``recorder.py``, the intruder check ``graph_watch.py``,
-the process ``supervisor_loop.py``; this node holds the run's course.
+``/diagnostics`` ``operations.py``, the process ``supervisor_loop.py``; this node holds
+the run's course.
 
     etoc-supervisor --ros-args -p scenario_file:=S.yaml -p bag_dir:=runs/x/bag
 """
@@ -35,6 +34,7 @@ from etoc_agent.ros.auth import load_auth
 from etoc_agent.ros.convert import status_msg, tick_msg
 from etoc_agent.ros.executor import RunCosts
 from etoc_agent.ros.graph_watch import GraphWatch, plant_publishers
+from etoc_agent.ros.operations import Operations
 from etoc_agent.ros.params import declare
 from etoc_agent.ros.qos import CLOCK_QOS, EVENT_QOS, PLAN_QOS, TICK_QOS
 from etoc_agent.ros.recorder import Recorder
@@ -86,8 +86,9 @@ class SupervisorNode(Node):
         self.clock = run_clock(self.plan, run, self.costs.started, plants)
         self.agents = self.clock.agents
         self.progress = Progress(str(run["progress_file"]), self.clock, self.h, self.n_ticks)
-        note = partial(self._status, RunStatus.RUNNING)
-        self.graph = GraphWatch(self, self.ids, note, plant_publishers(self.plan))
+        self.note = partial(self._status, RunStatus.RUNNING)  # a RUNNING status with words
+        self.graph = GraphWatch(self, self.ids, self.note, plant_publishers(self.plan))
+        self.ops = Operations(self)  # /diagnostics, the discovery server
         self.fault = parse_fault(str(run["fault"]), set(self.ids))
         self._start(scenario_file, bag_dir)
 
@@ -137,25 +138,16 @@ class SupervisorNode(Node):
             return False
         return all(sub.get_publisher_count() >= 1 for sub in self._batch_subs)
 
-    def _on_state(self, agent_id: int):
-        def handle(msg: StateBroadcast) -> None:
-            now, wall = time.monotonic(), time.time()
-            self._do(self.clock.on_state(agent_id, msg.seq, now, wall, self._matched()))
+    def _on_state(self, agent_id: int, msg: StateBroadcast) -> None:
+        now, wall, matched = time.monotonic(), time.time(), self._matched()
+        self._do(self.clock.on_state(agent_id, msg.seq, now, wall, matched, msg.tick))
 
-        return handle
+    def _on_telemetry(self, agent_id: int, msg: Telemetry) -> None:
+        now, wall, matched = time.monotonic(), time.time(), self._matched()
+        self._do(self.clock.on_report(agent_id, msg, now, wall, matched))
 
-    def _on_telemetry(self, agent_id: int):
-        def handle(msg: Telemetry) -> None:
-            now, wall = time.monotonic(), time.time()
-            self._do(self.clock.on_report(agent_id, msg, now, wall, self._matched()))
-
-        return handle
-
-    def _on_trajectory(self, agent_id: int):
-        def handle(msg: Trajectory) -> None:
-            self._do(self.clock.on_batch(agent_id, msg, time.monotonic(), time.time()))
-
-        return handle
+    def _on_trajectory(self, agent_id: int, msg: Trajectory) -> None:
+        self._do(self.clock.on_batch(agent_id, msg, time.monotonic(), time.time()))
 
     # -- what the protocol asks for -------------------------------------------------------
     def _do(self, outs: list[Order]) -> None:
@@ -194,6 +186,7 @@ class SupervisorNode(Node):
         if self.exit_code is not None:
             return
         now = time.monotonic()
+        self.ops.tick(now)
         if self.clock.tick >= 0:
             self.progress.update(now, time.time())
             self.graph.maybe_check(now)
@@ -226,6 +219,7 @@ class SupervisorNode(Node):
             realtime=None if c.lockstep else realtime_figures(self.agents, c.overload),
             restarts=c.restarts,
             suspect_code=EXIT_SUSPECT,
+            operations=self.ops.finish(code, detail),
             **self.rec.ending(),
         ).record()
         self.detail = result["detail"]  # it may lead with an overload (model.RunEnding)

@@ -106,6 +106,10 @@ SUPERVISOR_DEFAULTS: dict[str, object] = {
     # names all of a process's agents, also those whose batches never came; "" = learn
     # it from the batches only.
     "agent_processes": "",
+    # launch.sh --discovery-server auto: the pid of the server it started, watched (it
+    # may die mid-run: ros/discovery.py); 0 = none of ours. The address is the process's
+    # own ROS_DISCOVERY_SERVER.
+    "discovery_server_pid": 0,
 }
 AGENT_DEFAULTS: dict[str, object] = {
     "agent_id": 0,

@@ -156,10 +156,11 @@ class RunClock:
 
     # -- what the agents report ----------------------------------------------------------
     def on_state(
-        self, agent_id: int, seq: int, now: float, wall: float, matched: bool
+        self, agent_id: int, seq: int, now: float, wall: float, matched: bool, tick: int = -1
     ) -> list[Order]:
         watch = self.agents[agent_id]
         watch.state_seen = max(watch.state_seen, seq)
+        watch.state_tick, watch.state_heard = max(watch.state_tick, tick), now
         return self.try_start(now, wall, matched) if self.tick < 0 else []
 
     def on_report(

@@ -36,6 +36,9 @@ class AgentWatch:
     skew: Histogram = field(default_factory=Histogram)
     skew_estimator: SkewEstimator = field(default_factory=SkewEstimator)
     incarnation: int = 0  # of its latest batch (a respawned agent counts on from 1 more)
+    # Its latest broadcast: the tick it was sent at, and when it came (monotonic).
+    state_tick: int = -1
+    state_heard: float = float("nan")
 
 
 def backlog(others: Iterable[float | None]) -> float | None:

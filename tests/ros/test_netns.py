@@ -175,3 +175,65 @@ def test_a_realtime_run_across_hosts_outlasts_the_agents_patience(lan, tmp_path:
     rec = read_bag(out / "bag")
     assert rec.result["ended"] == "normal" and rec.result["ticks_completed"] == 800
     assert set(rec.result["realtime"]) == {"lag_s", "skew_s"}
+
+
+@pytest.fixture
+def blocked_lan() -> Iterator[dict[str, str]]:
+    """Hosts h0..h3 on a bridge that passes no multicast (WiFi, cloud networks)."""
+    reason = netns.unavailable_reason()
+    if reason is not None:
+        pytest.fail(f"network namespaces unavailable: {reason}")
+    with netns.hosts(HOSTS, multicast=False) as namespaces:
+        yield namespaces
+
+
+def test_with_multicast_blocked_simple_discovery_finds_nobody_and_says_so(blocked_lan, tmp_path):
+    out = tmp_path / "run"
+    proc = start(PAPER, out, "--duration", "3", "--startup-timeout", "8",
+                 *netns_options(blocked_lan))  # fmt: skip
+    try:
+        status, output = finish(proc, timeout=90)
+    finally:
+        stop(proc)
+    assert status == 1, output
+    errors = [line for line in output.splitlines() if line.startswith("etoc-supervisor: error:")]
+    assert errors, output
+    assert "agents [1, 2, 3, 4] were never discovered" in errors[0], errors[0]
+    assert "multicast" in errors[0] and "--discovery-server" in errors[0]
+
+
+def test_with_multicast_blocked_a_discovery_server_run_equals_the_twin(blocked_lan, tmp_path):
+    duration = 3.0
+    out = tmp_path / "run"
+    proc = start(PAPER, out, "--duration", str(duration), "--discovery-server", "auto",
+                 *netns_options(blocked_lan))  # fmt: skip
+    try:
+        status, output = finish(proc, timeout=120)
+    finally:
+        stop(proc)
+    assert status == 0, output
+    server = netns.address(HOSTS, PLACEMENT["supervisor"])  # auto: on the supervisor's host
+    assert (out / "discovery_server").read_text().startswith(f"{server}:")
+    for host in ("h1", "h2", "h3"):
+        assert netns.bridge_bytes(host) > 10_000, host
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["ended"] == "normal", summary["detail"]
+    assert summary["discovery"]["server"].startswith(f"{server}:")
+    twin = run_twin(load_scenario(PAPER), duration=duration)
+    counts = {a["id"]: (a["comm_events"], a["control_events"]) for a in summary["agents"]}
+    assert counts == {i: (twin.comm_counts[i], twin.control_counts[i]) for i in twin.agent_ids}
+
+
+def test_with_multicast_blocked_a_realtime_run_under_a_server_ends_normally(blocked_lan, tmp_path):
+    duration = 4.0
+    out = tmp_path / "run"
+    proc = start(PAPER, out, "--clock", "realtime", "--duration", str(duration),
+                 "--discovery-server", "auto", *netns_options(blocked_lan))  # fmt: skip
+    try:
+        status, output = finish(proc, timeout=120)
+    finally:
+        stop(proc)
+    assert status == 0, output
+    rec = read_bag(out / "bag")
+    assert rec.result["ended"] == "normal" and rec.result["ticks_completed"] == 400
+    assert set(rec.result["clock_skew_seconds"]) == {"1", "2", "3", "4"}

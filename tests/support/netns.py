@@ -73,8 +73,11 @@ def address(names: list[str], name: str) -> str:
 
 
 @contextmanager
-def hosts(names: Iterable[str]) -> Iterator[dict[str, str]]:
-    """Hosts ``names`` on one bridged LAN; yields {name: namespace name}, removes it all after."""
+def hosts(names: Iterable[str], multicast: bool = True) -> Iterator[dict[str, str]]:
+    """Hosts ``names`` on one bridged LAN; yields {name: namespace name}, removes it all after.
+    With ``multicast=False`` the bridge floods no multicast to any port (``bridge link set
+    dev P mcast_flood off``; it does no snooping, so none is forwarded at all), as on the
+    WiFi and cloud networks that block it: unicast still passes."""
     names = list(names)
     if len(set(names)) != len(names) or not names:
         raise ValueError(f"host names must be distinct and non-empty, got {names}")
@@ -108,6 +111,11 @@ def hosts(names: Iterable[str]) -> Iterator[dict[str, str]]:
                 bridge_ns,
             )
             _ip("-n", bridge_ns, "link", "set", port, "master", BRIDGE)
+            if not multicast:
+                subprocess.run(
+                    ["bridge", "-n", bridge_ns, "link", "set", "dev", port, "mcast_flood", "off"],
+                    check=True, capture_output=True, timeout=10,
+                )  # fmt: skip
             _ip("-n", bridge_ns, "link", "set", port, "up")
             _ip("-n", ns, "link", "set", "lo", "up")
             _ip("-n", ns, "addr", "add", f"{address(names, name)}/24", "dev", DEVICE)

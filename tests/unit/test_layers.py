@@ -27,7 +27,15 @@ ALLOWED = {
     "etoc_agent.cli": CORE | {"etoc_agent." + p for p in ("cli", "runtime", "records", "atomic")},
 }
 OURS = ("etoc_plant_sim", "etoc_msgs_schema", "etoc_agent")
-ROS = ("rclpy", "rosidl_runtime_py", "rmw", "etoc_msgs", "builtin_interfaces", "std_msgs")
+ROS = (
+    "rclpy",
+    "rosidl_runtime_py",
+    "rmw",
+    "etoc_msgs",
+    "builtin_interfaces",
+    "std_msgs",
+    "diagnostic_msgs",
+)
 
 
 def _layer(module: str) -> str:
