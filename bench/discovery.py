@@ -12,7 +12,7 @@ N = 16: the bytes on the veths up to every agent ready (discovery, the plan and 
 t = 0 broadcasts) and over the whole run, simple discovery on a LAN that passes
 multicast against ``--discovery-server auto`` on one that passes none.
 
-    python bench/discovery.py [--sizes 16,64] [--repeat 2] [--netns 16] [--out FILE]
+    python bench/discovery.py [--sizes 16,64] [--repeat 3] [--netns 16] [--out FILE] [--smoke]
 """
 
 from __future__ import annotations
@@ -47,9 +47,10 @@ def per_process(n: int) -> int:
     return 4 if n <= 16 else 8
 
 
-def _scenario(n: int, workdir: Path) -> Path:
-    path = workdir / f"discovery_n{n}.yaml"
-    path.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=TICKS * H)))
+def random_scenario(n: int, seconds: float, workdir: Path) -> Path:
+    """The bench's random scenario of ``n`` agents (seed n, h = 10 ms), ``seconds`` long."""
+    path = workdir / f"random_n{n}_{seconds:g}s.yaml"
+    path.write_text(yaml.safe_dump(random_scenario_dict(n, seed=n, h=H, duration=seconds)))
     return path
 
 
@@ -63,7 +64,7 @@ def _cpu_s(out: Path) -> float:
     return total
 
 
-def _launch(scenario: Path, out: Path, *options: str, watch=None) -> tuple[float, float]:
+def launch_to_end(scenario: Path, out: Path, *options: str, watch=None) -> tuple[float, float]:
     """launch.sh to the end; (its start, Unix time; total wall seconds). ``watch(proc)``
     runs while it does."""
     began, began_unix = time.perf_counter(), time.time()
@@ -82,8 +83,12 @@ def _launch(scenario: Path, out: Path, *options: str, watch=None) -> tuple[float
 
 def one_host(n: int, mode: str, workdir: Path, k: int) -> dict:
     out = workdir / f"n{n}_{mode}_{k}"
-    began_unix, wall = _launch(
-        _scenario(n, workdir), out, "--agents-per-process", str(per_process(n)), *MODES[mode]
+    began_unix, wall = launch_to_end(
+        random_scenario(n, TICKS * H, workdir),
+        out,
+        "--agents-per-process",
+        str(per_process(n)),
+        *MODES[mode],
     )
     result = read_bag(out / "bag").result
     return {
@@ -119,7 +124,9 @@ def across_namespaces(n: int, mode: str, workdir: Path, k: int) -> dict:
 
     with netns.hosts(hosts, multicast=mode == "simple") as spaces:
         named = [o.format(**spaces) for o in options]
-        began_unix, wall = _launch(_scenario(n, workdir), out, *named, *MODES[mode], watch=watch)
+        began_unix, wall = launch_to_end(
+            random_scenario(n, TICKS * H, workdir), out, *named, *MODES[mode], watch=watch
+        )
         at_end = bytes_now()
     result = read_bag(out / "bag").result
     return {
@@ -148,10 +155,13 @@ def _medians(rows: list[dict], keys: list[str]) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="16,64")
-    parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--netns", type=int, default=16, help="agents across namespaces (0: none)")
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "discovery.json")
+    parser.add_argument("--smoke", action="store_true", help="N = 4 only, once (CI)")
     args = parser.parse_args()
+    if args.smoke:
+        args.sizes, args.repeat, args.netns = "4", 1, 4
     use_own_domain(61)
     sizes = [int(s) for s in args.sizes.split(",") if s]
     with tempfile.TemporaryDirectory(prefix="etoc-discovery-") as tmp:

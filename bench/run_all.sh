@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run every benchmark (full versions, under nice: the machine is shared), write
 # bench/results/*.json, then regenerate the tables in bench/README.md from them.
-#   bench/run_all.sh [--skip-deployment]   (also skips plant_sensing: both launch ROS runs)
+#   bench/run_all.sh [--skip-deployment]   (also skips the other benches that launch ROS runs)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck disable=SC1091
@@ -17,7 +17,8 @@ for arg in "$@"; do
 done
 benches=(twin_throughput communication peer_disropt tuning)
 # plant_sensing: realtime runs with external plants (8 launches of 20 s, about 5 min).
-[ "$skip_deployment" = 1 ] || benches+=(deployment plant_sensing)
+# discovery (about 3 min, root for its namespaces) and live_view (8 runs of 40 s).
+[ "$skip_deployment" = 1 ] || benches+=(deployment plant_sensing discovery live_view)
 for bench in "${benches[@]}"; do
   echo "== $bench"
   started=$SECONDS

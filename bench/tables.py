@@ -13,6 +13,9 @@ import json
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from tables_ops import discovery_table, live_view_table
+
 __all__ = ["main", "render"]
 
 BEGIN, END = "<!-- tables:begin -->", "<!-- tables:end -->"
@@ -800,6 +803,9 @@ def render(results: Path) -> str:
     lines += _plant_sensing(plants) if plants else []
     tuning = _load(results, "tuning")
     lines += _tuning_random(tuning) if tuning and tuning.get("random") else []
+    discovery, live = _load(results, "discovery"), _load(results, "live_view")
+    lines += discovery_table(discovery) if discovery else []
+    lines += live_view_table(live) if live else []
     return "\n".join(lines)
 
 

@@ -11,6 +11,7 @@
 #                     [--netns WHO=NAMESPACE]... [--external-plants] [--no-plant-standins]
 #                     [--sensing-rate HZ] [--sensor-noise SD] [--sensor-latency S]
 #                     [--discovery-server auto|HOST:PORT[;HOST:PORT...]]
+#                     [--live PORT [--live-host ADDR] [--live-rate HZ]]
 #
 # Every message is authenticated (docs/security.md). --keys names a keystore made by
 # `etoc keys`; without it, a fresh one is made in the run folder for this run only and
@@ -39,11 +40,14 @@
 # supervisor's side (in its namespace under --netns), and stops it by pid at the end;
 # HOST:PORT (;-separated for several, in ROS_DISCOVERY_SERVER's order) uses servers that
 # are there already. A ROS_DISCOVERY_SERVER in the environment counts as HOST:PORT.
+# --live PORT serves the run to Foxglove over its WebSocket protocol while it runs, from the
+# supervisor (docs/deployment.md#a-live-view): on 127.0.0.1 unless --live-host names
+# another address, at most --live-rate messages a second per channel (default 20).
 # --fault injects a fault for an experiment (see README, "Faults"); it is announced and
 # recorded in the bag, and never read from a scenario file.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() { sed -n '6,13p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
+usage() { sed -n '6,14p' "$0" | sed 's/^# \{0,3\}//' >&2; exit 2; }
 die() { echo "launch.sh: error: $*" >&2; exit 2; }
 
 [ $# -ge 1 ] || usage
@@ -90,6 +94,15 @@ while [ $# -gt 0 ]; do
       ;;
     --run-id) run_id="$2" ;;
     --discovery-server) discovery="$2" ;;
+    --live)
+      [[ "$2" =~ ^[0-9]{1,5}$ ]] && [ "$2" -ge 1 ] && [ "$2" -le 65535 ] || die "--live: expected a TCP port 1..65535, got $2"
+      supervisor_params+=(-p "live_port:=$2") ;;
+    --live-host)
+      [[ "$2" =~ ^[A-Za-z0-9.:-]+$ ]] || die "--live-host: expected an address or host name, got $2"
+      supervisor_params+=(-p "live_host:=$2") ;;
+    --live-rate)
+      awk -v v="$2" 'BEGIN { exit !(v ~ /^[0-9.eE+-]+$/ && v + 0 > 0) }' || die "--live-rate: expected a number > 0, got $2"
+      supervisor_params+=(-p "live_rate:=$2") ;;
     --startup-timeout) supervisor_params+=(-p "startup_timeout:=$2") ;;
     --clock-tolerance) supervisor_params+=(-p "clock_tolerance:=$2") ;;
     --netns)
@@ -256,10 +269,16 @@ finish() {  # on every exit: the children by pid, then this run's own keys
 discovery_pid=""  # the server --discovery-server auto started
 stop_discovery_server() {  # last: the nodes leaving still announce it
   [ -n "$discovery_pid" ] || return 0
+  # What it cost (user + system: /proc/PID/stat fields 14 and 15), read while it runs and
+  # logged once it has stopped (its own last lines would overwrite it before).
+  local cpu=""
+  cpu=$(awk -v hz="$(getconf CLK_TCK)" '{ sub(/^.*\) /, ""); printf "%.2f", ($12 + $13) / hz }' \
+    "/proc/$discovery_pid/stat" 2>/dev/null || true)
   kill -TERM "$discovery_pid" 2>/dev/null || true
   for _ in $(seq 30); do kill -0 "$discovery_pid" 2>/dev/null || break; sleep 0.1; done
   kill -KILL "$discovery_pid" 2>/dev/null || true
   wait "$discovery_pid" 2>/dev/null || true
+  [ -z "$cpu" ] || echo "launch.sh: discovery server CPU $cpu s" >>"$out/logs/discovery_server.log"
   discovery_pid=""
 }
 start_discovery_server() {  # --discovery-server auto: sets $discovery to its address

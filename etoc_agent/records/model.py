@@ -154,6 +154,8 @@ class ResultRecord(TypedDict, total=False):
     discovery: dict[str, Any]
     # /diagnostics (runtime/health.py): per status name, its worst level and when it began.
     health: dict[str, dict[str, Any]]
+    # launch.sh --live (ros/live_view.py): where it was served, messages sent and held back.
+    live_view: dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -188,7 +190,7 @@ class RunEnding:
     # The exit status of a completed run that is not clean (the runtime's EXIT_SUSPECT).
     suspect_code: int = 3
     plants: Mapping[str, dict[str, Any]] = field(default_factory=dict)
-    # Operating the run (ros/operations.py): discovery and health, keys as named above.
+    # Operating the run (ros/operations.py): discovery, health, the live view, as above.
     operations: Mapping[str, Any] = field(default_factory=dict)
 
     def record(self) -> ResultRecord:

@@ -17,7 +17,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 import yaml
 from mcap.writer import CompressionType, Writer
@@ -33,7 +33,7 @@ from etoc_agent.records.model import (
 )
 from etoc_msgs_schema import definition, type_hash
 
-__all__ = ["CHUNK_BYTES", "SYNC_S", "BagWriter"]
+__all__ = ["CHUNK_BYTES", "SYNC_S", "BagWriter", "LiveSink"]
 
 CHUNK_BYTES = 64 * 1024
 SYNC_S = 0.5  # wall seconds between syncs (chunk closed, fsync, metadata.yaml)
@@ -48,12 +48,21 @@ class _Channel:
     count: int = 0
 
 
+class LiveSink(Protocol):
+    """Where the messages also go as they are written (``ros/live_view.py``)."""
+
+    def add_channel(self, topic: str, type_name: str) -> None: ...
+
+    def log(self, topic: str, data: bytes, log_time_ns: int) -> None: ...
+
+
 @dataclass
 class BagWriter:
     """Writes one bag; ``finish()`` is safe to call twice and on every exit path."""
 
     directory: Path
     sync_s: float = SYNC_S
+    live: LiveSink | None = None
     _records: dict[str, Mapping[str, Any]] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
@@ -91,6 +100,8 @@ class BagWriter:
             },
         )
         self._channels[topic] = _Channel(channel_id, topic, type_name, qos)
+        if self.live is not None:
+            self.live.add_channel(topic, type_name)
 
     def has_channel(self, topic: str) -> bool:
         return topic in self._channels
@@ -108,6 +119,8 @@ class BagWriter:
         self._writer.add_message(
             channel.id, log_time=now, data=bytes(data), publish_time=now, sequence=channel.count
         )
+        if self.live is not None:
+            self.live.log(topic, data, now)
         self.maybe_sync()
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:

@@ -1,7 +1,7 @@
 """What the supervisor adds for the people who operate a run: health on ``/diagnostics``
 (``runtime/health.py``'s rules, at 1 Hz and at once when a level changes, recorded in
-the bag), the watch on the discovery server, and what a start-up fault adds about
-agents DDS never discovered (``discovery.py``).
+the bag), the watch on the discovery server, what a start-up fault adds about agents
+DDS never discovered (``discovery.py``), and the live view (``live_view.py``).
 
 Apart from the supervisor node because it is its own concern, paced by wall time in
 both clock modes; it only reads what the node, its clock and its recorder know.
@@ -14,12 +14,13 @@ import re
 import time
 from typing import TYPE_CHECKING, Any
 
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
-from std_msgs.msg import Header
 
 from etoc_agent.ros.discovery import ServerWatch, server_address, unfound
+from etoc_agent.ros.graph_watch import plant_publishers
+from etoc_agent.ros.live_view import LiveView
+from etoc_agent.runtime.contracts import EXIT_FAULT
 from etoc_agent.runtime.health import (
     AgentFacts,
     HealthLog,
@@ -27,7 +28,17 @@ from etoc_agent.runtime.health import (
     agent_level,
     run_level,
 )
-from etoc_msgs_schema import DIAGNOSTICS_TOPIC, agent_topic_id
+from etoc_msgs_schema import (
+    CLOCK_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    STATUS_TOPIC,
+    TICK_TOPIC,
+    agent_topic_id,
+    control_topic,
+    state_topic,
+    trajectory_topic,
+)
+from etoc_msgs_schema.diagnostics import Status, diagnostics_bytes
 
 if TYPE_CHECKING:
     from etoc_agent.ros.supervisor_node import SupervisorNode
@@ -43,6 +54,9 @@ DIAGNOSTICS_QOS = QoSProfile(
 PUBLISH_S = 1.0  # a DiagnosticArray at least this often (wall time)
 EVALUATE_S = 0.25  # the levels are looked at this often; a change is published at once
 RUN_STATUS = "etoc/run"
+HARDWARE_ID = "etoc"
+# A status as assessed: its level, its words, and (agent id, facts) for an agent's.
+Assessed = tuple[int, str, tuple[int, AgentFacts] | None]
 _NAMED = re.compile(r"agents? \[?([\d, ]+)\]?")
 
 
@@ -69,6 +83,7 @@ class Operations:
             server_address(), int(node.run["discovery_server_pid"]), self._lost_server
         )
         self._pub = node.rec.publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self.live = _live_view(node)
         self._rejected: dict[int, tuple[int, float]] = {}  # agent -> (count, when it grew)
         self._levels: dict[str, int] = {}
         self._evaluated = -math.inf
@@ -83,24 +98,34 @@ class Operations:
         self.node.note(words)
 
     def tick(self, now: float) -> None:
-        """From the watchdog (10 Hz): an array every PUBLISH_S on the dot (no drift), and
-        one at once when a level changed (looked at every EVALUATE_S)."""
+        """From the watchdog (10 Hz): the levels every EVALUATE_S; an array every PUBLISH_S
+        on the dot (no drift), and at once when a level changed."""
         self.server.check(now, self.node.clock.sim_now)
         due = now >= self._next_publish
         if not due and now - self._evaluated < EVALUATE_S:
             return
         self._evaluated = now
-        statuses = self._statuses(now, None)
-        if due or {s.name: s.level[0] for s in statuses} != self._levels:
+        assessed = self._assess(now, None)
+        levels = {name: a[0] for name, a in assessed.items()}
+        if due or levels != self._levels:
             if due:  # on the dot, unless it fell a whole period behind
                 late = now - self._next_publish >= PUBLISH_S
                 self._next_publish = (now if late else self._next_publish) + PUBLISH_S
-            self._publish(statuses)
+            self._publish(now, assessed)
+        self._levels = levels
 
     def finish(self, code: int, detail: str) -> dict[str, Any]:
         """The last array (the run's ending in it), and the result record's fields."""
-        self._publish(self._statuses(time.monotonic(), (code, detail)))
-        return {"health": self.log.record(), **self.server.record()}
+        now = time.monotonic()
+        self._publish(now, self._assess(now, (code, detail)), (code, detail))
+        live = {"live_view": self.live.figures()} if self.live is not None else {}
+        return {"health": self.log.record(), **self.server.record(), **live}
+
+    def close(self) -> None:
+        """After the bag: the live view's last messages have gone out to its clients."""
+        if self.live is not None:
+            self.live.close()
+            self.live = None
 
     # -- the statuses ----------------------------------------------------------------------
     def _rejections(self, now: float) -> dict[int, tuple[int, float]]:
@@ -114,58 +139,37 @@ class Operations:
                 self._rejected[i] = (n, now)
         return self._rejected
 
-    def _statuses(self, now: float, ending: tuple[int, str] | None) -> list[DiagnosticStatus]:
-        node, clock, rules = self.node, self.node.clock, self.rules
-        counts, plants = node.rec.bag.counts(), node.rec.plants.plants
+    def _assess(self, now: float, ending: tuple[int, str] | None) -> dict[str, Assessed]:
+        """Each status's level, words and facts (logged in ``log``), cheaply: the array is
+        built from them only when it goes out."""
+        clock, rules, plants = self.node.clock, self.rules, self.node.rec.plants.plants
         rejected = self._rejections(now)
-        named = _named(ending[1]) if ending and ending[0] == 1 else set()
-        restarts: dict[int, int] = {}
-        for r in clock.restarts:
-            restarts[r["agent"]] = restarts.get(r["agent"], 0) + 1
-        out, levels = [], {}
+        named = _named(ending[1]) if ending and ending[0] == EXIT_FAULT else set()
+        out: dict[str, Assessed] = {}
+        agents: dict[int, int] = {}
         for i, a in clock.agents.items():
             plant = plants.get(i)
-            sample_age = now - plant.heard_at if plant and plant.samples else None
             facts = AgentFacts(
                 silent_s=now - a.last_heard,
                 rejected_age_s=now - rejected[i][1] if i in rejected else None,
                 lag_s=a.lag.last if not clock.lockstep and a.lag.count else None,
-                sample_age_s=sample_age,
+                sample_age_s=now - plant.heard_at if plant and plant.samples else None,
                 sensor_timeout=plant.link.sensor_timeout if plant else None,
                 named_in_fault=i in named,
                 heard=a.last_heard > clock.started,
             )
             level, words = agent_level(facts, rules)
-            levels[i] = level
-            if a.state_tick < 0:
-                age = None
-            elif clock.lockstep:
-                age = clock.sim_now - a.state_tick * clock.h  # simulated seconds
-            else:
-                age = now - a.state_heard  # wall seconds
-            values = {
-                "tick": max(a.acked_tick, -1),
-                "broadcasts": counts.get(f"/etoc/agent_{i}/state", 0),
-                "control_updates": counts.get(f"/etoc/agent_{i}/control", 0),
-                "last_broadcast_age_s": age,
-                "silent_s": facts.silent_s,
-                "rejected": rejected.get(i, (0, 0.0))[0],
-                "restarts": restarts.get(i, 0),
-                "incarnation": a.incarnation,
-            }
-            if not clock.lockstep:
-                values["lag_s"] = facts.lag_s
-                values["lag_p99_s"] = a.lag.quantile(0.99) if a.lag.count else None
-                values["skew_s"] = a.skew_estimator.estimate
-            if plant is not None:
-                values["sample_age_s"] = sample_age
-            out.append(self._status(agent_status_name(i), level, words, values, clock.sim_now))
-        out.append(self._run_status(levels, ending, now))
+            agents[i] = level
+            out[agent_status_name(i)] = (level, words, (i, facts))
+        level, words = self._run_level(agents, ending, now)
+        out[RUN_STATUS] = (level, words, None)
+        for name, (level, words, _) in out.items():
+            self.log.note(name, level, clock.sim_now, words)
         return out
 
-    def _run_status(
+    def _run_level(
         self, levels: dict[int, int], ending: tuple[int, str] | None, now: float
-    ) -> DiagnosticStatus:
+    ) -> tuple[int, str]:
         node, clock = self.node, self.node.clock
         concerns = []
         if node.graph.intruders:
@@ -175,38 +179,78 @@ class Operations:
         if self.server.lost_at is not None:
             concerns.append(f"discovery server {self.server.server} lost")
         starting = now - clock.started if clock.tick < 0 else None
-        level, words = run_level(levels, ending, concerns, starting, self.rules)
+        return run_level(levels, ending, concerns, starting, self.rules)
+
+    def _agent_values(self, i: int, f: AgentFacts, now: float) -> dict[str, Any]:
+        clock, a = self.node.clock, self.node.clock.agents[i]
+        if a.state_tick < 0:
+            age = None
+        elif clock.lockstep:
+            age = clock.sim_now - a.state_tick * clock.h  # simulated seconds
+        else:
+            age = now - a.state_heard  # wall seconds
+        counts = self.node.rec.bag.counts()
+        values: dict[str, Any] = {
+            "tick": max(a.acked_tick, -1),
+            "broadcasts": counts.get(state_topic(i), 0),
+            "control_updates": counts.get(control_topic(i), 0),
+            "last_broadcast_age_s": age,
+            "silent_s": f.silent_s,
+            "rejected": self._rejected.get(i, (0, 0.0))[0],
+            "restarts": sum(1 for r in clock.restarts if r["agent"] == i),
+            "incarnation": a.incarnation,
+        }
+        if not clock.lockstep:
+            values["lag_s"] = f.lag_s
+            values["lag_p99_s"] = a.lag.quantile(0.99) if a.lag.count else None
+            values["skew_s"] = a.skew_estimator.estimate
+        if f.sensor_timeout is not None:  # an external plant
+            values["sample_age_s"] = f.sample_age_s
+        return values
+
+    def _run_values(self, ending: tuple[int, str] | None, agents_not_ok: int) -> dict[str, Any]:
+        node, clock = self.node, self.node.clock
         phase = "starting" if clock.tick < 0 else "stopping" if clock.stopping_since else "running"
-        values = {
+        values: dict[str, Any] = {
             "phase": "ended" if ending else phase,
             "tick": max(clock.tick, -1),
             "t": clock.sim_now,
             "clock_mode": node.clock_mode,
-            "agents": len(levels),
-            "agents_not_ok": sum(1 for lvl in levels.values() if lvl),
+            "agents": len(clock.agents),
+            "agents_not_ok": agents_not_ok,
             "rejected": sum(s["count"] for s in node.rec.rejected.values()),
             "unexpected_publishers": sum(len(v) for v in node.graph.intruders.values()),
             "discovery_server": self.server.server or "none (multicast)",
         }
         if ending:
             values["exit_code"], values["detail"] = ending
-        return self._status(RUN_STATUS, level, words, values, clock.sim_now)
+        return values
 
-    def _status(
-        self, name: str, level: int, words: str, values: dict[str, Any], t: float
-    ) -> DiagnosticStatus:
-        self.log.note(name, level, t, words)
-        status = DiagnosticStatus(name=name, message=words, hardware_id="etoc")
-        status.level = bytes([level])
-        status.values = [KeyValue(key=k, value=_text(v)) for k, v in values.items()]
-        return status
+    def _publish(
+        self, now: float, assessed: dict[str, Assessed], ending: tuple[int, str] | None = None
+    ) -> None:
+        """The array, packed by the byte (``etoc_msgs_schema.diagnostics``), published and
+        recorded."""
+        statuses: list[Status] = []
+        not_ok = sum(1 for name, a in assessed.items() if a[0] and name != RUN_STATUS)
+        for name, (level, words, about) in assessed.items():
+            values = self._agent_values(*about, now) if about else self._run_values(ending, not_ok)
+            pairs = [(k, _text(v)) for k, v in values.items()]
+            statuses.append((level, name, words, HARDWARE_ID, pairs))
+        data = diagnostics_bytes(time.time_ns(), statuses)
+        self.node.rec.publish(self._pub, DIAGNOSTICS_TOPIC, data)
 
-    def _publish(self, statuses: list[DiagnosticStatus]) -> None:
-        self._levels = {s.name: s.level[0] for s in statuses}
-        wall = time.time()
-        stamp = Time(sec=int(wall), nanosec=int((wall % 1) * 1e9))
-        msg = DiagnosticArray(header=Header(stamp=stamp), status=statuses)
-        self.node.rec.publish(self._pub, DIAGNOSTICS_TOPIC, msg)
+
+def _live_view(node: SupervisorNode) -> LiveView | None:
+    """launch.sh --live PORT: the run's topics served to Foxglove (``live_view.py``)."""
+    port = int(node.run["live_port"])
+    if not port:
+        return None
+    served = {CLOCK_TOPIC, TICK_TOPIC, STATUS_TOPIC, DIAGNOSTICS_TOPIC}
+    for i in node.ids:
+        served |= {state_topic(i), control_topic(i), trajectory_topic(i)}
+    served |= set(plant_publishers(node.plan))  # external plants' sensor and command topics
+    return LiveView(str(node.run["live_host"]), port, float(node.run["live_rate"]), served)
 
 
 def _text(value: Any) -> str:

@@ -31,7 +31,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from etoc_agent.records.model import RUN_METADATA
-from etoc_agent.records.writer import BagWriter
+from etoc_agent.records.writer import BagWriter, LiveSink
 from etoc_agent.ros.auth import Auth, serialized, type_name
 from etoc_agent.ros.convert import time_msg
 from etoc_agent.ros.qos import (
@@ -92,9 +92,10 @@ class Recorder:
         self.bag: BagWriter  # opened last (:meth:`open`): bad input leaves nothing behind
         self.plants = PlantWatch(())  # the external plants, once the plan names them
 
-    def open(self, bag_dir: str, run_metadata: dict[str, Any]) -> None:
-        """The bag, with every channel made so far and the run's record."""
-        self.bag = BagWriter(Path(bag_dir))
+    def open(self, bag_dir: str, run_metadata: dict[str, Any], live: LiveSink | None) -> None:
+        """The bag, with every channel made so far and the run's record; ``live`` (the
+        live view) gets every channel and message too."""
+        self.bag = BagWriter(Path(bag_dir), live=live)
         for topic, name, qos in self.channels:
             self.bag.add_channel(topic, name, [qos_dict(qos)])
         self.bag.add_metadata(RUN_METADATA, run_metadata)

@@ -109,7 +109,7 @@ class SupervisorNode(Node):
         meta = run_record(
             self.plan, scenario_file, self.clock_mode, self.clock.agent_timeout, self.rtf, fault
         )
-        self.rec.open(bag_dir, dict(meta))
+        self.rec.open(bag_dir, dict(meta), self.ops.live)
         self.bag = self.rec.bag
         if self.fault is not None:
             self.get_logger().warning(f"FAULT INJECTION for this run: {self.fault.describe()}")
@@ -234,6 +234,7 @@ class SupervisorNode(Node):
         if code is not None:
             self._finish(code, detail)
         self.bag.finish()
+        self.ops.close()
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -110,6 +110,12 @@ SUPERVISOR_DEFAULTS: dict[str, object] = {
     # may die mid-run: ros/discovery.py); 0 = none of ours. The address is the process's
     # own ROS_DISCOVERY_SERVER.
     "discovery_server_pid": 0,
+    # launch.sh --live PORT: the run served to Foxglove over its WebSocket protocol
+    # (ros/live_view.py) on live_host:live_port (0 = off), at most live_rate messages a
+    # second per channel.
+    "live_port": 0,
+    "live_host": "127.0.0.1",
+    "live_rate": 20.0,
 }
 AGENT_DEFAULTS: dict[str, object] = {
     "agent_id": 0,

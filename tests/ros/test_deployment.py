@@ -298,7 +298,7 @@ def _layout_paths(node) -> list[str]:
     found = []
     if isinstance(node, dict):
         for key, value in node.items():
-            if key in ("value", "topicPath") and isinstance(value, str):
+            if key in ("value", "topicPath", "topicToRender") and isinstance(value, str):
                 found.append(value)
             else:
                 found += _layout_paths(value)
@@ -350,3 +350,4 @@ def test_the_foxglove_layout_names_only_topics_and_fields_of_the_bag(lockstep_ru
         ):
             assert wanted in paths
     assert "/etoc/status.phase" in paths
+    assert "/diagnostics" in paths  # the diagnostics panel: health per agent and for the run

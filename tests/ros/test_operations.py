@@ -1,5 +1,6 @@
 """Operating a run on one host: a Fast DDS discovery server (launch.sh --discovery-server),
-and health on /diagnostics. Across hosts with multicast blocked: tests/ros/test_netns.py.
+health on /diagnostics, and the live view in Foxglove (launch.sh --live, read by a
+WebSocket client of our own). Across hosts with multicast blocked: tests/ros/test_netns.py.
 """
 
 from __future__ import annotations
@@ -17,10 +18,13 @@ import pytest
 from etoc_agent.records.inspect import inspect_summary
 from etoc_agent.records.reader import read_bag
 from etoc_agent.runtime.health import ERROR, OK, WARN
+from etoc_msgs_schema import definition
+from etoc_plant_sim.external import command_topic, sensor_topic
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
-from tests.support.deploy import LAUNCH, PAPER, ROOT, pids, start, wait_mid_run
+from tests.support.deploy import LAUNCH, PAPER, ROOT, pids, start, still_running, wait_mid_run
 from tests.support.diagnostics import DiagnosticsWatch
+from tests.support.foxglove_client import FoxgloveClient
 from tests.support.rosenv import fresh_domain_id, wait_until
 
 pytestmark = pytest.mark.ros
@@ -111,7 +115,7 @@ def test_an_unreachable_server_ends_in_the_startup_timeout_naming_it(tmp_path: P
 def test_under_an_auto_server_lockstep_equals_the_twin_and_an_impostor_is_named(tmp_path):
     """The impostor, a plain client of the same server, publishes on agent 1's ack topic,
     which the supervisor does not read (acks are not recorded): only as a super client
-    does the supervisor learn of it."""
+    does the supervisor learn of it. It publishes on /diagnostics too."""
     domain, out, duration = fresh_domain_id(), tmp_path / "run", 30.0
     proc = start(PAPER, out, "--duration", str(duration), "--discovery-server", "auto",
                  domain=domain)  # fmt: skip
@@ -122,12 +126,14 @@ def test_under_an_auto_server_lockstep_equals_the_twin_and_an_impostor_is_named(
         address = server_file.read_text().strip()
         env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_DISCOVERY_SERVER": address}
         impostor = subprocess.Popen(
-            [sys.executable, "-m", "tests.support.impostor", "/etoc/agent_1/ack"],
+            [sys.executable, "-m", "tests.support.impostor", "/etoc/agent_1/ack", "/diagnostics"],
             cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         log = out / "logs" / "supervisor.log"
         wait_until(
-            lambda: log.exists() and "etoc_impostor" in log.read_text(), 60, lambda: time.sleep(0.1)
+            lambda: log.exists() and log.read_text().count("etoc_impostor") >= 2,
+            60,
+            lambda: time.sleep(0.1),
         )
         _, stderr = proc.communicate(timeout=120)
     finally:
@@ -140,7 +146,10 @@ def test_under_an_auto_server_lockstep_equals_the_twin_and_an_impostor_is_named(
     assert proc.returncode == 3, stderr  # completed, not clean: the impostor
     assert "discovery server (started here, pid" in stderr and address in stderr
     rec = read_bag(out / "bag")
-    assert rec.result["unexpected_publishers"] == {"/etoc/agent_1/ack": ["etoc_impostor"]}
+    assert rec.result["unexpected_publishers"] == {
+        "/etoc/agent_1/ack": ["etoc_impostor"],
+        "/diagnostics": ["etoc_impostor"],  # the graph check watches /diagnostics too
+    }
     assert rec.result["discovery"] == {"server": address, "lost_at_s": None}
     summary = inspect_summary(rec)
     twin = run_twin(load_scenario(PAPER), duration=duration)
@@ -209,3 +218,134 @@ def test_a_killed_agent_is_warned_within_3_s_on_diagnostics_and_ok_after_its_res
     assert rec.messages.get("/diagnostics"), "the bag records /diagnostics"
     shown = subprocess.run(["etoc", "inspect", str(out / "bag")], capture_output=True, text=True)
     assert f"agent_2: {worst['worst']} from t = {worst['since_s']:.2f} s" in shown.stdout
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _decoder(channel: dict):
+    """A decoder from the channel's own advertised schema, as Foxglove decodes it."""
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+
+    assert channel["encoding"] == "cdr" and channel["schemaEncoding"] == "ros2msg", channel
+    schema = Schema(id=1, name=channel["schemaName"], encoding="ros2msg",
+                    data=channel["schema"].encode())  # fmt: skip
+    return DecoderFactory().decoder_for("cdr", schema)
+
+
+def _client(port: int, proc: subprocess.Popen, **options) -> FoxgloveClient:
+    """Connected once the supervisor serves (it starts with the run)."""
+
+    def connected() -> FoxgloveClient | None:
+        try:
+            return FoxgloveClient(f"ws://127.0.0.1:{port}", **options)
+        except OSError:
+            return None
+
+    return wait_until(connected, 60, lambda: still_running(proc))
+
+
+def test_the_live_view_serves_every_channel_and_agent_1s_states_as_recorded(tmp_path: Path):
+    port, out = free_tcp_port(), tmp_path / "run"
+    proc = start(PAPER, out, "--clock", "realtime", "--duration", "6", "--live", str(port))
+    client = None
+    try:
+        client = _client(port, proc)
+        wanted = {f"/etoc/agent_{i}/{k}" for i in (1, 2, 3, 4) for k in ("state", "control",
+                  "trajectory")} | {"/diagnostics", "/etoc/tick", "/clock"}  # fmt: skip
+        wait_until(lambda: wanted <= set(client.channels), 20, client.pump)
+        assert client.server_info is not None and client.server_info["name"] == "etoc"
+        client.subscribe("/etoc/agent_1/state", "/diagnostics")
+        while proc.poll() is None:
+            client.pump(0.2)
+        client.pump(0.5)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        if client is not None:
+            client.close()
+        if proc.poll() is None:
+            proc.terminate()
+            proc.communicate(timeout=30)
+    assert proc.returncode == 0, stderr
+    assert client.channels["/etoc/agent_1/state"]["schema"] == definition(
+        "etoc_msgs/msg/StateBroadcast"
+    )
+    decode = _decoder(client.channels["/etoc/agent_1/state"])
+    live = {
+        m.seq: m.z for m in (decode(data) for _, data in client.messages["/etoc/agent_1/state"])
+    }
+    recorded = {m.seq: m.z for m in read_bag(out / "bag").per_agent("state")[1]}
+    assert len(live) >= 3, live  # agent 1 broadcasts a few times a second at first
+    assert {seq: recorded[seq] for seq in live} == live  # bit for bit, as floats
+    diagnostics = _decoder(client.channels["/diagnostics"])
+    names = {s.name for _, d in client.messages["/diagnostics"] for s in diagnostics(d).status}
+    assert names == {"etoc/run", *(f"etoc/agent_{i}" for i in (1, 2, 3, 4))}
+    figures = read_bag(out / "bag").result["live_view"]
+    assert figures["port"] == port and figures["sent"] > 0, figures
+
+
+@pytest.mark.slow
+def test_a_viewer_that_stops_reading_for_30_s_does_not_slow_the_run(tmp_path: Path):
+    """It subscribes to every channel, then reads nothing for 30 s behind a 4 KiB socket
+    buffer: the server's queue for it fills and drops, the run does not wait. External
+    plants add their sensors' 100 samples a second per agent to what it is sent."""
+    port, out = free_tcp_port(), tmp_path / "run"
+    proc = start(PAPER, out, "--clock", "realtime", "--duration", "36", "--live", str(port),
+                 "--live-rate", "1000", "--external-plants")  # fmt: skip
+    client = None
+    try:
+        client = _client(port, proc, receive_buffer=4096, max_queue=4)
+        plants = {sensor_topic(i) for i in (1, 2, 3, 4)} | {command_topic(i) for i in (1, 2, 3, 4)}
+        wait_until(lambda: plants <= set(client.channels), 20, client.pump)
+        client.subscribe(*client.channels)
+        client.pump(1.0)
+        got_before = sum(len(m) for m in client.messages.values())
+        stopped = time.monotonic()
+        wait_until(lambda: time.monotonic() - stopped > 30, 40, lambda: still_running(proc, 1.0))
+        client.pump(2.0)  # it reads again: the server still serves it
+        got_after = sum(len(m) for m in client.messages.values())
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if client is not None:
+            client.close()
+        if proc.poll() is None:
+            proc.terminate()
+            proc.communicate(timeout=30)
+    assert proc.returncode == 0, stderr
+    assert got_before > 0 and got_after > got_before
+    rec = read_bag(out / "bag")
+    assert rec.result["ended"] == "normal" and rec.result["ticks_completed"] == 3600
+    lag, skew = rec.result["realtime"]["lag_s"], rec.result["realtime"]["skew_s"]
+    assert lag["p99"] < 0.02 and skew["p99"] < 0.1, rec.result["realtime"]
+
+
+@pytest.mark.parametrize("value", ["abc", "0", "70000"])
+def test_a_bad_live_port_is_one_line_and_exit_2(tmp_path: Path, value: str):
+    out = tmp_path / "run"
+    done = subprocess.run(
+        ["bash", str(LAUNCH), str(PAPER), "--out", str(out), "--live", value],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        f"launch.sh: error: --live: expected a TCP port 1..65535, got {value}"
+    ]
+    assert not out.exists()
+
+
+def test_a_live_port_in_use_is_one_line_and_exit_2_before_anything_is_recorded(tmp_path):
+    out = tmp_path / "run"
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        proc = start(PAPER, out, "--live", str(port))
+        _, stderr = proc.communicate(timeout=90)
+    assert proc.returncode == 2, stderr
+    errors = [line for line in stderr.splitlines() if line.startswith("etoc-supervisor: error")]
+    assert len(errors) == 1 and f"live view: cannot serve on 127.0.0.1:{port}" in errors[0]
+    assert "Traceback" not in stderr and not (out / "bag").exists()

@@ -398,3 +398,51 @@ def test_the_hand_packed_control_update_is_what_rclpy_serializes(order: int) -> 
             ns // 10**9,
             ns % 10**9,
         )
+
+
+# A ROS string is a C string of UTF-8: any character but NUL (and lone surrogates).
+ROS_CHARS = st.characters(exclude_characters="\x00", exclude_categories=("Cs",))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    statuses=st.lists(
+        st.tuples(
+            st.integers(0, 3),
+            st.text(ROS_CHARS, max_size=12),
+            st.text(ROS_CHARS, max_size=30),
+            st.text(ROS_CHARS, max_size=5),
+            st.lists(
+                st.tuples(st.text(ROS_CHARS, max_size=9), st.text(ROS_CHARS, max_size=14)),
+                max_size=6,
+            ),
+        ),
+        max_size=8,
+    ),
+    stamp_ns=st.integers(0, 2**31 * 10**9 - 1),
+    frame_id=st.text(ROS_CHARS, max_size=4),
+)
+def test_the_hand_packed_diagnostic_array_is_what_rclpy_serializes(statuses, stamp_ns, frame_id):
+    """Every string length and alignment: names, values and levels of any size, non-ASCII.
+    rclpy reads the bytes back as the same message, and they are as long as its own (its
+    pad bytes hold whatever Fast DDS's buffer held, so they are not compared)."""
+    from builtin_interfaces.msg import Time
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from std_msgs.msg import Header
+
+    from etoc_msgs_schema.diagnostics import diagnostics_bytes
+
+    stamp = Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+    msg = DiagnosticArray(
+        header=Header(stamp=stamp, frame_id=frame_id),
+        status=[
+            DiagnosticStatus(
+                level=bytes([level]), name=name, message=message, hardware_id=hardware,
+                values=[KeyValue(key=k, value=v) for k, v in values],
+            )
+            for level, name, message, hardware, values in statuses
+        ],
+    )  # fmt: skip
+    packed = diagnostics_bytes(stamp_ns, statuses, frame_id)
+    assert deserialize_message(packed, DiagnosticArray) == msg
+    assert len(packed) == len(serialize_message(msg))
