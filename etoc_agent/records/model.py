@@ -154,6 +154,7 @@ class ResultRecord(TypedDict, total=False):
     discovery: dict[str, Any]
     # /diagnostics (runtime/health.py): per status name, its worst level and when it began.
     health: dict[str, dict[str, Any]]
+    diagnostics_cpu_s: float  # the supervisor's thread CPU for /diagnostics, all the run
     # launch.sh --live (ros/live_view.py): where it was served, messages sent and held back.
     live_view: dict[str, Any]
 

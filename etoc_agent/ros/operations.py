@@ -52,7 +52,7 @@ DIAGNOSTICS_QOS = QoSProfile(
     durability=QoSDurabilityPolicy.VOLATILE,
 )
 PUBLISH_S = 1.0  # a DiagnosticArray at least this often (wall time)
-EVALUATE_S = 0.25  # the levels are looked at this often; a change is published at once
+EVALUATE_S = 0.5  # the levels are looked at this often; a change is published at once
 RUN_STATUS = "etoc/run"
 HARDWARE_ID = "etoc"
 # A status as assessed: its level, its words, and (agent id, facts) for an agent's.
@@ -87,6 +87,7 @@ class Operations:
         self._rejected: dict[int, tuple[int, float]] = {}  # agent -> (count, when it grew)
         self._levels: dict[str, int] = {}
         self._evaluated = -math.inf
+        self.cpu_s = 0.0  # what /diagnostics cost this thread (the result's diagnostics_cpu_s)
         self._next_publish = 0.0  # monotonic: the first array at once
         lacks = clock.lacks  # the start-up fault: also the agents nobody ever discovered
         clock.lacks = lambda missing: (
@@ -100,6 +101,13 @@ class Operations:
     def tick(self, now: float) -> None:
         """From the watchdog (10 Hz): the levels every EVALUATE_S; an array every PUBLISH_S
         on the dot (no drift), and at once when a level changed."""
+        began = time.thread_time()
+        try:
+            self._tick(now)
+        finally:
+            self.cpu_s += time.thread_time() - began
+
+    def _tick(self, now: float) -> None:
         self.server.check(now, self.node.clock.sim_now)
         due = now >= self._next_publish
         if not due and now - self._evaluated < EVALUATE_S:
@@ -119,7 +127,8 @@ class Operations:
         now = time.monotonic()
         self._publish(now, self._assess(now, (code, detail)), (code, detail))
         live = {"live_view": self.live.figures()} if self.live is not None else {}
-        return {"health": self.log.record(), **self.server.record(), **live}
+        costs = {"diagnostics_cpu_s": round(self.cpu_s, 6)}
+        return {"health": self.log.record(), **costs, **self.server.record(), **live}
 
     def close(self) -> None:
         """After the bag: the live view's last messages have gone out to its clients."""
@@ -181,7 +190,9 @@ class Operations:
         starting = now - clock.started if clock.tick < 0 else None
         return run_level(levels, ending, concerns, starting, self.rules)
 
-    def _agent_values(self, i: int, f: AgentFacts, now: float) -> dict[str, Any]:
+    def _agent_values(
+        self, i: int, f: AgentFacts, now: float, counts: dict[str, int]
+    ) -> dict[str, Any]:
         clock, a = self.node.clock, self.node.clock.agents[i]
         if a.state_tick < 0:
             age = None
@@ -189,7 +200,6 @@ class Operations:
             age = clock.sim_now - a.state_tick * clock.h  # simulated seconds
         else:
             age = now - a.state_heard  # wall seconds
-        counts = self.node.rec.bag.counts()
         values: dict[str, Any] = {
             "tick": max(a.acked_tick, -1),
             "broadcasts": counts.get(state_topic(i), 0),
@@ -233,8 +243,12 @@ class Operations:
         recorded."""
         statuses: list[Status] = []
         not_ok = sum(1 for name, a in assessed.items() if a[0] and name != RUN_STATUS)
+        counts = self.node.rec.bag.counts()
         for name, (level, words, about) in assessed.items():
-            values = self._agent_values(*about, now) if about else self._run_values(ending, not_ok)
+            if about is None:
+                values = self._run_values(ending, not_ok)
+            else:
+                values = self._agent_values(*about, now, counts)
             pairs = [(k, _text(v)) for k, v in values.items()]
             statuses.append((level, name, words, HARDWARE_ID, pairs))
         data = diagnostics_bytes(time.time_ns(), statuses)

@@ -47,7 +47,7 @@ class HealthRules:
         return cls(agent_timeout=agent_timeout, silent_warn_s=min(silent, agent_timeout))
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # one per agent, twice a second: cheap to make (not frozen)
 class AgentFacts:
     silent_s: float  # wall seconds since anything came from it
     rejected_age_s: float | None = None  # since a message of its was last rejected
