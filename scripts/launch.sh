@@ -336,6 +336,12 @@ if [ "$discovery" = auto ]; then start_discovery_server; fi
 if [ -n "$discovery" ]; then
   # Every node a client of the server(s); the supervisor makes itself a super client.
   export ROS_DISCOVERY_SERVER="$discovery"
+  # A server on another host is out of reach of localhost-only transports (env.sh's default).
+  if [ "${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}" = LOCALHOST ] &&
+    tr ';' '\n' <<<"$discovery" | grep -v '^$' | grep -qvE '^(127\.[0-9.]+|localhost):'; then
+    export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET
+    echo "launch.sh: --discovery-server $discovery: not on this host, so discovery range SUBNET" >&2
+  fi
   unset ROS_SUPER_CLIENT
   [ -z "$discovery_pid" ] || supervisor_params+=(-p "discovery_server_pid:=$discovery_pid")
   echo "launch.sh: discovery server ${discovery_pid:+(started here, pid $discovery_pid) }at $discovery" >&2

@@ -6,6 +6,7 @@ WebSocket client of our own). Across hosts with multicast blocked: tests/ros/tes
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -68,6 +69,8 @@ def test_the_shipped_discovery_server_starts_and_listens(tmp_path: Path):
         server.terminate()
         status = server.wait(timeout=10)
     assert status == 0, log.read_text()  # SIGTERM: it shuts down cleanly
+    # scripts/env.sh (which the tests run under) puts the wrapper first on PATH
+    assert shutil.which("fast-discovery-server") == str(WRAPPER)
 
 
 @pytest.mark.parametrize(
@@ -101,8 +104,9 @@ def test_an_auto_server_that_cannot_start_is_one_line_and_exit_2(tmp_path: Path)
     assert not (out / "bag").exists()
 
 
-def test_an_unreachable_server_ends_in_the_startup_timeout_naming_it(tmp_path: Path):
-    address = f"127.0.0.1:{free_udp_port()}"  # nobody listens there
+@pytest.mark.parametrize("host", ["127.0.0.1", "10.255.255.1"])  # this host, or beyond it
+def test_an_unreachable_server_ends_in_the_startup_timeout_naming_it(tmp_path: Path, host: str):
+    address = f"{host}:{free_udp_port()}"  # nobody listens there
     proc = start(PAPER, tmp_path / "run", "--discovery-server", address, "--startup-timeout", "6")
     _, stderr = proc.communicate(timeout=90)
     assert proc.returncode == 1, stderr
@@ -110,6 +114,10 @@ def test_an_unreachable_server_ends_in_the_startup_timeout_naming_it(tmp_path: P
     assert errors and "not ready within the start-up timeout of 6 s" in errors[0], stderr
     assert f"never discovered through the discovery server {address}" in errors[0]
     assert "agents [1, 2, 3, 4] were never discovered" in errors[0]
+    if host != "127.0.0.1":  # the nodes' transports must leave this host to reach it
+        assert (
+            f"--discovery-server {address}: not on this host, so discovery range SUBNET" in stderr
+        )
 
 
 def test_under_an_auto_server_lockstep_equals_the_twin_and_an_impostor_is_named(tmp_path):
@@ -286,6 +294,7 @@ def test_the_live_view_serves_every_channel_and_agent_1s_states_as_recorded(tmp_
     assert names == {"etoc/run", *(f"etoc/agent_{i}" for i in (1, 2, 3, 4))}
     figures = read_bag(out / "bag").result["live_view"]
     assert figures["port"] == port and figures["sent"] > 0, figures
+    assert figures["host"] == "127.0.0.1"  # localhost unless --live-host says otherwise
 
 
 @pytest.mark.slow
