@@ -91,7 +91,9 @@ class Operations:
         self._next_publish = 0.0  # monotonic: the first array at once
         lacks = clock.lacks  # the start-up fault: also the agents nobody ever discovered
         clock.lacks = lambda missing: (
-            lacks(missing) + unfound(missing, set(node.get_node_names()), self.server.server)
+            lacks(missing)
+            + unfound(missing, set(node.get_node_names()), self.server.server)
+            + (f"; {self.server.words}" if self.server.words else "")
         )
 
     def _lost_server(self, words: str) -> None:

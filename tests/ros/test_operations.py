@@ -358,3 +358,23 @@ def test_a_live_port_in_use_is_one_line_and_exit_2_before_anything_is_recorded(t
     errors = [line for line in stderr.splitlines() if line.startswith("etoc-supervisor: error")]
     assert len(errors) == 1 and f"live view: cannot serve on 127.0.0.1:{port}" in errors[0]
     assert "Traceback" not in stderr and not (out / "bag").exists()
+
+
+def test_a_server_lost_before_the_start_is_named_in_the_startup_fault(tmp_path: Path):
+    """Killed as soon as launch.sh has it running, before any node has started: nobody
+    finds anybody, and the start-up fault says why."""
+    out = tmp_path / "run"
+    proc = start(PAPER, out, "--discovery-server", "auto", "--startup-timeout", "6")
+    try:
+        pid_file = out / "discovery_server.pid"
+        wait_until(lambda: pid_file.exists() and pid_file.read_text().strip(), 60)
+        os.kill(int(pid_file.read_text()), signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.communicate(timeout=30)
+    assert proc.returncode == 1, stderr
+    errors = [line for line in stderr.splitlines() if line.startswith("etoc-supervisor: error")]
+    assert errors and "never discovered through the discovery server" in errors[0], stderr
+    assert "stopped at t = 0.00 s" in errors[0] and "cannot find them" in errors[0]
