@@ -218,7 +218,12 @@ def _plan_of(bag) -> bytes:
     raise AssertionError("no plan in the bag")
 
 
-PLAN_RUN = 20.0  # latched before the start: long enough for every agent to match them
+# Latched before the start: long enough for every node to match them. Discovery
+# announcements are best-effort UDP: a node that missed the intruders' answer to its
+# first announcement hears of them at their next periodic one, 3 s later (Fast DDS). Two
+# suite runs under load had a 20 s run (about 2 s of wall time) end first: agent 2 once,
+# the supervisor once, never saw the forged plans.
+PLAN_RUN = 60.0
 
 
 def test_forged_and_replayed_plans_latched_first_do_not_stall_or_steer(tmp_path):
