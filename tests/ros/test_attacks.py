@@ -34,7 +34,10 @@ from tests.support.rosenv import fresh_domain_id, wait_until
 
 pytestmark = pytest.mark.ros
 
-DURATION = 60.0  # lockstep: 6000 ticks (9-15 s here); the attacks take 1-2 s of it
+# Lockstep: 12 000 ticks, 5 s on the fastest machine hour seen (a real-time factor of 24
+# at N = 4; 6000 ticks then took 2.5 s, against 9-15 s on 2026-12-16). The attacks take
+# 1-2 s of it, and must end before the run does.
+DURATION = 120.0
 FLOOD_RUN = 120.0  # the flood slows the run: its two bursts need the run to outlast them
 STATE_1 = "/etoc/agent_1/state"
 ACK_1 = "/etoc/agent_1/ack"

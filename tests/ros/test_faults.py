@@ -74,6 +74,13 @@ def test_a_frozen_agent_is_named_and_no_other(tmp_path):
     assert not any(f"agent {i}" in summary["detail"] for i in (1, 3, 4))
 
 
+# Long enough that the forged messages arrive while agent 2 still counts: the intruder
+# may be matched only at a periodic discovery announcement (3 s, Fast DDS), and a 30 s
+# run lasted 1.2-2.3 s of wall time on a fast machine (a fresh-clone CI run had agent 2
+# report its links before they came: 0 invalid of 3).
+FORGED_RUN = 90.0
+
+
 def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
     import rclpy
     from etoc_msgs.msg import StateBroadcast
@@ -90,7 +97,7 @@ def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
             "--out",
             str(out),
             "--duration",
-            "30",
+            str(FORGED_RUN),
             "--domain-id",
             str(domain),
         ],
@@ -117,7 +124,7 @@ def test_forged_messages_never_reach_the_generator_and_are_reported(tmp_path):
         rclpy.shutdown(context=context)
     assert proc.returncode == EXIT_SUSPECT, stdout + stderr
     summary = inspect_summary(read_bag(out / "bag"))
-    _, expected = twin_counts(PAPER, 30.0)
+    _, expected = twin_counts(PAPER, FORGED_RUN)
     # Untagged, all three are rejected before any check of their content, and recorded
     # apart: the state channel holds only agent 1's own broadcasts.
     assert counts(summary) == expected

@@ -124,7 +124,9 @@ def test_under_an_auto_server_lockstep_equals_the_twin_and_an_impostor_is_named(
     """The impostor, a plain client of the same server, publishes on agent 1's ack topic,
     which the supervisor does not read (acks are not recorded): only as a super client
     does the supervisor learn of it. It publishes on /diagnostics too."""
-    domain, out, duration = fresh_domain_id(), tmp_path / "run", 30.0
+    # 90 s: the impostor (a process of its own, started once the server runs) must be up
+    # before the run ends, 4 s of wall time at the fastest real-time factor seen (24).
+    domain, out, duration = fresh_domain_id(), tmp_path / "run", 90.0
     proc = start(PAPER, out, "--duration", str(duration), "--discovery-server", "auto",
                  domain=domain)  # fmt: skip
     impostor = None
