@@ -5,8 +5,8 @@ socket buffer. Per run: the lag the supervisor recorded, its CPU per agent-tick 
 ticking, and what the live view sent and held back. The four kinds alternate within
 each repeat, so a machine that slows down in the hour slows them all.
 
-    python bench/live_view.py [--agents 16] [--seconds 40] [--stuck-seconds 30] [--repeat 2]
-                              [--out FILE] [--smoke]
+    python bench/live_view.py [--agents 16] [--agents-per-process 4] [--seconds 40]
+                              [--stuck-seconds 30] [--repeat 2] [--out FILE] [--smoke]
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-def _viewer(kind: str, port: int, got: dict, stop: threading.Event) -> None:
+def _viewer(kind: str, port: int, channels: int, got: dict, stop: threading.Event) -> None:
     """A client in a thread of the bench: connects once the supervisor serves, subscribes
     to everything, then reads (or, stuck, reads nothing for STUCK_S first)."""
     options = {"receive_buffer": 4096, "max_queue": 4} if kind == "stuck_30s" else {}
@@ -52,8 +52,9 @@ def _viewer(kind: str, port: int, got: dict, stop: threading.Event) -> None:
         return
     try:
         deadline = time.monotonic() + 20
-        while len(client.channels) < 20 and time.monotonic() < deadline:
-            client.pump(0.2)
+        while len(client.channels) < channels and time.monotonic() < deadline:
+            client.pump(0.2)  # every channel advertised (they come in several messages)
+        got["channels_subscribed"] = len(client.channels)
         client.subscribe(*client.channels)
         if kind == "stuck_30s":
             client.pump(1.0)
@@ -66,9 +67,11 @@ def _viewer(kind: str, port: int, got: dict, stop: threading.Event) -> None:
         client.close()
 
 
-def one_run(kind: str, agents: int, seconds: float, stuck_s: float, workdir: Path, k: int) -> dict:
+def one_run(
+    kind: str, agents: int, per_process: int, seconds: float, stuck_s: float, workdir: Path, k: int
+) -> dict:
     out = workdir / f"{kind}_{k}"
-    options = ["--clock", "realtime", "--agents-per-process", "4"]
+    options = ["--clock", "realtime", "--agents-per-process", str(per_process)]
     port = _port()
     if kind != "off":
         options += ["--live", str(port), "--live-rate", "20"]
@@ -76,7 +79,8 @@ def one_run(kind: str, agents: int, seconds: float, stuck_s: float, workdir: Pat
     stop = threading.Event()
     viewer = None
     if kind in ("reading", "stuck_30s"):
-        viewer = threading.Thread(target=_viewer, args=(kind, port, got, stop), daemon=True)
+        served = 3 * agents + 4  # state, control, trajectory; /clock, tick, status, diagnostics
+        viewer = threading.Thread(target=_viewer, args=(kind, port, served, got, stop), daemon=True)
         viewer.start()
     try:
         launch_to_end(random_scenario(agents, seconds, workdir), out, *options)
@@ -89,6 +93,7 @@ def one_run(kind: str, agents: int, seconds: float, stuck_s: float, workdir: Pat
     return {
         "kind": kind,
         "agents": agents,
+        "agents_per_process": per_process,
         "simulated_s": seconds,
         "ended": result["ended"],
         "lag_s": result["realtime"]["lag_s"],
@@ -102,6 +107,7 @@ def one_run(kind: str, agents: int, seconds: float, stuck_s: float, workdir: Pat
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", type=int, default=16)
+    parser.add_argument("--agents-per-process", type=int, default=4)
     parser.add_argument("--seconds", type=float, default=40.0)
     parser.add_argument("--repeat", type=int, default=2)
     parser.add_argument("--stuck-seconds", type=float, default=STUCK_S)
@@ -115,7 +121,10 @@ def main() -> int:
     use_own_domain(41)
     with tempfile.TemporaryDirectory(prefix="etoc-live-") as tmp:
         rows = [
-            one_run(kind, args.agents, args.seconds, args.stuck_seconds, Path(tmp), k)
+            one_run(
+                kind, args.agents, args.agents_per_process, args.seconds, args.stuck_seconds,
+                Path(tmp), k,
+            )
             for k in range(args.repeat) for kind in KINDS
         ]  # fmt: skip
     doc = {"benchmark": "live_view", **machine(), "stuck_s": args.stuck_seconds, "runs": rows}

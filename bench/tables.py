@@ -806,6 +806,8 @@ def render(results: Path) -> str:
     discovery, live = _load(results, "discovery"), _load(results, "live_view")
     lines += discovery_table(discovery) if discovery else []
     lines += live_view_table(live) if live else []
+    live128 = _load(results, "live_view_n128")
+    lines += live_view_table(live128, "live_view_n128.json") if live128 else []
     return "\n".join(lines)
 
 

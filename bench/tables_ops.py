@@ -53,13 +53,14 @@ def discovery_table(doc: dict) -> list[str]:
     return [*out, ""]
 
 
-def live_view_table(doc: dict) -> list[str]:
+def live_view_table(doc: dict, name: str = "live_view.json") -> list[str]:
     runs = doc["runs"]
     n, seconds = runs[0]["agents"], runs[0]["simulated_s"]
+    k = runs[0].get("agents_per_process", 4)
     out = [
-        "### The live view (`live_view.json`)",
+        f"### The live view (`{name}`)",
         "",
-        f"Realtime N = {n}, 4 agents per process, {seconds:g} s, rate limit 20 per channel "
+        f"Realtime N = {n}, {k} agents per process, {seconds:g} s, rate limit 20 per channel "
         f"(`bench/live_view.py`); the stuck viewer subscribes to every channel, then reads "
         f"nothing for {doc['stuck_s']:g} s behind a 4 KiB socket buffer. The kinds alternate; "
         "ranges over the repeats.",
