@@ -31,15 +31,34 @@ HOSTS = ["h0", "h1", "h2", "h3"]
 PLACEMENT = {"supervisor": "h0", "1": "h1", "2": "h1", "3": "h2", "4": "h3"}
 
 
-@pytest.fixture
-def lan() -> Iterator[dict[str, str]]:
+def _hosts(multicast: bool) -> Iterator[dict[str, str]]:
     """Hosts h0..h3 on one bridge; fails, naming why, where they cannot be made (root and
     ``ip netns`` are needed: a skip would pass a run that tested nothing)."""
     reason = netns.unavailable_reason()
     if reason is not None:
         pytest.fail(f"network namespaces unavailable: {reason}")
-    with netns.hosts(HOSTS) as namespaces:
+    with netns.hosts(HOSTS, multicast=multicast) as namespaces:
         yield namespaces
+
+
+@pytest.fixture
+def lan() -> Iterator[dict[str, str]]:
+    yield from _hosts(multicast=True)
+
+
+@pytest.fixture
+def blocked_lan() -> Iterator[dict[str, str]]:
+    """Hosts h0..h3 on a bridge that passes no multicast (WiFi, cloud networks)."""
+    yield from _hosts(multicast=False)
+
+
+def run(out: Path, *options: str, timeout: float = 120) -> tuple[int, str]:
+    """launch.sh on the paper example to its end: (status, stdout + stderr)."""
+    proc = start(PAPER, out, *options)
+    try:
+        return finish(proc, timeout)
+    finally:
+        stop(proc)
 
 
 def netns_options(namespaces: dict[str, str]) -> list[str]:
@@ -177,24 +196,10 @@ def test_a_realtime_run_across_hosts_outlasts_the_agents_patience(lan, tmp_path:
     assert set(rec.result["realtime"]) == {"lag_s", "skew_s"}
 
 
-@pytest.fixture
-def blocked_lan() -> Iterator[dict[str, str]]:
-    """Hosts h0..h3 on a bridge that passes no multicast (WiFi, cloud networks)."""
-    reason = netns.unavailable_reason()
-    if reason is not None:
-        pytest.fail(f"network namespaces unavailable: {reason}")
-    with netns.hosts(HOSTS, multicast=False) as namespaces:
-        yield namespaces
-
-
 def test_with_multicast_blocked_simple_discovery_finds_nobody_and_says_so(blocked_lan, tmp_path):
     out = tmp_path / "run"
-    proc = start(PAPER, out, "--duration", "3", "--startup-timeout", "8",
-                 *netns_options(blocked_lan))  # fmt: skip
-    try:
-        status, output = finish(proc, timeout=90)
-    finally:
-        stop(proc)
+    options = netns_options(blocked_lan)
+    status, output = run(out, "--duration", "3", "--startup-timeout", "8", *options, timeout=90)
     assert status == 1, output
     errors = [line for line in output.splitlines() if line.startswith("etoc-supervisor: error:")]
     assert errors, output
@@ -205,12 +210,8 @@ def test_with_multicast_blocked_simple_discovery_finds_nobody_and_says_so(blocke
 def test_with_multicast_blocked_a_discovery_server_run_equals_the_twin(blocked_lan, tmp_path):
     duration = 3.0
     out = tmp_path / "run"
-    proc = start(PAPER, out, "--duration", str(duration), "--discovery-server", "auto",
-                 *netns_options(blocked_lan))  # fmt: skip
-    try:
-        status, output = finish(proc, timeout=120)
-    finally:
-        stop(proc)
+    options = ("--discovery-server", "auto", *netns_options(blocked_lan))
+    status, output = run(out, "--duration", str(duration), *options)
     assert status == 0, output
     server = netns.address(HOSTS, PLACEMENT["supervisor"])  # auto: on the supervisor's host
     assert (out / "discovery_server").read_text().startswith(f"{server}:")
@@ -227,12 +228,8 @@ def test_with_multicast_blocked_a_discovery_server_run_equals_the_twin(blocked_l
 def test_with_multicast_blocked_a_realtime_run_under_a_server_ends_normally(blocked_lan, tmp_path):
     duration = 4.0
     out = tmp_path / "run"
-    proc = start(PAPER, out, "--clock", "realtime", "--duration", str(duration),
-                 "--discovery-server", "auto", *netns_options(blocked_lan))  # fmt: skip
-    try:
-        status, output = finish(proc, timeout=120)
-    finally:
-        stop(proc)
+    options = ("--discovery-server", "auto", *netns_options(blocked_lan))
+    status, output = run(out, "--clock", "realtime", "--duration", str(duration), *options)
     assert status == 0, output
     rec = read_bag(out / "bag")
     assert rec.result["ended"] == "normal" and rec.result["ticks_completed"] == 400

@@ -23,7 +23,16 @@ from etoc_msgs_schema import definition
 from etoc_plant_sim.external import command_topic, sensor_topic
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
-from tests.support.deploy import LAUNCH, PAPER, ROOT, pids, start, still_running, wait_mid_run
+from tests.support.deploy import (
+    LAUNCH,
+    PAPER,
+    ROOT,
+    pids,
+    start,
+    still_running,
+    wait_mid_run,
+    wait_on,
+)
 from tests.support.diagnostics import DiagnosticsWatch
 from tests.support.foxglove_client import FoxgloveClient
 from tests.support.rosenv import fresh_domain_id, wait_until
@@ -52,6 +61,23 @@ def bound_udp_ports(pid: int) -> set[int]:
         if fields[9] in inodes:
             ports.add(int(fields[1].split(":")[1], 16))
     return ports
+
+
+def _stop(
+    proc: subprocess.Popen,
+    client: FoxgloveClient | None = None,
+    impostor: subprocess.Popen | None = None,
+) -> None:
+    """Whatever a test started, stopped by pid: its viewer, its impostor, then the run
+    (SIGTERM makes launch.sh stop every child)."""
+    if client is not None:
+        client.close()
+    if impostor is not None:
+        impostor.terminate()
+        impostor.wait(timeout=20)
+    if proc.poll() is None:
+        proc.terminate()
+        proc.communicate(timeout=30)
 
 
 def test_the_shipped_discovery_server_starts_and_listens(tmp_path: Path):
@@ -140,19 +166,15 @@ def test_under_an_auto_server_lockstep_equals_the_twin_and_an_impostor_is_named(
             cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         log = out / "logs" / "supervisor.log"
-        wait_until(
-            lambda: log.exists() and log.read_text().count("etoc_impostor") >= 2,
-            60,
-            lambda: time.sleep(0.1),
-        )
+
+        def named() -> bool:
+            return log.exists() and log.read_text().count("etoc_impostor") >= 2
+
+        wait_until(lambda: named() or proc.poll() is not None, 60, lambda: wait_on(proc))
+        assert named(), log.read_text()  # both of its topics, by the end at the latest
         _, stderr = proc.communicate(timeout=120)
     finally:
-        if impostor is not None:
-            impostor.terminate()
-            impostor.wait(timeout=20)
-        if proc.poll() is None:
-            proc.terminate()
-            proc.communicate(timeout=30)
+        _stop(proc, impostor=impostor)
     assert proc.returncode == 3, stderr  # completed, not clean: the impostor
     assert "discovery server (started here, pid" in stderr and address in stderr
     rec = read_bag(out / "bag")
@@ -181,9 +203,7 @@ def test_a_server_lost_mid_run_is_named_and_the_run_goes_on(tmp_path: Path):
         os.kill(server_pid, signal.SIGKILL)
         _, stderr = proc.communicate(timeout=90)
     finally:
-        if proc.poll() is None:
-            proc.terminate()
-            proc.communicate(timeout=30)
+        _stop(proc)
     assert proc.returncode == 0, stderr  # DDS data goes peer to peer: the run completes
     warning = [line for line in stderr.splitlines() if "discovery server at" in line]
     assert warning and warning[0].startswith("etoc-supervisor: warning:"), stderr
@@ -215,9 +235,7 @@ def test_a_killed_agent_is_warned_within_3_s_on_diagnostics_and_ok_after_its_res
         _, stderr = proc.communicate(timeout=90)
     finally:
         watch.close()
-        if proc.poll() is None:
-            proc.terminate()
-            proc.communicate(timeout=30)
+        _stop(proc)
     assert took < 3.0
     assert "silent" in warned.message, warned
     assert back.values["restarts"] == "1" and back.values["incarnation"] == "1", back
@@ -270,16 +288,13 @@ def test_the_live_view_serves_every_channel_and_agent_1s_states_as_recorded(tmp_
         wait_until(lambda: wanted <= set(client.channels), 20, client.pump)
         assert client.server_info is not None and client.server_info["name"] == "etoc"
         client.subscribe("/etoc/agent_1/state", "/diagnostics")
-        while proc.poll() is None:
+        while proc.poll() is None and not client.closed:
             client.pump(0.2)
-        client.pump(0.5)
+        if not client.closed:
+            client.pump(0.5)  # what was sent before the server closed with the run
         _, stderr = proc.communicate(timeout=30)
     finally:
-        if client is not None:
-            client.close()
-        if proc.poll() is None:
-            proc.terminate()
-            proc.communicate(timeout=30)
+        _stop(proc, client=client)
     assert proc.returncode == 0, stderr
     assert client.channels["/etoc/agent_1/state"]["schema"] == definition(
         "etoc_msgs/msg/StateBroadcast"
@@ -321,11 +336,7 @@ def test_a_viewer_that_stops_reading_for_30_s_does_not_slow_the_run(tmp_path: Pa
         got_after = sum(len(m) for m in client.messages.values())
         _, stderr = proc.communicate(timeout=60)
     finally:
-        if client is not None:
-            client.close()
-        if proc.poll() is None:
-            proc.terminate()
-            proc.communicate(timeout=30)
+        _stop(proc, client=client)
     assert proc.returncode == 0, stderr
     assert got_before > 0 and got_after > got_before
     rec = read_bag(out / "bag")
@@ -373,9 +384,7 @@ def test_a_server_lost_before_the_start_is_named_in_the_startup_fault(tmp_path: 
         os.kill(int(pid_file.read_text()), signal.SIGKILL)
         _, stderr = proc.communicate(timeout=90)
     finally:
-        if proc.poll() is None:
-            proc.terminate()
-            proc.communicate(timeout=30)
+        _stop(proc)
     assert proc.returncode == 1, stderr
     errors = [line for line in stderr.splitlines() if line.startswith("etoc-supervisor: error")]
     assert errors and "never discovered through the discovery server" in errors[0], stderr

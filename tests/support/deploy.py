@@ -85,17 +85,25 @@ def recorded_clock_ticks(out: Path) -> int:
         return 0
 
 
+def wait_on(proc: subprocess.Popen, interval: float = 0.1) -> bool:
+    """Block up to ``interval`` on the run's end; whether it has ended. As ``wait_until``'s
+    poll it waits on the process itself, so a condition the run's end settles is looked
+    at again at once."""
+    try:
+        proc.wait(timeout=interval)
+    except subprocess.TimeoutExpired:
+        return False
+    return True
+
+
 def still_running(proc: subprocess.Popen, interval: float = 0.1) -> None:
     """Block up to ``interval`` on the run itself; a run that ended early fails the test.
 
     Used as ``wait_until``'s poll: re-reading a growing bag in a busy loop would take the
     CPU from the processes under test.
     """
-    try:
-        proc.wait(timeout=interval)
-    except subprocess.TimeoutExpired:
-        return
-    raise AssertionError(f"launch.sh ended early with status {proc.returncode}")
+    if wait_on(proc, interval):
+        raise AssertionError(f"launch.sh ended early with status {proc.returncode}")
 
 
 def wait_mid_run(

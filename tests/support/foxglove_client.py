@@ -58,10 +58,9 @@ class FoxgloveClient:
         self.closed = False
 
     def pump(self, timeout: float = 0.1) -> None:
-        """Read what the server sent within ``timeout`` (once it has closed: wait that long)."""
+        """Read what the server sent within ``timeout``; once it has closed, an error."""
         if self.closed:
-            time.sleep(timeout)
-            return
+            raise ConnectionError(f"{self.url}: the server has closed the connection")
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
             try:
