@@ -10,16 +10,25 @@ from pathlib import Path
 import numpy as np
 
 from etoc_agent.atomic import write_atomic
+from etoc_plant_sim.kernels import describe
 
 __all__ = ["machine", "use_own_domain", "write_json"]
 
 
 def machine() -> dict:
+    """The run's machine, with the kernels numpy and OpenBLAS chose on it: event counts
+    depend on their last bits (etoc_plant_sim/kernels.py)."""
+    kernels = describe()
     return {
         "python": platform.python_version(),
         "numpy": np.__version__,
         "machine": platform.machine(),
         "cpu_count": os.cpu_count(),
+        "cpu_model": kernels["cpu_model"],
+        "numpy_simd_baseline": kernels["numpy_simd_baseline"],
+        "numpy_simd_dispatched": kernels["numpy_simd_dispatched"],
+        "blas": kernels["blas"],
+        "kernel_env": kernels["kernel_env"],
     }
 
 

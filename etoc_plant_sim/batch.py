@@ -71,6 +71,30 @@ def _raw_grad(expr: sympy.Expr):
     return grad
 
 
+def _neighbour_slots(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each agent's in-neighbours as slots ``(index, weight)``, ascending ``j``, padded with
+    the agent itself at weight 0 (a term that adds +0)."""
+    n = len(w)
+    rows = [np.flatnonzero(w[i]) for i in range(n)]
+    width = max(1, *(len(r) for r in rows))
+    nbr = np.tile(np.arange(n)[:, None], (1, width))
+    wts = np.zeros((n, width))
+    for i, r in enumerate(rows):
+        nbr[i, : len(r)], wts[i, : len(r)] = r, w[i, r]
+    return nbr, wts
+
+
+def _coupling(held: np.ndarray, nbr: np.ndarray, wts: np.ndarray) -> np.ndarray:
+    """``sum_j a_ij (held_i - held_j)`` over lanes, added as ``step.py`` adds it (ascending
+    ``j``, one product at a time). Not ``held @ w.T``: a matrix product goes to OpenBLAS,
+    whose kernel (and so the last bits) depends on the CPU, and event counts are chaotic in
+    those bits, so the tuner's result moved between machines (issue 27)."""
+    total = np.zeros_like(held)
+    for s in range(nbr.shape[1]):
+        total += wts[:, s] * (held - held[:, nbr[:, s]])
+    return total
+
+
 def _substeps(runs: Sequence[Scenario], alpha_max: float, h: float) -> int:
     """RK4 substeps per tick for the non-quadratic costs."""
     sc = runs[0]
@@ -133,7 +157,7 @@ def run_batch(
     for i, aid in enumerate(ids):
         for j, a_ij in sc0.in_weights(aid).items():
             w[i, row[j]] = a_ij
-    deg = w.sum(axis=1)
+    nbr, wts = _neighbour_slots(w)
     quad = [i for i, a in enumerate(sc0.agents) if a.cost.quadratic is not None]
     other = [i for i in range(n) if i not in quad]
     slope = np.array([2.0 * sc0.agents[i].cost.quadratic[0] for i in quad])
@@ -170,8 +194,8 @@ def run_batch(
     del err
     with np.errstate(all="ignore"):
         for k in range(n_ticks):
-            cz = deg * held_z - held_z @ w.T
-            cv = deg * held_v - held_v @ w.T
+            cz = _coupling(held_z, nbr, wts)
+            cv = _coupling(held_v, nbr, wts)
             drive = -beta * cz - cv
             v_next = v + h * (ab * cz)
             x = np.matvec(ad, x) + bd * u[:, :, None]

@@ -512,9 +512,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 @_command("tune")
 def _cmd_tune(args: argparse.Namespace) -> int:
+    from etoc_plant_sim.kernels import pin_for_search
+
+    pinned = pin_for_search()  # before numpy loads: the same result on every AVX2 CPU
     from etoc_agent.cli import tune_cmd
 
-    return tune_cmd.run(args, args.argv[1:])
+    return tune_cmd.run(args, args.argv[1:], pinned)
 
 
 @_command("audit")

@@ -20,6 +20,7 @@ import yaml
 from etoc_agent.atomic import atomic_file
 from etoc_agent.cli.progress import progress
 from etoc_plant_sim.audit import audit
+from etoc_plant_sim.kernels import describe as describe_kernels
 from etoc_plant_sim.scenario import (
     Scenario,
     read_scenario_data,
@@ -257,8 +258,9 @@ def _plot(res: TuneResult, best: Trial, horizon: float, directory: Path) -> Path
     return out
 
 
-def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
-    """``etoc tune``: check, search, check the best by the reference twin, then write."""
+def run(args: argparse.Namespace, argv: list[str] | None = None, pinned: str = "") -> int:
+    """``etoc tune``: check, search, check the best by the reference twin, then write.
+    ``pinned``: what ``kernels.pin_for_search`` did, recorded with the kernels in use."""
     opts = _options(args)
     data = read_scenario_data(args.scenario)
     runs = initial_conditions(data, args.scenario, opts["seeds"], opts["horizon"])
@@ -321,6 +323,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         "unseen": None if res.unseen is None else res.unseen.to_dict(),
         "control_cap": res.control_cap,
         "trials": [t.to_dict() for t in res.trials],
+        "kernels": {**describe_kernels(), "pin": pinned},
     }
     if args.pareto:
         doc["pareto"] = [t.to_dict() for t in front]
