@@ -15,7 +15,7 @@ for arg in "$@"; do
     *) echo "run_all.sh: unknown argument $arg (expected --skip-deployment)" >&2; exit 2 ;;
   esac
 done
-benches=(twin_throughput communication peer_disropt tuning)
+benches=(twin_throughput communication peer_disropt tuning message_floor)  # floor: after tuning
 # plant_sensing: realtime runs with external plants (8 launches of 20 s, about 5 min).
 # discovery (about 3 min, root for its namespaces) and live_view (8 runs of 40 s).
 [ "$skip_deployment" = 1 ] || benches+=(deployment plant_sensing discovery live_view)

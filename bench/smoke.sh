@@ -13,7 +13,7 @@ run_smoke() {  # run_smoke BENCH: its --smoke version into $tmp; its log's tail 
   echo "bench smoke: $1 ok"
 }
 # The benches that start no DDS participant run beside those that launch nodes.
-( for bench in twin_throughput communication peer_disropt; do run_smoke "$bench" || exit 1; done ) &
+( for bench in twin_throughput communication peer_disropt message_floor; do run_smoke "$bench" || exit 1; done ) &
 no_dds=$!
 for bench in deployment codec plant_sensing discovery live_view; do
   run_smoke "$bench" || { kill "$no_dds" 2>/dev/null || true; exit 1; }

@@ -15,6 +15,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from tables_ops import discovery_table, live_view_table
+from tables_tuning import floor_headline, floor_table, mixed_headline, mixed_table
 
 __all__ = ["main", "render"]
 
@@ -803,6 +804,9 @@ def render(results: Path) -> str:
     lines += _plant_sensing(plants) if plants else []
     tuning = _load(results, "tuning")
     lines += _tuning_random(tuning) if tuning and tuning.get("random") else []
+    lines += mixed_table(tuning["mixed"]) if tuning and tuning.get("mixed") else []
+    floor = _load(results, "message_floor")
+    lines += floor_table(floor) if floor else []
     discovery, live = _load(results, "discovery"), _load(results, "live_view")
     lines += discovery_table(discovery) if discovery else []
     lines += live_view_table(live) if live else []
@@ -899,6 +903,9 @@ def headline(results: Path) -> str:
             f"{_fmt(r['untuned']['control_updates_per_agent'], 1)}) | <= 0.5x, control <= "
             "untuned |"
         )
+    rows += mixed_headline((_load(results, "tuning") or {}).get("mixed", []))
+    floor = _load(results, "message_floor")
+    rows += floor_headline(floor) if floor else []
     tune = (_load(results, "tuning") or {}).get("paper")
     if tune:
         rows.append(

@@ -341,22 +341,129 @@ def _random(n: int, smoke: bool) -> dict:
     return row
 
 
+MIXED_NS = (5, 7)  # generated scenarios with non-quadratic costs (generate.py, costs="mixed")
+MIXED_SEED = 1
+REFERENCE_TIMED = 10  # reference runs timed one after another; the row gives 4 x for 40
+AGREEMENT_SAMPLE = 24  # random points of the search box, for fast vs reference
+
+
+def _agreement(sc, tol: float, n_ticks: int, sample: int) -> dict:
+    """The fast evaluator against the reference twin on ``sample`` points of the search box
+    (seeded) that the fast one finds settled: broadcasts within 5 %, settling within 1 s."""
+    import numpy as np
+
+    from etoc_plant_sim.tune import search_space
+
+    space = search_space(sc)
+    lo, hi = np.array(space.lower), np.array(space.upper)
+    rng = np.random.default_rng(0)
+    floor = {"c0": C0_PER_TOL * tol, "c0_comm": C0_PER_TOL * tol}
+    points = [
+        {**space.params(lo + (hi - lo) * rng.random(len(lo))), **floor} for _ in range(sample)
+    ]
+    fast = _fast_trials(run_batch([sc], points, tol, n_ticks), points, 1, tol)
+    rows = []
+    for params, f in zip(points, fast, strict=True):
+        if not f.feasible:
+            continue
+        ref = evaluate([sc], params, tol)
+        rows.append(
+            {
+                "fast_broadcasts": f.broadcasts,
+                "reference_broadcasts": ref.broadcasts,
+                "fast_t_settle": f.t_settle,
+                "reference_t_settle": ref.t_settle,
+            }
+        )
+    close = [
+        r
+        for r in rows
+        if r["reference_broadcasts"] is not None
+        and abs(r["fast_broadcasts"] - r["reference_broadcasts"])
+        <= 0.05 * r["reference_broadcasts"]
+        and abs(r["fast_t_settle"] - r["reference_t_settle"]) <= 1.0
+    ]
+    return {
+        "points": sample,
+        "fast_settled": len(rows),
+        "within_5pc_and_1s": len(close),
+        "runs": rows,
+    }
+
+
+def _mixed(n: int, smoke: bool) -> dict:
+    """``etoc tune --budget 100 --seeds 1`` on a generated scenario with non-quadratic costs,
+    beside 40 reference-twin runs of it one after another (issue 27's target: no slower)."""
+    from etoc_plant_sim.twin import run_twin
+
+    duration, tol, budget = (10.0, 1e-1, "12") if smoke else (40.0, 1e-3, "100")
+    data = random_scenario_dict(n, seed=MIXED_SEED, h=0.01, duration=duration, costs="mixed")
+    sc = scenario_from_dict(data, f"mixed-{n}")
+    timed = 2 if smoke else REFERENCE_TIMED
+    ref_wall = ref_cpu = 0.0
+
+    def reference_runs(count: int) -> None:  # half before the tuning, half after: a ratio
+        nonlocal ref_wall, ref_cpu  # in one stretch of a shared machine's time
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(count):
+            run_twin(sc, sample_every=1)
+        ref_wall += (time.perf_counter() - t0) / timed
+        ref_cpu += (time.process_time() - c0) / timed
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"mixed_{n}.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        args = [str(path), "--tol", str(tol), "--horizon", str(duration), "--seeds", "1"]
+        reference_runs(timed // 2)
+        doc, wall, cpu, load = _etoc_tune([*args, "--budget", budget])
+        reference_runs(timed - timed // 2)
+    agreement = _agreement(sc, tol, round(duration / sc.params.h), 4 if smoke else AGREEMENT_SAMPLE)
+    row = {
+        "agents": n,
+        "seed": MIXED_SEED,
+        "costs": [a["cost"] for a in data["agents"]],
+        "h": 0.01,
+        "duration": duration,
+        "tol": tol,
+        "command": "etoc tune " + " ".join(args) + f" --budget {budget}",
+        "tune_wall_s": wall,
+        "tune_cpu_s": cpu,
+        "load": load,
+        "reference_run_wall_s": ref_wall,
+        "reference_run_cpu_s": ref_cpu,
+        "reference_runs_timed": timed,
+        "reference_40_wall_s": 40 * ref_wall,
+        "tune_over_40_reference_runs": wall / (40 * ref_wall),
+        "tune_cpu_s_per_evaluation": cpu / max(1, doc["evaluations"]),
+        "agreement": agreement,
+        **_summary(doc),
+    }
+    print(
+        f"mixed N={n}: tune {wall:.1f} s, 40 reference runs {40 * ref_wall:.1f} s "
+        f"({row['tune_over_40_reference_runs']:.2f}x); agreement "
+        f"{agreement['within_5pc_and_1s']}/{agreement['fast_settled']}"
+    )
+    return row
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and write the JSON file."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "tuning.json")
     ap.add_argument("--smoke", action="store_true", help="tiny budgets, for CI")
-    ap.add_argument("--only", choices=("paper", "generated", "random"))
+    ap.add_argument("--only", choices=("paper", "generated", "random", "mixed"))
     args = ap.parse_args(argv)
     doc = {"benchmark": "tuning", "smoke": args.smoke, **machine()}
     if args.out.exists():  # keep the other part when only one is rerun
         old = json.loads(args.out.read_text())
-        doc.update({k: old[k] for k in ("paper", "generated", "random") if k in old})
+        doc.update({k: old[k] for k in ("paper", "generated", "random", "mixed") if k in old})
     if args.only in (None, "paper"):
         doc["paper"] = paper(args.smoke)
     if args.only in (None, "generated"):
         seeds = GENERATED_SEEDS[:1] if args.smoke else GENERATED_SEEDS
         doc["generated"] = [_generated(s, args.smoke) for s in seeds]
+    if args.only in (None, "mixed"):
+        doc["mixed"] = [_mixed(n, args.smoke) for n in (MIXED_NS[:1] if args.smoke else MIXED_NS)]
     if args.only in (None, "random"):
         doc["random"] = [_random(n, args.smoke) for n in ((4,) if args.smoke else RANDOM_NS)]
     write_json(doc, args.out, indent=2)

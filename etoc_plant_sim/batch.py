@@ -32,6 +32,12 @@ __all__ = ["BatchResult", "run_batch"]
 _PARAMS = ("alpha", "beta", "c0", "c1", "gamma", "c0_comm", "c1_comm", "gamma_comm")
 STIFF_STEP = 1.0  # alpha f'' h per RK4 substep at most (RK4 is stable below 2.78)
 MAX_SUBSTEPS = 64
+# A lane is lost once a z leaves 4 x the initial range (_span): on 96 random points of a
+# generated 5-agent mixed-cost box, 20 of the 21 that settled with no such rule settled
+# with it too, and the batch took 5.8 s instead of 47.8 (the one lost took 9x the fewest
+# broadcasts).
+LOST_SPAN = 4.0
+CURVATURE_MARGIN = 2.0  # f'' may grow within a tick: twice the curvature at its start
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,21 @@ def _raw_grad(expr: sympy.Expr):
     return grad
 
 
+def _lane_scales(
+    scales: Sequence[dict[str, np.ndarray]] | None, n_sets: int, k_ic: int, n: int
+) -> tuple[np.ndarray | float, np.ndarray | float]:
+    """Per-lane, per-agent threshold multipliers (1.0, a float, when there are none)."""
+    if not scales or not any(scales):
+        return 1.0, 1.0
+    if len(scales) != n_sets:
+        raise ValueError(f"scales: {len(scales)} entries for {n_sets} parameter sets")
+    out = []
+    for kind in ("comm", "control"):
+        rows = [np.broadcast_to(np.asarray(s.get(kind, 1.0), dtype=float), (n,)) for s in scales]
+        out.append(np.repeat(np.array(rows), k_ic, axis=0))
+    return out[0], out[1]
+
+
 def _neighbour_slots(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each agent's in-neighbours as slots ``(index, weight)``, ascending ``j``, padded with
     the agent itself at weight 0 (a term that adds +0)."""
@@ -95,32 +116,44 @@ def _coupling(held: np.ndarray, nbr: np.ndarray, wts: np.ndarray) -> np.ndarray:
     return total
 
 
-def _substeps(runs: Sequence[Scenario], alpha_max: float, h: float) -> int:
-    """RK4 substeps per tick for the non-quadratic costs."""
+def _span(runs: Sequence[Scenario]) -> float:
+    """How far z can start from 0: the initial range, every run's z0, and y*."""
     sc = runs[0]
-    span = 1.0 + max(
+    return 1.0 + max(
         *(abs(b) for b in sc.init_range),
         *(abs(float(a.z0)) for r in runs for a in r.agents),
         abs(float(sc.y_star)),
     )
-    s = np.linspace(-span, span, 401)
+
+
+def _substeps(zo: np.ndarray, alpha_o: np.ndarray, hessians: list, h: float) -> int:
+    """RK4 substeps for this tick: ``alpha f''(z) h / n <= STIFF_STEP`` at the lanes' z now,
+    with ``CURVATURE_MARGIN`` for the tick's own motion. It was the worst curvature over the
+    whole initial range, for the whole run: with a cosh or quartic cost that was 64
+    substeps on every tick, 96 % of a 7-agent tuning's CPU (py-spy, issue 27), where
+    near the optimum one or two do."""
     worst = 0.0
-    for a in sc.agents:
-        if a.cost.quadratic is None:
-            with np.errstate(all="ignore"):
-                hess = np.nan_to_num(a.cost.hess_np(s), nan=0.0, posinf=1e6)
-            worst = max(worst, float(np.max(np.abs(hess))))
-    return int(min(MAX_SUBSTEPS, max(1, math.ceil(alpha_max * worst * h / STIFF_STEP))))
+    for q, hess in enumerate(hessians):
+        curv = np.abs(hess(zo[:, q])) * alpha_o[:, 0]
+        curv = curv[np.isfinite(curv)]  # a lane that blew up is lost whatever the steps
+        worst = max(worst, float(np.max(curv)) if curv.size else 0.0)
+    return int(min(MAX_SUBSTEPS, max(1, math.ceil(CURVATURE_MARGIN * worst * h / STIFF_STEP))))
 
 
 def run_batch(
-    runs: Sequence[Scenario], params: Sequence[dict[str, float]], tol: float, n_ticks: int
+    runs: Sequence[Scenario],
+    params: Sequence[dict[str, float]],
+    tol: float,
+    n_ticks: int,
+    scales: Sequence[dict[str, np.ndarray]] | None = None,
 ) -> BatchResult:
     """Every parameter set of ``params`` on every initial condition of ``runs``.
 
     Lane ``p * len(runs) + r`` is ``params[p]`` on ``runs[r]``. ``runs`` share agents,
     graph and h (they differ in initial values only). A lane whose values blow up counts as
-    never settled.
+    never settled. ``scales[p]`` may hold per-agent multipliers (``"comm"``, ``"control"``:
+    one per agent) of set p's thresholds ``c0 + c1 exp(-gamma t)``: what bench/
+    message_floor.py measures per-agent thresholds with; the agents have none.
     """
     sc0 = runs[0]
     h = sc0.params.h
@@ -163,13 +196,13 @@ def run_batch(
     slope = np.array([2.0 * sc0.agents[i].cost.quadratic[0] for i in quad])
     offset = np.array([sc0.agents[i].cost.quadratic[1] for i in quad])
     grads = [_raw_grad(sc0.agents[i].cost.grad_expr) for i in other]
+    hessians = [_raw_grad(sc0.agents[i].cost.hess_expr) for i in other]
     alpha, beta = par["alpha"], par["beta"]
     ab = alpha * beta
     if quad:
         decay, phi, aqb = linear_z_terms(alpha, slope, offset, h)  # (lanes, nq): step.py's
-    n_sub = _substeps(runs, float(alpha.max()), h) if other else 1
-    dt = h / n_sub
     alpha_o = alpha[:, 0][:, None]
+    lost_at = LOST_SPAN * _span(runs)
 
     def rhs(zo: np.ndarray, drive_o: np.ndarray) -> np.ndarray:
         g = np.empty_like(zo)
@@ -191,6 +224,7 @@ def run_batch(
     bc_cum[0], ctl_cum[0] = bc, ctl
     c0c, c1c, gc = par["c0_comm"], par["c1_comm"], par["gamma_comm"]
     c0, c1, g = par["c0"], par["c1"], par["gamma"]
+    scale_comm, scale_ctl = _lane_scales(scales, len(params), k_ic, n)
     del err
     with np.errstate(all="ignore"):
         for k in range(n_ticks):
@@ -205,6 +239,8 @@ def run_batch(
             if other:
                 zo = z[:, other]
                 do = drive[:, other]
+                n_sub = _substeps(zo, alpha_o, hessians, h)
+                dt = h / n_sub
                 for _ in range(n_sub):
                     s1 = rhs(zo, do)
                     s2 = rhs(zo + 0.5 * dt * s1, do)
@@ -212,14 +248,23 @@ def run_batch(
                     s4 = rhs(zo + dt * s3, do)
                     zo = zo + (dt / 6.0) * (s1 + 2.0 * s2 + 2.0 * s3 + s4)
                 z_next[:, other] = zo
+            # A lane whose z left LOST_SPAN x the initial range will not settle: it is
+            # dropped (NaN), so its growing curvature does not set every lane's substeps.
+            lost = ~(np.abs(z_next) <= lost_at).all(axis=1)
+            if lost.any():
+                z_next[lost], v_next[lost], x[lost] = np.nan, np.nan, np.nan
             z, v = z_next, v_next
             t = (k + 1) * h
-            thr = np.maximum(c0c + c1c * np.exp(-gc * t), NOISE_FLOOR * (1.0 + abs(z) + abs(v)))
+            thr = np.maximum(
+                scale_comm * (c0c + c1c * np.exp(-gc * t)), NOISE_FLOOR * (1.0 + abs(z) + abs(v))
+            )
             fire = np.hypot(z - held_z, v - held_v) >= thr
             held_z = np.where(fire, z, held_z)
             held_v = np.where(fire, v, held_v)
             u_new = np.vecdot(k1, x) + k2 * z
-            thr_u = np.maximum(c0 + c1 * np.exp(-g * t), NOISE_FLOOR * (1.0 + abs(u_new)))
+            thr_u = np.maximum(
+                scale_ctl * (c0 + c1 * np.exp(-g * t)), NOISE_FLOOR * (1.0 + abs(u_new))
+            )
             fire_u = abs(u - u_new) >= thr_u
             u = np.where(fire_u, u_new, u)
             bc += fire.sum(axis=1, dtype=np.int32)
