@@ -107,9 +107,9 @@ def _neighbour_slots(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _coupling(held: np.ndarray, nbr: np.ndarray, wts: np.ndarray) -> np.ndarray:
     """``sum_j a_ij (held_i - held_j)`` over lanes, added as ``step.py`` adds it (ascending
-    ``j``, one product at a time). Not ``held @ w.T``: a matrix product goes to OpenBLAS,
-    whose kernel (and so the last bits) depends on the CPU, and event counts are chaotic in
-    those bits, so the tuner's result moved between machines (issue 27)."""
+    ``j``, one product at a time). Not ``held @ w.T``: that goes to OpenBLAS, whose
+    kernel, and so the last bits, depends on the CPU, and event counts are chaotic in those
+    bits (``kernels.py``: the step's own products still go there, and the tuner pins)."""
     total = np.zeros_like(held)
     for s in range(nbr.shape[1]):
         total += wts[:, s] * (held - held[:, nbr[:, s]])

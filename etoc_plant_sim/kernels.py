@@ -4,9 +4,9 @@ numpy and OpenBLAS pick their kernels from the CPU at import. ``np.matvec`` and
 ``np.vecdot`` (the step's plant and control law) go to OpenBLAS, whose Haswell, SkylakeX and
 Sandybridge kernels round differently, and numpy's AVX-512 exp / log differ from its AVX2
 ones in the last bits. Event counts are chaotic in those bits, so the same ``etoc tune``
-gave 91.3 on one machine and 99.2 on another (issue 27). Measured here (bench/README.md):
-one batch of the fast evaluator gives other counts under ``OPENBLAS_CORETYPE=Sandybridge``
-or ``Prescott`` than under ``Haswell``.
+gave 91.3 on one machine and 99.2 on another (issue 27). Measured here (docs/tuning.md,
+"Across CPUs"): one batch of the fast evaluator gives other counts under
+``OPENBLAS_CORETYPE=Sandybridge`` or ``Prescott`` than under ``Haswell``.
 
 :func:`pin_for_search` sets the kernels every x86-64 CPU with AVX2 and FMA can run (OpenBLAS
 Haswell, numpy without its AVX-512 targets) before numpy is imported. Only the tuner pins:
