@@ -160,6 +160,7 @@ class Operations:
         agents: dict[int, int] = {}
         for i, a in clock.agents.items():
             plant = plants.get(i)
+            newest = max((r["incarnation"] for r in clock.restarts if r["agent"] == i), default=0)
             facts = AgentFacts(
                 silent_s=now - a.last_heard,
                 rejected_age_s=now - rejected[i][1] if i in rejected else None,
@@ -168,6 +169,7 @@ class Operations:
                 sensor_timeout=plant.link.sensor_timeout if plant else None,
                 named_in_fault=i in named,
                 heard=a.last_heard > clock.started,
+                rejoining=newest if newest > a.incarnation else None,
             )
             level, words = agent_level(facts, rules)
             agents[i] = level

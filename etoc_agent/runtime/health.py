@@ -9,7 +9,8 @@ silence, a WARN says so after a second or two (docs/deployment.md#health-on-diag
 - agent WARN: silent for ``silent_warn_s`` (nothing from it: no batch, report or
   broadcast); realtime, its latest tick lagging its due time by more than ``lag_warn_s``;
   a message on one of its topics rejected within the last ``rejected_warn_s``; an
-  external plant whose latest sample is older than half its ``sensor_timeout``.
+  external plant whose latest sample is older than half its ``sensor_timeout``; respawned
+  (its READY came) but no batch of the new incarnation yet: it is not running again.
 - run ERROR: ended on a fault. run WARN: an agent at WARN or ERROR, an unexpected
   publisher, an overload named, the discovery server lost, or still starting after
   ``startup_warn_s``.
@@ -56,6 +57,7 @@ class AgentFacts:
     sensor_timeout: float | None = None
     named_in_fault: bool = False
     heard: bool = True  # anything from it yet (at start-up an agent is still starting)
+    rejoining: int | None = None  # the incarnation respawned whose first batch is not in yet
 
 
 def agent_level(f: AgentFacts, rules: HealthRules) -> tuple[int, str]:
@@ -77,6 +79,8 @@ def agent_level(f: AgentFacts, rules: HealthRules) -> tuple[int, str]:
         warnings.append(f"a message on its topics was rejected {f.rejected_age_s:.0f} s ago")
     if f.sample_age_s is not None and f.sensor_timeout and f.sample_age_s > f.sensor_timeout / 2:
         warnings.append(f"its plant's latest sample is {f.sample_age_s:.2f} s old")
+    if f.rejoining is not None:
+        warnings.append(f"restarted (incarnation {f.rejoining}), not running again yet")
     if warnings:
         return WARN, "; ".join(warnings)
     return OK, "running"

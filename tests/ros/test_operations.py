@@ -277,17 +277,19 @@ def _client(port: int, proc: subprocess.Popen, **options) -> FoxgloveClient:
     return wait_until(connected, 60, lambda: still_running(proc))
 
 
-def test_the_live_view_serves_every_channel_and_agent_1s_states_as_recorded(tmp_path: Path):
+def test_the_live_view_serves_every_channel_and_the_agents_states_as_recorded(tmp_path: Path):
+    """Every broadcast recorded after the first one served live is served too, bit for bit.
+    (How many an agent sends in 6 s varies in realtime: under load agent 1 sent 2, not 15.)"""
     port, out = free_tcp_port(), tmp_path / "run"
     proc = start(PAPER, out, "--clock", "realtime", "--duration", "6", "--live", str(port))
-    client = None
+    client, states = None, [f"/etoc/agent_{i}/state" for i in (1, 2, 3, 4)]
     try:
         client = _client(port, proc)
         wanted = {f"/etoc/agent_{i}/{k}" for i in (1, 2, 3, 4) for k in ("state", "control",
                   "trajectory")} | {"/diagnostics", "/etoc/tick", "/clock"}  # fmt: skip
         wait_until(lambda: wanted <= set(client.channels), 20, client.pump)
         assert client.server_info is not None and client.server_info["name"] == "etoc"
-        client.subscribe("/etoc/agent_1/state", "/diagnostics")
+        client.subscribe(*states, "/diagnostics")
         while proc.poll() is None and not client.closed:
             client.pump(0.2)
         if not client.closed:
@@ -296,20 +298,21 @@ def test_the_live_view_serves_every_channel_and_agent_1s_states_as_recorded(tmp_
     finally:
         _stop(proc, client=client)
     assert proc.returncode == 0, stderr
-    assert client.channels["/etoc/agent_1/state"]["schema"] == definition(
-        "etoc_msgs/msg/StateBroadcast"
-    )
-    decode = _decoder(client.channels["/etoc/agent_1/state"])
-    live = {
-        m.seq: m.z for m in (decode(data) for _, data in client.messages["/etoc/agent_1/state"])
-    }
-    recorded = {m.seq: m.z for m in read_bag(out / "bag").per_agent("state")[1]}
-    assert len(live) >= 3, live  # agent 1 broadcasts a few times a second at first
-    assert {seq: recorded[seq] for seq in live} == live  # bit for bit, as floats
+    assert client.channels[states[0]]["schema"] == definition("etoc_msgs/msg/StateBroadcast")
+    decode = _decoder(client.channels[states[0]])
+    bag = read_bag(out / "bag")
+    served = 0
+    for i, topic in enumerate(states, start=1):
+        live = {m.seq: m.z for m in (decode(data) for _, data in client.messages.get(topic, []))}
+        recorded = {m.seq: m.z for m in bag.per_agent("state")[i]}
+        since = {seq: z for seq, z in recorded.items() if live and seq >= min(live)}
+        assert live == since, (i, live, recorded)  # bit for bit, as floats; none missed
+        served += len(live)
+    assert served >= 10, served  # the team sent 50 and 61 in two runs inspected (one loaded)
     diagnostics = _decoder(client.channels["/diagnostics"])
     names = {s.name for _, d in client.messages["/diagnostics"] for s in diagnostics(d).status}
     assert names == {"etoc/run", *(f"etoc/agent_{i}" for i in (1, 2, 3, 4))}
-    figures = read_bag(out / "bag").result["live_view"]
+    figures = bag.result["live_view"]
     assert figures["port"] == port and figures["sent"] > 0, figures
     assert figures["host"] == "127.0.0.1"  # localhost unless --live-host says otherwise
 

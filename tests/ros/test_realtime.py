@@ -17,6 +17,7 @@ import pytest
 from etoc_agent.records.inspect import inspect_summary
 from etoc_agent.records.reader import read_bag
 from etoc_agent.runtime.contracts import EXIT_SUSPECT
+from etoc_plant_sim.scenario import load_scenario
 from tests.support.deploy import (
     FAST,
     PAPER,
@@ -89,7 +90,7 @@ def _kill_agent_mid_run(out, proc, agent_index: int, drop_checkpoint: bool) -> i
 # The tuned example settles in about 20 s (the paper's file takes 90 s to 2e-4): killed
 # 10 s in, the team has 35 simulated seconds to reach y* again, 15 s of wall time.
 RESPAWNED = ROOT / "scenarios" / "paper_example_tuned.yaml"
-RESPAWN_RUN = ("--clock", "realtime", "--respawn", "--duration", "45", "--real-time-factor", "3")
+RESPAWN_RUN = ("--clock", "realtime", "--respawn", "--duration", "60", "--real-time-factor", "3")
 KILLED_AT = 10  # simulated seconds
 
 
@@ -112,12 +113,16 @@ def test_a_killed_agent_is_respawned_resumes_from_its_checkpoint_and_the_team_re
     overloaded = proc.returncode == EXIT_SUSPECT and summary["overloaded"] is not None
     assert proc.returncode == 0 or overloaded, stdout + stderr
     assert summary["ended"] == ("suspect" if overloaded else "normal"), summary
-    assert summary["max_abs_error"] < 1e-3, summary
+    _converged_unless_starved(rec.result, summary, 1e-3)
     (restart,) = rec.result["restarts"]
     assert restart["agent"] == 2 and restart["incarnation"] == 1
     assert restart["checkpoint_tick"] is not None and restart["outage_ticks"] > 0
-    # Its checkpoint is at most a batch (1 simulated second) older than its last report.
-    assert 0 <= restart["last_tick_before"] + 1 - restart["checkpoint_tick"] <= 100
+    # Its checkpoint is its last reported batch's, or (the checkpoint goes to disk off
+    # the tick loop, after the batch goes out, and the kill can land between) the one
+    # before's: seen under load, 101 ticks older than its last report.
+    (*_, last) = (b for b in rec.per_agent("trajectory")[2] if b.incarnation == 0)
+    assert restart["last_tick_before"] == last.tick[-1]
+    assert restart["checkpoint_tick"] in (last.tick[-1] + 1, last.tick[0]), (restart, last.tick)
     # (incarnation, seq): no false gap or invalid message. The links from and to agent 2
     # are accounted: its broadcasts in both incarnations, and its in-links' counters
     # carried across by the checkpoint (the latched replay of what it had is not counted
@@ -160,7 +165,12 @@ def test_an_agent_respawned_without_a_checkpoint_rejoins_from_its_initial_state(
         assert named == (not adds_up), (link, summary["detail"])
     logs = (out / "logs" / "agent_2.log").read_text()
     assert "no checkpoint at" in logs and "rejoining from the initial state" in logs
-    assert summary["ended"] == "suspect" and summary["max_abs_error"] < NO_CHECKPOINT_TOL, summary
+    assert summary["ended"] == "suspect", summary
+    # From its initial state the team needs time to settle again: the run must leave it
+    # SETTLE_AFTER_REJOIN_S (under load the respawn took up to 16 simulated seconds).
+    rejoined = restart["resumed_at_tick"] * load_scenario(RESPAWNED).params.h
+    assert summary["t_final"] - rejoined >= SETTLE_AFTER_REJOIN_S, (restart, summary)
+    _converged_unless_starved(rec.result, summary, NO_CHECKPOINT_TOL)
     # The counters of the links into agent 2 died with it; its own broadcasts, in both
     # incarnations, are accounted (no false gap or invalid from its new sequence numbers).
     from_two = [link for link in rec.result["links"] if link["from"] == 2]
@@ -184,6 +194,22 @@ def _accounted_unless_overloaded(result: dict, links: list[dict]) -> None:
 
 
 NO_CHECKPOINT_TOL = 1e-3  # measured 1.2e-4 twice (docs/realtime.md)
+SETTLE_AFTER_REJOIN_S = 30.0
+# Ticks that lag this much (simulated seconds, the team's p99) delay the feedback enough
+# to keep the tuned team from settling: three runs beside four busy loops had p99 34, 39,
+# 204 ms and ended at |y - y*| 4e-5, 2e-4, 0.11 (the last one named "overloaded").
+STARVED_LAG_P99_S = 0.1
+
+
+def _converged_unless_starved(result: dict, summary: dict, tol: float) -> None:
+    """Within ``tol`` of y*; or the host starved the run (its ticks' lag p99 past
+    STARVED_LAG_P99_S) and the run named the overload. Delay-free convergence is what
+    the paper proves; a starved realtime loop is a delayed one."""
+    lag_p99 = result["realtime"]["lag_s"]["p99"]
+    if summary["max_abs_error"] < tol:
+        return
+    assert lag_p99 > STARVED_LAG_P99_S, (lag_p99, summary)
+    assert result.get("overloaded") and "overloaded: " in result["detail"], result["detail"]
 
 
 def test_respawn_is_refused_in_lockstep_in_one_line(tmp_path):

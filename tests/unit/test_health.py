@@ -39,6 +39,7 @@ def test_an_agent_not_heard_from_yet_is_starting_until_the_startup_bound():
         (AgentFacts(silent_s=0.1, lag_s=0.2), "lag by 200 ms"),
         (AgentFacts(silent_s=0.1, rejected_age_s=2.0), "rejected 2 s ago"),
         (AgentFacts(silent_s=0.1, sample_age_s=0.3, sensor_timeout=0.5), "0.30 s old"),
+        (AgentFacts(silent_s=0.1, rejoining=1), "restarted (incarnation 1), not running"),
     ],
 )
 def test_each_warning_rule_names_itself(facts, words):
