@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from rclpy.node import Node
+from rclpy.node import Node, NodeNameNonExistentError
 
 from etoc_agent.runtime.contracts import SUPERVISOR_NODE, agent_node_name
 from etoc_msgs_schema import (
@@ -30,9 +30,12 @@ from etoc_plant_sim.plan import RunPlan
 
 __all__ = ["GRAPH_CHECK_TOPICS", "GraphWatch", "plant_publishers"]
 
-# Topics whose publishers one graph check (once a second) looks at: all of them up to
-# N = 12 (5 per agent and 3 of the supervisor's), each within 10 s at N = 128.
-GRAPH_CHECK_TOPICS = 64
+# Topics one graph check (once a second) counts the publishers of, in turn, for a writer
+# of no node: at N = 128 (643 topics) each within 40 s. Counting is dear (7.2 ms for 64
+# topics of 640, measured with a probe node beside an N = 128 run), and such a writer's
+# messages are rejected and recorded with the publishers seen all the same (recorder.py).
+# Every named node's publishers are looked at on every check.
+GRAPH_CHECK_TOPICS = 16
 
 # The name the RMW gives a publisher whose node it does not know (yet). A process that
 # starts (a respawned agent) announces its endpoints before its node's name, so for a
@@ -94,34 +97,57 @@ class GraphWatch:
             self.check()
 
     def check(self, every_topic: bool = False) -> None:
-        """Report any publisher on an /etoc topic that the scenario does not account for.
+        """Report any publisher on a watched topic that the scenario does not account for.
 
-        At most ``GRAPH_CHECK_TOPICS`` topics per call, in turn (all of them when
-        ``every_topic``, at the end): py-spy showed asking for every topic's publishers
-        each second was half the supervisor's CPU at N = 128 (640 topics)."""
-        expected = self.expected
+        Every named node's publishers, on every check: one query per node, 5.1 ms for the
+        130 nodes of an N = 128 run, where asking 64 topics for their publishers took 24
+        ms. A writer of no node shows only in its topic's count: ``GRAPH_CHECK_TOPICS``
+        topics are counted per call, in turn (all of them when ``every_topic``, at the
+        end), and a count above the nodes' is looked at publisher by publisher."""
         now = time.monotonic()
-        topics = sorted(t for t, _ in self.node.get_topic_names_and_types())
-        outside = self._outside
-        topics = [t for t in topics if t.startswith(TOPIC_PREFIX + "/") or t in outside]
+        owners = self._owners()
+        topics = sorted(t for t, _ in self.node.get_topic_names_and_types() if self._watched(t))
+        for topic in sorted(t for t in owners if self._watched(t)):
+            self._judge(topic, sorted(set(owners[topic])), now)
         if not every_topic and len(topics) > GRAPH_CHECK_TOPICS:
             first = self._turn % len(topics)
             self._turn = first + GRAPH_CHECK_TOPICS
             topics = (topics + topics)[first : first + GRAPH_CHECK_TOPICS]
         for topic in topics:
-            owners = {p.node_name for p in self.node.get_publishers_info_by_topic(topic)}
-            strangers = sorted(owners - expected.get(topic, set())) if owners else []
-            if UNKNOWN_NODE in strangers:
-                since = self._unknown_since.setdefault(topic, now)
-                if now - since < UNKNOWN_GRACE_S:
-                    strangers.remove(UNKNOWN_NODE)
+            if self.node.count_publishers(topic) > len(owners.get(topic, ())):
+                names = sorted({p.node_name for p in self.node.get_publishers_info_by_topic(topic)})
+                self._judge(topic, names, now)
             else:
                 self._unknown_since.pop(topic, None)
-            new = [n for n in strangers if n not in self.intruders.get(topic, [])]
-            if new:
-                self.intruders.setdefault(topic, []).extend(new)
-                note = f"unexpected publisher(s) {new} on {topic}" + (
-                    "" if topic in expected else " (a topic not in the scenario)"
-                )
-                self.node.get_logger().warning(note)
-                self.note(note)
+
+    def _watched(self, topic: str) -> bool:
+        return topic.startswith(TOPIC_PREFIX + "/") or topic in self._outside
+
+    def _owners(self) -> dict[str, list[str]]:
+        """Topic -> the named nodes publishing on it (a node once per publisher entry)."""
+        owners: dict[str, list[str]] = {}
+        for name, namespace in self.node.get_node_names_and_namespaces():
+            try:
+                published = self.node.get_publisher_names_and_types_by_node(name, namespace)
+            except NodeNameNonExistentError:  # it left the graph since it was listed
+                continue
+            for topic, _ in published:
+                owners.setdefault(topic, []).append(name)
+        return owners
+
+    def _judge(self, topic: str, owners: list[str], now: float) -> None:
+        """Name who on ``topic`` the scenario does not expect (once each)."""
+        expected = self.expected
+        strangers = [n for n in owners if n not in expected.get(topic, set())]
+        if UNKNOWN_NODE in strangers:
+            since = self._unknown_since.setdefault(topic, now)
+            if now - since < UNKNOWN_GRACE_S:
+                strangers.remove(UNKNOWN_NODE)
+        new = [n for n in strangers if n not in self.intruders.get(topic, [])]
+        if new:
+            self.intruders.setdefault(topic, []).extend(new)
+            note = f"unexpected publisher(s) {new} on {topic}" + (
+                "" if topic in expected else " (a topic not in the scenario)"
+            )
+            self.node.get_logger().warning(note)
+            self.note(note)

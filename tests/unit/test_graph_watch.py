@@ -2,7 +2,8 @@
 
 The graph is a stand-in: the moment a real respawned process's publishers are unknown
 lasts about 20 ms (docs/faults.md) and cannot be produced on demand; the graph calls
-are the three ``GraphWatch`` makes of its node."""
+are the ones ``GraphWatch`` makes of its node, answered from one table (topic -> the names
+of its publishers, ``_NODE_NAME_UNKNOWN_`` for a writer of no node)."""
 
 from __future__ import annotations
 
@@ -18,12 +19,24 @@ class Graph:
     def __init__(self) -> None:
         self.publishers: dict[str, list[str]] = {}
         self.warnings: list[str] = []
+        self.info_asked: list[str] = []
 
     def get_topic_names_and_types(self):
         return [(t, ["etoc_msgs/msg/StateBroadcast"]) for t in self.publishers]
 
     def get_publishers_info_by_topic(self, topic):
+        self.info_asked.append(topic)
         return [SimpleNamespace(node_name=n) for n in self.publishers[topic]]
+
+    def count_publishers(self, topic):
+        return len(self.publishers.get(topic, []))
+
+    def get_node_names_and_namespaces(self):
+        names = {n for owners in self.publishers.values() for n in owners} - {UNKNOWN_NODE}
+        return [(n, "/") for n in sorted(names)]
+
+    def get_publisher_names_and_types_by_node(self, name, namespace):
+        return [(t, ["x"]) for t, owners in self.publishers.items() if name in owners]
 
     def get_logger(self):
         return SimpleNamespace(warning=self.warnings.append)
@@ -61,3 +74,27 @@ def test_a_publisher_that_stays_unknown_is_named_and_a_named_stranger_at_once(cl
     watch.check()
     assert watch.intruders["/etoc/agent_1/state"] == [UNKNOWN_NODE]
     assert len(notes) == 2 and len(graph.warnings) == 2
+
+
+def test_at_scale_a_named_stranger_is_named_on_the_first_check_and_a_nameless_one_in_turn(clock):
+    """N = 128: 643 topics. A named node's publishers are all looked at on every check; a
+    writer of no node shows in its topic's count, which is taken 64 topics a check."""
+    ids = list(range(1, 129))
+    graph, notes = Graph(), []
+    watch = GraphWatch(graph, ids, notes.append)
+    for topic, nodes in graph_watch.expected_publishers(ids).items():
+        graph.publishers[topic] = sorted(nodes)
+    graph.publishers["/etoc/agent_128/trajectory"].append("mallory")
+    graph.publishers["/etoc/agent_127/ack"].append(UNKNOWN_NODE)
+    watch.check()
+    assert watch.intruders == {"/etoc/agent_128/trajectory": ["mallory"]}
+    assert graph.info_asked == []  # every count on the first slice matched the nodes'
+    sweep = len(graph.publishers) // graph_watch.GRAPH_CHECK_TOPICS + 1  # checks a sweep takes
+    for _ in range(sweep):
+        watch.check()
+    assert "/etoc/agent_127/ack" not in watch.intruders  # first seen: its grace begins
+    clock[0] += UNKNOWN_GRACE_S
+    for _ in range(sweep):
+        watch.check()
+    assert watch.intruders["/etoc/agent_127/ack"] == [UNKNOWN_NODE]
+    assert graph.info_asked and set(graph.info_asked) == {"/etoc/agent_127/ack"}
