@@ -20,6 +20,8 @@ from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+import numpy as np
+
 __all__ = ["FLOOR_S", "GROWTH", "SKEW_WINDOW", "Histogram", "SkewEstimator", "merge", "quantiles"]
 
 GROWTH = 1.02  # bucket edges grow by this factor: quantiles within 2 %
@@ -68,6 +70,27 @@ class Histogram:
             self.min = x
         if x > self.max:
             self.max = x
+
+    def add_many(self, xs: np.ndarray) -> None:
+        """``add`` for each of ``xs`` in turn, in numpy (the total summed in numpy's order):
+        a realtime batch's 100 lags took 247 us as 100 ``add`` calls and take 128 us so
+        (this machine, 2026-12-24), once per agent per simulated second."""
+        if not len(xs):
+            return
+        a = np.abs(xs)
+        tiny = a < FLOOR_S
+        b = 1 + (np.log(np.where(tiny, FLOOR_S, a) / FLOOR_S) / _LOG_GROWTH).astype(np.int64)
+        b = np.where(tiny, 0, np.where(xs > 0, b, -b))
+        low = int(b.min())
+        seen = np.bincount(b - low)
+        counts = self.counts
+        for k in np.flatnonzero(seen).tolist():
+            counts[k + low] = counts.get(k + low, 0) + int(seen[k])
+        self.count += len(xs)
+        self.total += float(xs.sum())
+        self.last = float(xs[-1])
+        self.min = min(self.min, float(xs.min()))
+        self.max = max(self.max, float(xs.max()))
 
     def quantile(self, q: float) -> float | None:
         """The ``q``-quantile (0..1) within the bucket width; the exact ends at 0 and 1."""

@@ -22,10 +22,11 @@ agent's FINAL report.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeAlias
+
+import numpy as np
 
 from etoc_agent.runtime.contracts import (
     AGENT_PATIENCE,
@@ -222,14 +223,13 @@ class RunClock:
         skew = watch.skew_estimator.add(self.realtime_now(wall) - msg.clock_now)
         watch.skew.add(skew)
         if not restarted:  # a catch-up's lags are the outage, recorded as such
-            worst = -math.inf
-            for k, seen in zip(msg.tick, msg.clock_seen, strict=True):
-                lag = seen - (k + 1) * self.h  # by the agent's own clock
-                watch.lag.add(lag)
-                worst = lag if lag > worst else worst
-            wall = msg.clock_now / self.rtf
+            ticks = np.asarray(msg.tick, dtype=np.float64)
+            lags = np.asarray(msg.clock_seen, dtype=np.float64) - (ticks + 1) * self.h
+            watch.lag.add_many(lags)  # by the agent's own clock
+            worst = float(lags.max())
+            agent_wall = msg.clock_now / self.rtf
             pid, cpu = getattr(msg, "process_id", 0), getattr(msg, "process_cpu_s", 0.0)
-            self.overload.on_batch(agent_id, pid, wall, cpu, worst / self.rtf)
+            self.overload.on_batch(agent_id, pid, agent_wall, cpu, worst / self.rtf)
         # The others' median backlog only matters once this agent's skew exceeds the
         # tolerance: over every agent for every batch, it was 8 % of the supervisor's CPU
         # at N = 128 (py-spy).
@@ -240,7 +240,9 @@ class RunClock:
         )
         problem = clock_fault(agent_id, watch, self.tolerance, common)
         if problem is not None:
-            return self._fault(f"{problem} (t = {self.sim_now:.3f} s)")
+            # The supervisor's own clock, not sim_now: its once-a-second update may be
+            # behind (an N = 128 run on a slow host named a fault at "t = 0.000 s", 4.4 s in).
+            return self._fault(f"{problem} (t = {self.realtime_now(wall):.3f} s)")
         return self._maybe_stop_realtime(now)
 
     def _restart(self, agent_id: int, incarnation: int) -> dict[str, Any]:

@@ -90,7 +90,9 @@ def _kill_agent_mid_run(out, proc, agent_index: int, drop_checkpoint: bool) -> i
 # The tuned example settles in about 20 s (the paper's file takes 90 s to 2e-4): killed
 # 10 s in, the team has 35 simulated seconds to reach y* again, 15 s of wall time.
 RESPAWNED = ROOT / "scenarios" / "paper_example_tuned.yaml"
-RESPAWN_RUN = ("--clock", "realtime", "--respawn", "--duration", "60", "--real-time-factor", "3")
+# Real-time factor 2: at 3, beside another realtime test on two cores, the supervisor fell
+# 1-2 wall seconds behind its messages and ended a run on a clock fault it read into that.
+RESPAWN_RUN = ("--clock", "realtime", "--respawn", "--duration", "60", "--real-time-factor", "2")
 KILLED_AT = 10  # simulated seconds
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import random
 
+import numpy as np
 import pytest
 
 from etoc_agent.runtime.lag import FLOOR_S, GROWTH, Histogram, SkewEstimator, merge, quantiles
@@ -68,3 +69,18 @@ def test_older_bags_and_lockstep_runs_print_no_realtime_line():
     assert line == "realtime: lag_s (ms) p50 1.00 p99 2.00 max 10.00; skew_s (ms) -"
     (text,) = restart_lines([{"agent": 2, "incarnation": 1, "t": 7.2, "checkpoint_tick": None}])
     assert "agent 2 restarted (incarnation 1)" in text and "no checkpoint" in text
+
+
+def test_add_many_keeps_what_add_one_at_a_time_keeps():
+    """Lags of both signs, zero, below the floor, and across many buckets."""
+    rng = np.random.default_rng(3)
+    xs = np.concatenate([rng.normal(0.002, 0.004, 300), [0.0, 5e-7, -5e-7, 12.0, -3.0]])
+    one, many = Histogram(), Histogram()
+    for x in xs:
+        one.add(float(x))
+    for part in np.array_split(xs, 7):
+        many.add_many(part)
+    many.add_many(np.array([]))
+    assert many.counts == one.counts and many.count == one.count
+    assert (many.min, many.max, many.last) == (one.min, one.max, one.last)
+    assert math.isclose(many.total, one.total, rel_tol=1e-12)

@@ -116,6 +116,8 @@ def test_realtime_names_a_drifting_clock_and_stops_after_the_last_tick():
     outs = c.on_batch(2, late, 1.0, 100.2 + 0.04)
     # +3 s less what agent 1's batch shows the supervisor's delivery delay to be (1 ms)
     assert outs[0].code == 1 and "agent 2's clock drifts: +2.999 s" in outs[0].detail
+    # when, by the supervisor's clock (its once-a-second /clock update has not run yet)
+    assert outs[0].detail.endswith("(t = 0.040 s)") and c.sim_now == 0.0, outs[0].detail
 
     c = _started("realtime", n_ticks=100)
     assert c.on_clock_timer(1.0, 100.2 + 0.5) == [ClockTo(pytest.approx(0.5))]
