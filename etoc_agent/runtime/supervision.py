@@ -238,7 +238,10 @@ class RunClock:
             if skew > self.tolerance
             else 0.0
         )
-        problem = clock_fault(agent_id, watch, self.tolerance, common)
+        # Once the last tick is due, the clocks have done their work: a batch that comes
+        # late then (a CI run, its host overloaded, at t = 47.6 s of 36) is no fault.
+        ended = self.realtime_now(wall) >= self.n_ticks * self.h
+        problem = None if ended else clock_fault(agent_id, watch, self.tolerance, common)
         if problem is not None:
             # The supervisor's own clock, not sim_now: its once-a-second update may be
             # behind (an N = 128 run on a slow host named a fault at "t = 0.000 s", 4.4 s in).

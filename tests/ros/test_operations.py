@@ -226,6 +226,9 @@ def test_a_killed_agent_is_warned_within_3_s_on_diagnostics_and_ok_after_its_res
         name = "etoc/agent_2"
         wait_until(lambda: watch.first(name, 0.0, {OK}) and watch.seen[name][-1].values.get(
             "tick", "-1") not in ("-1", "0"), 60, watch.spin)  # fmt: skip
+        # Its checkpoint goes to disk on a thread after its batch: killed before that, it
+        # rejoins from its initial state and the run ends "suspect" (seen in CI).
+        wait_until(lambda: (out / "checkpoints" / "agent_2.json").exists(), 30, watch.spin)
         agent_2 = pids(out)[2]  # the supervisor, then agents 1, 2, ...
         os.kill(agent_2, signal.SIGKILL)
         killed = time.monotonic()

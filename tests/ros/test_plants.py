@@ -119,7 +119,10 @@ def test_a_killed_plant_ends_the_run_within_its_sensor_timeout(tmp_path: Path):
         if line.startswith("[ERROR]") and "agent 2's plant" in line
     )
     named_after = float(line.split("] [")[1].split("]")[0]) - killed
-    assert 0.5 <= named_after < 1.5, named_after  # the 0.5 s timeout, checked every 0.1 s
+    # The 0.5 s timeout, checked every 0.1 s, runs from the last sample the supervisor got,
+    # which came up to a sample period (10 ms) and its delivery before the kill: a CI run
+    # named it 0.498 s after the kill.
+    assert 0.4 <= named_after < 1.5, named_after
 
 
 def test_a_forged_sensor_is_named_and_its_lies_are_counted(tmp_path: Path):

@@ -118,6 +118,11 @@ def test_realtime_names_a_drifting_clock_and_stops_after_the_last_tick():
     assert outs[0].code == 1 and "agent 2's clock drifts: +2.999 s" in outs[0].detail
     # when, by the supervisor's clock (its once-a-second /clock update has not run yet)
     assert outs[0].detail.endswith("(t = 0.040 s)") and c.sim_now == 0.0, outs[0].detail
+    # Once the last tick is due (100 ticks of 10 ms), a batch that comes late is no fault.
+    c = _started("realtime", n_ticks=100)
+    for i, stamp in ((1, 1.04), (3, 1.04), (2, -2.0)):
+        batch = SimpleNamespace(tick=[0], latest_seq=[1], clock_seen=[0.01], clock_now=stamp)
+        assert c.on_batch(i, batch, 1.0, c.start_unix + 1.05) == []
 
     c = _started("realtime", n_ticks=100)
     assert c.on_clock_timer(1.0, 100.2 + 0.5) == [ClockTo(pytest.approx(0.5))]
