@@ -20,7 +20,6 @@ from etoc_agent.records.inspect import inspect_summary
 from etoc_agent.records.reader import read_bag
 from etoc_agent.runtime.health import ERROR, OK, WARN
 from etoc_msgs_schema import definition
-from etoc_plant_sim.external import command_topic, sensor_topic
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.twin import run_twin
 from tests.support.deploy import (
@@ -323,16 +322,19 @@ def test_the_live_view_serves_every_channel_and_the_agents_states_as_recorded(tm
 @pytest.mark.slow
 def test_a_viewer_that_stops_reading_for_30_s_does_not_slow_the_run(tmp_path: Path):
     """It subscribes to every channel, then reads nothing for 30 s behind a 4 KiB socket
-    buffer: the server's queue for it fills and drops, the run does not wait. External
-    plants add their sensors' 100 samples a second per agent to what it is sent."""
+    buffer: the server's queue for it fills and drops, the run does not wait. The agents'
+    control updates alone (on about half of the ticks) fill it. Without external plants:
+    with them, on a slow host (2026-12-24), the stand-ins' samples reached the agents
+    100-250 ms late, with or without the viewer, and the plants' residual check made the
+    run "suspect"; that is the residual check's job, not this test's."""
     port, out = free_tcp_port(), tmp_path / "run"
     proc = start(PAPER, out, "--clock", "realtime", "--duration", "36", "--live", str(port),
-                 "--live-rate", "1000", "--external-plants")  # fmt: skip
+                 "--live-rate", "1000")  # fmt: skip
     client = None
     try:
         client = _client(port, proc, receive_buffer=4096, max_queue=4)
-        plants = {sensor_topic(i) for i in (1, 2, 3, 4)} | {command_topic(i) for i in (1, 2, 3, 4)}
-        wait_until(lambda: plants <= set(client.channels), 20, client.pump)
+        agents = {f"/etoc/agent_{i}/{k}" for i in (1, 2, 3, 4) for k in ("state", "control")}
+        wait_until(lambda: agents <= set(client.channels), 20, client.pump)
         client.subscribe(*client.channels)
         client.pump(1.0)
         got_before = sum(len(m) for m in client.messages.values())
