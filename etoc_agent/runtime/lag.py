@@ -148,9 +148,11 @@ class SkewEstimator:
     window: int = SKEW_WINDOW
     _recent: deque = field(default_factory=deque)
     estimate: float | None = None  # kept, not recomputed: every batch reads all agents'
+    latest: float | None = None  # the newest batch's offset: the supervisor's delay now
 
     def add(self, offset: float) -> float:
         """One batch's ``receive - agent clock``; returns the current estimate."""
+        self.latest = offset
         self._recent.append(offset)
         if len(self._recent) > self.window:
             self._recent.popleft()

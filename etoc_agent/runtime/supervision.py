@@ -234,7 +234,7 @@ class RunClock:
         # tolerance: over every agent for every batch, it was 8 % of the supervisor's CPU
         # at N = 128 (py-spy).
         common = (
-            backlog(a.skew_estimator.estimate for i, a in self.agents.items() if i != agent_id)
+            backlog(a.skew_estimator.latest for i, a in self.agents.items() if i != agent_id)
             if skew > self.tolerance
             else 0.0
         )

@@ -42,10 +42,13 @@ class AgentWatch:
 
 
 def backlog(others: Iterable[float | None]) -> float | None:
-    """What the supervisor's own delay adds to every agent's skew estimate: the median of
-    the other agents' estimates, when positive (delivery and backlog only add). A drift of
-    one agent stands out against it; the supervisor falling behind moves them all. None
-    until every other agent has an estimate (its first batch is in)."""
+    """What the supervisor's own delay adds to every agent's skew estimate now: the median
+    of the other agents' latest offsets (``SkewEstimator.latest``), when positive (delivery
+    and backlog only add). A drift of one agent stands out against it; the supervisor
+    falling behind moves them all. Not the others' windowed minima: while the backlog
+    grew, an agent whose window began later (a respawned one, 11 batches short) had a
+    larger minimum than theirs, and a starved CI host named it drifting by 2.4 s. None
+    until every other agent has an offset (its first batch is in)."""
     known = list(others)
     values = [s for s in known if s is not None]
     if len(values) < len(known):

@@ -132,12 +132,14 @@ def test_a_forged_sensor_is_named_and_its_lies_are_counted(tmp_path: Path):
     scenario = load_scenario(TUNED)
     order = scenario.agent(2).plant.order
     joints = default_joints(2, order)
-    proc = start(TUNED, out, *EXTERNAL, "--duration", "10", domain=domain)
+    proc = start(TUNED, out, *EXTERNAL, "--duration", "15", domain=domain)
     intruder = Intruder(domain)
     try:
         pub = intruder.publisher(JointState, sensor_topic(2), SENSOR_WRITER_QOS)
+        # Matched during the start-up, not mid-run: on a starved CI host the match came
+        # 7 s after the run's t = 3 s, and the forgeries only after its end.
+        wait_until(lambda: pub.get_subscription_count() >= 2, 120, intruder.spin)
         wait_mid_run(out, ticks=3, timeout=120, proc=proc)
-        wait_until(lambda: pub.get_subscription_count() >= 2, 30, intruder.spin)
         for n in range(60):
             x = np.full(order, math.nan if n % 20 == 0 else 3.0)
             names, position, velocity = joints_from_state(x, joints)

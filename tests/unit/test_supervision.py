@@ -202,6 +202,30 @@ def test_the_supervisors_own_backlog_is_not_an_agents_drift():
     assert outs[0].code == 1 and "agent 3's clock drifts: +1.800 s" in outs[0].detail
 
 
+def test_a_growing_backlog_is_no_drift_of_an_agent_whose_window_spans_less_time():
+    """A starved CI host: every batch reached the supervisor later and later, and the
+    respawned agent sent its batches more often than the others. Its minimum over its 30
+    batches spanned less time than theirs, and against their minima it was named drifting
+    by 2.4 s. Against the others' latest offsets it is not; nor is anybody."""
+    c = _started("realtime", n_ticks=10_000)
+    widest = 0.0  # how far agent 3's windowed minimum got above the others'
+    for half in range(120):  # every half second of the run
+        t = half / 2
+        delay = 0.15 * max(0.0, t - 20)  # the supervisor's backlog, growing from t = 20
+        for i in IDS:
+            if (i != 3 or t < 20) and half % 2:
+                continue  # one batch a second; agent 3 one every half second from t = 20
+            ticks = list(range(c.agents[i].acked_tick + 1, round(100 * (t + 0.5))))
+            seen = [(k + 1) * 0.01 for k in ticks]
+            batch = SimpleNamespace(tick=ticks, latest_seq=[1] * len(ticks), clock_seen=seen,
+                                    clock_now=seen[-1])  # fmt: skip
+            outs = c.on_batch(i, batch, t, c.start_unix + seen[-1] + delay)
+            assert outs == [] or outs[0].code == 0, (t, i, outs)
+        minima = sorted(a.skew_estimator.estimate for a in c.agents.values())
+        widest = max(widest, c.agents[3].skew_estimator.estimate - minima[1])
+    assert widest > 2.0  # the windows did disagree: against them, agent 3 drifted
+
+
 def test_agents_that_fall_silent_before_the_start_are_named_before_the_timeout():
     """Agents report every START_REPORT_S until tick 0 and give up after AGENT_PATIENCE x
     agent_timeout without one; a supervisor that waited out its longer start-up timeout
