@@ -8,8 +8,9 @@ source "$root/scripts/env.sh"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 run_smoke() {  # run_smoke BENCH: its --smoke version into $tmp; its log's tail if it fails
+  # (with its runs' own log tails: discovery.launch_to_end)
   python "$root/bench/$1.py" --smoke --out "$tmp/$1.json" >"$tmp/$1.log" 2>&1 \
-    || { tail -20 "$tmp/$1.log" >&2; echo "bench smoke: $1 failed" >&2; return 1; }
+    || { tail -120 "$tmp/$1.log" >&2; echo "bench smoke: $1 failed" >&2; return 1; }
   echo "bench smoke: $1 ok"
 }
 # The benches that start no DDS participant run beside those that launch nodes.
