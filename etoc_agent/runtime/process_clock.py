@@ -102,9 +102,11 @@ class ProcessClock:
                     del by_tick[k]
             ticking = []
             for r, k, values, clock in alone:
-                outs[r] += protocols[r].advance(k, values, clock, wall)
-                protocols[r].took_tick(k)
-                ticking.append(r)
+                p = protocols[r]
+                outs[r] += p.advance(k, values, clock, wall)
+                p.took_tick(k)
+                if (k + 2) * p.h <= clock + 1e-9:  # due_tick's own test, with its clock
+                    ticking.append(r)  # a catch-up: tick k + 1 is due by ``wall`` too
             for k, lanes in by_tick.items():
                 steps = tuple(protocols[r].step for r, _, _ in lanes)
                 began, cpu = perf_counter(), thread_time()
@@ -115,7 +117,8 @@ class ProcessClock:
                     p = protocols[r]
                     outs[r] += p.stepped(k, out, took, clock, wall)
                     p.took_tick(k)
-                    ticking.append(r)
+                    if (k + 2) * p.h <= clock + 1e-9:
+                        ticking.append(r)
         ended = wall if wall_now is None else max(wall, wall_now())
         for r in active:
             outs[r] += protocols[r].clock_end(ended)
