@@ -26,7 +26,7 @@ from etoc_agent.ros.convert import (
     control_bytes,
     report_msg,
     state_bytes,
-    trajectory_msg,
+    trajectory_bytes,
 )
 from etoc_agent.ros.qos import ACK_QOS, COMMAND_QOS, EVENT_QOS, STATE_QOS
 from etoc_agent.runtime.checkpoint import CheckpointWriter
@@ -174,9 +174,8 @@ class AgentIO:
                 if self._local_out:
                     self.bus.post("ack", i, LocalAck(i, *data), self._local_out)
             elif kind == "batch":
-                msg = trajectory_msg(i, data, self._command_pub is not None)
-                msg.incarnation = incarnation
-                self._pubs["batch"].publish(self._to_supervisor(self._topics["batch"], msg))
+                raw = trajectory_bytes(i, data, self._command_pub is not None, incarnation)
+                self._pubs["batch"].publish(self._to_supervisor(self._topics["batch"], raw))
             elif kind == "report":
                 msg = report_msg(i, data)
                 msg.incarnation = incarnation

@@ -8,12 +8,12 @@ from array import array
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from etoc_msgs.msg import RunStatus, StateBroadcast, Telemetry, Tick, Trajectory
+from etoc_msgs.msg import RunStatus, StateBroadcast, Telemetry, Tick
 
 from etoc_agent.ros.executor import cpu_seconds
 from etoc_agent.runtime.protocol import Batch, Report, Row
 from etoc_agent.runtime.supervision import RunClock
-from etoc_msgs_schema import encode
+from etoc_msgs_schema import encode, trajectory
 from etoc_msgs_schema.encode import ack_bytes  # packed by the byte: one per agent and tick
 from etoc_plant_sim.step import StepOutput
 
@@ -27,7 +27,7 @@ __all__ = [
     "status_msg",
     "tick_msg",
     "time_msg",
-    "trajectory_msg",
+    "trajectory_bytes",
 ]
 
 
@@ -95,58 +95,55 @@ def report_msg(agent_id: int, report: Report) -> Telemetry:
     )
 
 
-def trajectory_msg(agent_id: int, batch: Batch, sensed: bool = False) -> Trajectory:
+def trajectory_bytes(agent_id: int, batch: Batch, sensed: bool, incarnation: int) -> bytes:
     """Many tick reports in one message, column by column (``sensed``: an external plant's
-    columns too). Numeric columns as ``array.array``, which rclpy stores as they are, and
-    x joined in numpy, not iterated float by float: 100 rows, 190 -> 130 us to make
-    (timeit; the arrays alone moved it 235 -> 220, x the rest)."""
+    columns too), packed by hand (``etoc_msgs_schema.trajectory``): numeric columns as
+    ``array.array`` and x joined in numpy, each column's buffer copied as it is."""
     rows = batch.rows
     outs = [r.out for r in rows]
-    return Trajectory(
-        agent_id=agent_id,
-        n_x=len(outs[0].x) if outs else 0,
-        clock_now=batch.clock_now if math.isfinite(batch.clock_now) else 0.0,
-        tick=array("q", [r.tick for r in rows]),
-        clock_seen=_f64([r.clock_seen for r in rows]),
-        latest_seq=array("Q", [o.seq for o in outs]),
-        x=_f64_bytes(np.concatenate([o.x for o in outs]) if outs else np.zeros(0)),
-        y=_f64([o.y for o in outs]),
-        z=_f64([o.z for o in outs]),
-        v=_f64([o.v for o in outs]),
-        u=_f64([o.u for o in outs]),
-        comm_fired=[o.broadcast for o in outs],
-        control_fired=[o.control for o in outs],
-        comm_error=_f64([o.comm_error for o in outs]),
-        comm_threshold=_f64([o.comm_threshold for o in outs]),
-        control_error=_f64([o.control_error for o in outs]),
-        control_threshold=_f64([o.control_threshold for o in outs]),
-        comm_events=array("Q", [r.comm_events for r in rows]),
-        control_events=array("Q", [r.control_events for r in rows]),
-        compute_seconds=_f64([r.compute_seconds for r in rows]),
-        process_id=os.getpid(),
-        process_cpu_s=cpu_seconds(),
-        **(_sensed(rows) if sensed else {}),
+    d, q = "d", "Q"
+    columns = [
+        array("q", [r.tick for r in rows]),
+        array(d, [r.clock_seen for r in rows]),
+        array(q, [o.seq for o in outs]),
+        np.concatenate([o.x for o in outs], dtype=np.float64) if outs else np.zeros(0),
+        array(d, [o.y for o in outs]),
+        array(d, [o.z for o in outs]),
+        array(d, [o.v for o in outs]),
+        array(d, [o.u for o in outs]),
+        bytes([bool(o.broadcast) for o in outs]),
+        bytes([bool(o.control) for o in outs]),
+        array(d, [o.comm_error for o in outs]),
+        array(d, [o.comm_threshold for o in outs]),
+        array(d, [o.control_error for o in outs]),
+        array(d, [o.control_threshold for o in outs]),
+        array(q, [r.comm_events for r in rows]),
+        array(q, [r.control_events for r in rows]),
+        array(d, [r.compute_seconds for r in rows]),
+        *(_sensed(rows) if sensed else _UNSENSED),
+    ]
+    return trajectory.trajectory_bytes(
+        agent_id,
+        len(outs[0].x) if outs else 0,
+        batch.clock_now if math.isfinite(batch.clock_now) else 0.0,
+        columns,
+        os.getpid(),
+        cpu_seconds(),
+        incarnation,
     )
 
 
-def _f64(values: list) -> array:
-    return array("d", values)
+_UNSENSED = (array("f"), array("f"), array("I"), array("I"))
 
 
-def _f64_bytes(values: np.ndarray) -> array:
-    out = array("d")
-    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
-    return out
-
-
-def _sensed(rows: tuple[Row, ...]) -> dict[str, list]:
+def _sensed(rows: tuple[Row, ...]) -> tuple[array, ...]:
     """An external plant's per-tick columns (Trajectory.msg)."""
-    return {
-        "sample_age": [r.sample_age for r in rows],
-        "residual": [r.residual for r in rows],
-        "samples": [r.samples for r in rows],
-        "residual_over": [r.residual_over for r in rows],
-    }
+    return (
+        array("f", [r.sample_age for r in rows]),
+        array("f", [r.residual for r in rows]),
+        array("I", [r.samples for r in rows]),
+        array("I", [r.residual_over for r in rows]),
+    )
 
 
 def tick_msg(clock: RunClock, stop: bool) -> Tick:

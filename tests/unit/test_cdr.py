@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 
 from etoc_msgs_schema import message_types
-from etoc_msgs_schema.cdr import decoder, field_names, fields, message_class
+from etoc_msgs_schema.cdr import cdr_length, decoder, field_names, fields, message_class
 
 SETTINGS = settings(
     max_examples=60,
@@ -446,3 +446,49 @@ def test_the_hand_packed_diagnostic_array_is_what_rclpy_serializes(statuses, sta
     packed = diagnostics_bytes(stamp_ns, statuses, frame_id)
     assert deserialize_message(packed, DiagnosticArray) == msg
     assert len(packed) == len(serialize_message(msg))
+
+
+@pytest.mark.parametrize("order", [0, 1, 3, 4])
+@pytest.mark.parametrize("sensed", [False, True])
+def test_the_hand_packed_trajectory_is_what_rclpy_reads(order: int, sensed: bool) -> None:
+    """trajectory_bytes against rclpy's own deserializer: every column's
+    alignment after bools, float32s and doubles, for 0, 1, 7 and 100 rows."""
+    from array import array
+
+    from etoc_msgs.msg import Trajectory
+
+    from etoc_msgs_schema.trajectory import TRAJECTORY_COLUMNS, trajectory_bytes
+
+    for n in (0, 1, 7, 100):
+        k = list(range(5, 5 + n))
+        cols = {
+            "tick": array("q", k),
+            "clock_seen": array("d", [0.01 * (t + 1) + 1e-4 for t in k]),
+            "latest_seq": array("Q", [2**63 + t for t in k]),
+            "x": array("d", [(-1.5) ** j for j in range(order * n)]),
+            "comm_fired": bytes([t % 3 == 0 for t in k]),
+            "control_fired": bytes([t % 2 == 0 for t in k]),
+            "comm_events": array("Q", k),
+            "control_events": array("Q", [2 * t for t in k]),
+        }
+        for name in ("y", "z", "v", "u", "comm_error", "comm_threshold", "control_error",
+                     "control_threshold", "compute_seconds"):  # fmt: skip
+            cols[name] = array("d", [0.5 ** (t % 40) * (len(name) - 7) for t in k])
+        for name, code in (("sample_age", "f"), ("residual", "f"), ("samples", "I"),
+                           ("residual_over", "I")):  # fmt: skip
+            cols[name] = array(code, [t % 7 for t in k] if sensed else [])
+        data = trajectory_bytes(
+            2**32 - 1, order, 12.5, [cols[c] for c, _ in TRAJECTORY_COLUMNS], 4242, 3.25, 7
+        )
+        want = Trajectory(
+            agent_id=2**32 - 1, n_x=order, clock_now=12.5, process_id=4242,
+            process_cpu_s=3.25, incarnation=7,
+            **{c: list(map(bool, cols[c])) if code == "?" else cols[c]
+               for c, code in TRAJECTORY_COLUMNS},
+        )  # fmt: skip
+        assert deserialize_message(data, Trajectory) == want, n
+        # rclpy's serializer returns its size estimate (slack after the message): only
+        # the message's own bytes are compared, through its deserializer above.
+        assert data[-8:] == bytes(8) and cdr_length("etoc_msgs/msg/Trajectory", data) == len(data)
+        back = decoder("etoc_msgs/msg/Trajectory")(data)
+        assert back.tick == k and list(back.x) == list(cols["x"]) and back.incarnation == 7

@@ -274,9 +274,7 @@ def test_another_agents_message_on_a_shared_topic_is_not_a_rejection():
 def test_a_batch_ends_in_its_two_empty_tag_arrays(sensed: bool):
     """What ``seal`` replaces with the tags: the serialized batch's last 8 bytes must be the
     empty ``mac_to`` and ``mac`` (an empty float64[] column once left 8 bytes of slack)."""
-    from rclpy.serialization import serialize_message
-
-    from etoc_agent.ros.convert import trajectory_msg
+    from etoc_agent.ros.convert import trajectory_bytes
     from etoc_agent.runtime.protocol import Batch, Row
     from etoc_plant_sim.plan import make_step
 
@@ -286,5 +284,5 @@ def test_a_batch_ends_in_its_two_empty_tag_arrays(sensed: bool):
         for k in range(1)
     )
     for n in (1, 2, 3):
-        data = serialize_message(trajectory_msg(3, Batch(rows * n, 0.0), sensed))
+        data = trajectory_bytes(3, Batch(rows * n, 0.0), sensed, 0)
         assert data[-8:] == bytes(8), (n, data[-12:].hex())
