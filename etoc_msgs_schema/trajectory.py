@@ -16,11 +16,14 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from etoc_msgs_schema.encode import CDR_LE_HEADER
 
-__all__ = ["TRAJECTORY_COLUMNS", "trajectory_bytes"]
+__all__ = ["TRAJECTORY_COLUMNS", "BatchFields", "read_batch", "trajectory_bytes"]
 
 # The per-tick columns of Trajectory.msg in its order, with their element codes (struct).
 TRAJECTORY_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -83,3 +86,65 @@ def trajectory_bytes(
     out += _COUNT.pack(incarnation)  # after a double: aligned to 4 already
     out += _EMPTY_MACS
     return bytes(out)
+
+
+@dataclass(frozen=True, slots=True)
+class BatchFields:
+    """What the supervisor reads of a ``Trajectory``: its clock and liveness columns as
+    numpy views of the bytes (never copied, never lists), the plant columns, the tail."""
+
+    agent_id: int
+    n_x: int
+    clock_now: float
+    tick: np.ndarray
+    clock_seen: np.ndarray
+    latest_seq: np.ndarray
+    samples: np.ndarray
+    residual: np.ndarray
+    residual_over: np.ndarray
+    process_id: int
+    process_cpu_s: float
+    incarnation: int
+
+
+_DTYPES = tuple(np.dtype("<" + ("b1" if code == "?" else code)) for _, code in TRAJECTORY_COLUMNS)
+_KEPT = {"tick", "clock_seen", "latest_seq", "samples", "residual", "residual_over"}
+_TAIL = struct.Struct("<I")
+
+
+def read_batch(data: bytes) -> BatchFields:
+    """The fields of a serialized ``Trajectory`` the supervisor uses, walking the columns'
+    lengths (``ValueError`` for bytes that are not plain little-endian CDR or end early,
+    as the full decoder's). The rosbags decoder turned every column into a list, and the
+    supervisor turned two of them back into arrays, for every batch of every agent."""
+    view = memoryview(data)
+    if bytes(view[:2]) != CDR_LE_HEADER[:2] or len(view) < 20:
+        raise ValueError("etoc_msgs/msg/Trajectory: not plain little-endian CDR, or too short")
+    agent_id, n_x, clock_now = _HEAD.unpack_from(view, 4)
+    pos, end = 20, len(view)
+    kept: dict[str, np.ndarray] = {}
+    for (name, _), dtype in zip(TRAJECTORY_COLUMNS, _DTYPES, strict=True):
+        pos += -(pos - 4) % 4
+        if pos + 4 > end:
+            raise ValueError(f"etoc_msgs/msg/Trajectory: ends in {name}'s length")
+        (n,) = _COUNT.unpack_from(view, pos)
+        pos += 4
+        if n:
+            pos += -(pos - 4) % dtype.itemsize
+            if pos + n * dtype.itemsize > end:
+                raise ValueError(f"etoc_msgs/msg/Trajectory: ends in {name} ({n} elements)")
+        if name in _KEPT:
+            kept[name] = np.frombuffer(view, dtype, count=n, offset=pos)
+        pos += n * dtype.itemsize
+    pos += -(pos - 4) % 4
+    cpu_at = pos + 4 + (-(pos + 4 - 4) % 8)
+    if cpu_at + 12 + 8 > end:
+        raise ValueError("etoc_msgs/msg/Trajectory: ends before its process and tag fields")
+    (process_id,) = _TAIL.unpack_from(view, pos)
+    (process_cpu_s,) = _DOUBLE.unpack_from(view, cpu_at)
+    (incarnation,) = _TAIL.unpack_from(view, cpu_at + 8)
+    return BatchFields(
+        agent_id, n_x, clock_now, kept["tick"], kept["clock_seen"], kept["latest_seq"],
+        kept["samples"], kept["residual"], kept["residual_over"],
+        process_id, process_cpu_s, incarnation,
+    )  # fmt: skip

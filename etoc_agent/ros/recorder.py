@@ -61,6 +61,7 @@ from etoc_msgs_schema import (
     telemetry_topic,
     trajectory_topic,
 )
+from etoc_msgs_schema.trajectory import read_batch
 from etoc_plant_sim.external import NOT_MINE, state_from_joints
 from etoc_plant_sim.plan import RunPlan
 
@@ -121,13 +122,15 @@ class Recorder:
         handler: Handler | None,
         qos: QoSProfile = EVENT_QOS,
         validate: Check | None = None,
+        decode: Callable[[bytes], Any] | None = None,
     ) -> Any:
         """Subscribe to an agent's topic: checked bytes to the bag, then to ``handler``.
-        ``qos`` is the writers' (the bag's offered QoS); the reader keeps all (qos.py)."""
+        ``qos`` is the writers' (the bag's offered QoS); the reader keeps all (qos.py).
+        ``decode``: what the handler gets of the bytes (default: the whole message)."""
         self.channels.append((topic, type_name(cls), qos))
         # The raw bytes go to the bag as they are; the handler gets them decoded by the
         # schema-generated CDR decoder, several times cheaper than rclpy's (bench/).
-        decode = cdr.decoder(type_name(cls))
+        decode = decode or cdr.decoder(type_name(cls))
 
         parsed = agent_topic_id(topic)
         assert parsed is not None, topic  # only agents' topics are recorded raw
@@ -176,9 +179,9 @@ class Recorder:
             topic = telemetry_topic(i)
             self.record_raw(Telemetry, topic, self._named(i, topic, partial(on_telemetry, i)))
             topic = trajectory_topic(i)
-            batch_subs.append(
-                self.record_raw(Trajectory, topic, self._named(i, topic, partial(on_trajectory, i)))
-            )
+            handler = self._named(i, topic, partial(on_trajectory, i))
+            # Only the clock, liveness and plant columns, as numpy views (trajectory.py).
+            batch_subs.append(self.record_raw(Trajectory, topic, handler, decode=read_batch))
         if self.auth.on:  # forged plans and ticks are recorded too (ours are checked, skipped)
             self.watch_own(Plan, PLAN_TOPIC)
             self.watch_own(Tick, TICK_TOPIC)

@@ -13,6 +13,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from etoc_plant_sim.external import PlantLink
 
 __all__ = ["PlantWatch"]
@@ -50,11 +52,14 @@ class PlantWatch:
         p = self.plants.get(agent_id)
         if p is None:
             return
-        p.residual_samples += sum(getattr(batch, "samples", ()))
-        p.residual_over += sum(getattr(batch, "residual_over", ()))
-        finite = [r for r in getattr(batch, "residual", ()) if math.isfinite(r)]
-        if finite:
-            p.residual_max = max(p.residual_max, max(finite))
+        # Lists or numpy views (trajectory.read_batch): sums and the maximum in numpy, as
+        # Python numbers (the result record is JSON).
+        p.residual_samples += int(np.sum(getattr(batch, "samples", ()), dtype=np.int64))
+        p.residual_over += int(np.sum(getattr(batch, "residual_over", ()), dtype=np.int64))
+        residual = np.asarray(getattr(batch, "residual", ()), dtype=np.float64)
+        finite = residual[np.isfinite(residual)]
+        if finite.size:
+            p.residual_max = max(p.residual_max, float(finite.max()))
 
     def silent(self, now: float, since: float) -> str | None:
         """The fault of the first sensor silent beyond its timeout (``since``: monotonic

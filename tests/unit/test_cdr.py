@@ -457,7 +457,7 @@ def test_the_hand_packed_trajectory_is_what_rclpy_reads(order: int, sensed: bool
 
     from etoc_msgs.msg import Trajectory
 
-    from etoc_msgs_schema.trajectory import TRAJECTORY_COLUMNS, trajectory_bytes
+    from etoc_msgs_schema.trajectory import TRAJECTORY_COLUMNS, read_batch, trajectory_bytes
 
     for n in (0, 1, 7, 100):
         k = list(range(5, 5 + n))
@@ -492,3 +492,12 @@ def test_the_hand_packed_trajectory_is_what_rclpy_reads(order: int, sensed: bool
         assert data[-8:] == bytes(8) and cdr_length("etoc_msgs/msg/Trajectory", data) == len(data)
         back = decoder("etoc_msgs/msg/Trajectory")(data)
         assert back.tick == k and list(back.x) == list(cols["x"]) and back.incarnation == 7
+        fast = read_batch(data)  # the supervisor's reader: the same values, as arrays
+        for name in ("agent_id", "n_x", "clock_now", "process_id", "process_cpu_s",
+                     "incarnation", "tick", "clock_seen", "latest_seq", "samples",
+                     "residual", "residual_over"):  # fmt: skip
+            got, want_value = getattr(fast, name), getattr(back, name)
+            assert (list(got) if isinstance(want_value, list) else got) == want_value, name
+        for cut in range(len(data) - 8):  # cut anywhere before the tags: one clear error
+            with pytest.raises(ValueError, match="Trajectory"):
+                read_batch(data[:cut])
