@@ -39,6 +39,7 @@ from results_io import machine, write_json
 
 from etoc_msgs_schema import PACKAGE, cdr, definition
 from etoc_msgs_schema.encode import read_ack, read_state
+from etoc_msgs_schema.trajectory import TRAJECTORY_COLUMNS, read_batch, trajectory_bytes
 from etoc_plant_sim.generate import random_scenario_dict
 from etoc_plant_sim.plan import plan_from_scenario
 from etoc_plant_sim.scenario import scenario_from_dict
@@ -53,7 +54,10 @@ TICKS = 500
 MAC = 16  # bytes of one authentication tag
 CODECS = ("cdr", "rosbags", "rosbags_direct", "mcap_ros2", "rclpy")
 # The agents' per-tick messages, read with the structs that pack them (encode.py).
-FAST_READERS = {"Ack": read_ack, "StateBroadcast": read_state}
+# What the nodes read these with instead (the supervisor: a batch's clock columns only).
+FAST_READERS = {"Ack": read_ack, "StateBroadcast": read_state, "Trajectory": read_batch}
+# The fields each fast reader must agree on with the full decoder.
+FAST_FIELDS = {"Trajectory": ("agent_id", "n_x", "clock_now", "tick", "latest_seq")}
 
 
 def _scenario(n: int, ticks: int):
@@ -148,6 +152,11 @@ def _same(a: Any, b: Any) -> bool:
     return True
 
 
+def _plain(value: Any) -> Any:
+    """A fast reader's numpy column as the full decoder's list."""
+    return value.tolist() if hasattr(value, "tolist") else value
+
+
 def decode_times(sc, with_macs: bool, smoke: bool) -> dict[str, dict[str, Any]]:
     from etoc_agent.ros.auth import serialized
 
@@ -162,13 +171,45 @@ def decode_times(sc, with_macs: bool, smoke: bool) -> dict[str, dict[str, Any]]:
         for codec, decode in decoders.items():
             row[f"{codec}_us"] = _best_us(partial(decode, data), smoke)
         fast = FAST_READERS.get(name)
-        if fast is not None:  # what the agents read these with on every tick
+        if fast is not None:  # what the nodes read these with
             got, want = fast(data), decoders["cdr"](data)
-            if any(getattr(got, f) != getattr(want, f) for f in ("agent_id", "seq", "mac_to")):
+            agree = FAST_FIELDS.get(name, ("agent_id", "seq", "mac_to"))
+            if any(_plain(getattr(got, f)) != getattr(want, f) for f in agree):
                 raise SystemExit(f"codec: {name}: the struct reader disagrees on the values")
             row["struct_us"] = _best_us(partial(fast, data), smoke)
         out[name] = row
     return out
+
+
+def pack_times(rows: int, n_x: int, smoke: bool) -> dict[str, Any]:
+    """A realtime batch (``rows`` ticks) from its columns to bytes: an rclpy message
+    serialized by the C type support, against ``trajectory.trajectory_bytes``."""
+    from array import array
+
+    from etoc_msgs.msg import Trajectory
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    codes = dict(TRAJECTORY_COLUMNS)
+    cols = {name: array("d", [0.25 * k for k in range(rows)]) for name in codes}
+    cols |= {n: array(codes[n], range(rows)) for n in ("tick", "latest_seq", "comm_events")}
+    cols |= {"control_events": array("Q", range(rows)), "x": array("d", [0.1] * (rows * n_x))}
+    cols |= {n: bytes(k % 2 for k in range(rows)) for n in ("comm_fired", "control_fired")}
+    cols |= {n: array(codes[n]) for n in ("sample_age", "residual", "samples", "residual_over")}
+
+    def via_rclpy() -> bytes:
+        fields = {n: list(map(bool, v)) if codes[n] == "?" else v for n, v in cols.items()}
+        return serialize_message(Trajectory(agent_id=1, n_x=n_x, clock_now=3.14, **fields))
+
+    def by_hand() -> bytes:
+        return trajectory_bytes(1, n_x, 3.14, [cols[n] for n in codes], 0, 0.0, 0)
+
+    if deserialize_message(by_hand(), Trajectory) != deserialize_message(via_rclpy(), Trajectory):
+        raise SystemExit("codec: Trajectory: the hand-packed bytes read back differently")
+    return {
+        "rows": rows,
+        "rclpy_us": _best_us(via_rclpy, smoke),
+        "hand_us": _best_us(by_hand, smoke),
+    }
 
 
 def decodes_per_tick(sc, ticks: int) -> dict[str, dict[str, float]]:
@@ -243,6 +284,8 @@ def main(argv: list[str] | None = None) -> int:
         "decode_us_with_macs": with_macs,
         "per_tick": per_tick_cost(times, counts, deployment),
         "per_tick_with_macs": per_tick_cost(with_macs, counts, deployment),
+        # A realtime batch (BATCH_SIM_S / h = 100 ticks) packed by an agent.
+        "pack_us": {"Trajectory": pack_times(100, max(len(a.x0) for a in sc.agents), args.smoke)},
     }
     for name, row in times.items():
         cells = "  ".join(f"{c} {row[f'{c}_us']:7.2f}" for c in CODECS)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import time
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,19 @@ def machine() -> dict:
         "numpy_simd_dispatched": kernels["numpy_simd_dispatched"],
         "blas": kernels["blas"],
         "kernel_env": kernels["kernel_env"],
+        "measured_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "python_probe_us": python_probe_us(),
     }
+
+
+def python_probe_us() -> float:
+    """How fast this host runs plain Python now: the least of 5 timings of
+    ``sum(range(100))``, in us. Hosts of one kind differ by up to 2x and one host swings
+    by as much within a day (2026-12-25: 1.39-2.28 us, where the same code ran 3x faster
+    before), so a figure is read beside its run's probe."""
+    import timeit
+
+    return min(timeit.repeat("sum(range(100))", number=20_000, repeat=5)) / 20_000 * 1e6
 
 
 def use_own_domain(first: int) -> None:

@@ -364,7 +364,8 @@ def _codec(doc: dict, before: dict | None) -> list[str]:
         "",
         "us per message; `cdr` is the nodes' decoder (rosbags' codec, sequences as lists); "
         "*struct*: how the agents read their per-tick `Ack` and `StateBroadcast` "
-        "(`etoc_msgs_schema/encode.py`); "
+        "(`etoc_msgs_schema/encode.py`) and the supervisor a `Trajectory` "
+        "(`etoc_msgs_schema/trajectory.py`: its clock columns only); "
         "*hand-written*: the decoder `cdr` replaced, from `codec_handwritten.json`.",
         "",
         "| message | bytes | "
@@ -390,6 +391,22 @@ def _codec(doc: dict, before: dict | None) -> list[str]:
             line += f" (hand-written {old:.1f} us)"
         out.append("")
         out.append(f"{line}, against a {tick['tick_cost_us']:.0f} us tick.")
+    pack = doc.get("pack_us", {}).get("Trajectory")
+    if pack:
+        out.append("")
+        out.append(
+            f"*packing* a realtime batch of {pack['rows']} ticks from its columns: "
+            f"{pack['hand_us']:.0f} us by hand (`trajectory_bytes`) against "
+            f"{pack['rclpy_us']:.0f} us as an rclpy message serialized by the C type support."
+        )
+    if doc.get("cpu_model"):
+        out.append("")
+        when = doc.get("measured_at", "date not recorded")
+        probe = doc.get("python_probe_us")
+        speed = (
+            f"; `sum(range(100))` took {probe:.2f} us (results_io.python_probe_us)" if probe else ""
+        )
+        out.append(f"*host*: {doc['cpu_model']}, measured {when}{speed}.")
     out.append("")
     return out
 
