@@ -109,7 +109,6 @@ class BatchFields:
 
 _DTYPES = tuple(np.dtype("<" + ("b1" if code == "?" else code)) for _, code in TRAJECTORY_COLUMNS)
 _KEPT = {"tick", "clock_seen", "latest_seq", "samples", "residual", "residual_over"}
-_TAIL = struct.Struct("<I")
 
 
 def read_batch(data: bytes) -> BatchFields:
@@ -137,12 +136,13 @@ def read_batch(data: bytes) -> BatchFields:
             kept[name] = np.frombuffer(view, dtype, count=n, offset=pos)
         pos += n * dtype.itemsize
     pos += -(pos - 4) % 4
-    cpu_at = pos + 4 + (-(pos + 4 - 4) % 8)
+    after_pid = pos + 4
+    cpu_at = after_pid + (-(after_pid - 4) % 8)  # the double aligns to 8
     if cpu_at + 12 + 8 > end:
         raise ValueError("etoc_msgs/msg/Trajectory: ends before its process and tag fields")
-    (process_id,) = _TAIL.unpack_from(view, pos)
+    (process_id,) = _COUNT.unpack_from(view, pos)
     (process_cpu_s,) = _DOUBLE.unpack_from(view, cpu_at)
-    (incarnation,) = _TAIL.unpack_from(view, cpu_at + 8)
+    (incarnation,) = _COUNT.unpack_from(view, cpu_at + 8)
     return BatchFields(
         agent_id, n_x, clock_now, kept["tick"], kept["clock_seen"], kept["latest_seq"],
         kept["samples"], kept["residual"], kept["residual_over"],

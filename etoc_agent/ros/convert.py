@@ -101,11 +101,11 @@ def trajectory_bytes(agent_id: int, batch: Batch, sensed: bool, incarnation: int
     ``array.array`` and x joined in numpy, each column's buffer copied as it is."""
     rows = batch.rows
     outs = [r.out for r in rows]
-    d, q = "d", "Q"
+    d = "d"  # float64; "q" / "Q" int64 / uint64, as in TRAJECTORY_COLUMNS
     columns = [
         array("q", [r.tick for r in rows]),
         array(d, [r.clock_seen for r in rows]),
-        array(q, [o.seq for o in outs]),
+        array("Q", [o.seq for o in outs]),
         np.concatenate([o.x for o in outs], dtype=np.float64) if outs else np.zeros(0),
         array(d, [o.y for o in outs]),
         array(d, [o.z for o in outs]),
@@ -117,8 +117,8 @@ def trajectory_bytes(agent_id: int, batch: Batch, sensed: bool, incarnation: int
         array(d, [o.comm_threshold for o in outs]),
         array(d, [o.control_error for o in outs]),
         array(d, [o.control_threshold for o in outs]),
-        array(q, [r.comm_events for r in rows]),
-        array(q, [r.control_events for r in rows]),
+        array("Q", [r.comm_events for r in rows]),
+        array("Q", [r.control_events for r in rows]),
         array(d, [r.compute_seconds for r in rows]),
         *(_sensed(rows) if sensed else _UNSENSED),
     ]
