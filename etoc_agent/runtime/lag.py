@@ -22,7 +22,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["FLOOR_S", "GROWTH", "SKEW_WINDOW", "Histogram", "SkewEstimator", "merge", "quantiles"]
+__all__ = [
+    "FLOOR_S",
+    "GROWTH",
+    "SKEW_WINDOW",
+    "Histogram",
+    "HistogramPool",
+    "SkewEstimator",
+    "merge",
+    "quantiles",
+]
 
 GROWTH = 1.02  # bucket edges grow by this factor: quantiles within 2 %
 FLOOR_S = 1e-6  # |x| below this counts as 0 (a microsecond: below any clock's resolution)
@@ -49,9 +58,72 @@ def _value(bucket: int) -> float:
     return a if bucket > 0 else -a
 
 
+def _buckets(xs: np.ndarray) -> np.ndarray:
+    """``_bucket`` of each of ``xs`` (int64), in numpy."""
+    a = np.abs(xs)
+    tiny = a < FLOOR_S
+    b = 1 + (np.log(np.where(tiny, FLOOR_S, a) / FLOOR_S) / _LOG_GROWTH).astype(np.int64)
+    return np.where(tiny, 0, np.where(xs > 0, b, -b))
+
+
+class HistogramPool:
+    """Histograms whose buckets are filled together, when one of them is read.
+
+    The supervisor takes one batch of 100 lags per agent per simulated second. Bucketed
+    batch by batch (``add_many`` alone) that was about 15 numpy calls per batch, 118 us on
+    this machine and 10 % of the supervisor's samples at N = 128 (py-spy, 2026-12-25);
+    pooled, every batch that came since the last read is bucketed in one pass (the live
+    view reads each agent's p99 once a second)."""
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[Histogram, np.ndarray]] = []
+        self._values = 0
+
+    def defer(self, histogram: Histogram, xs: np.ndarray) -> None:
+        self._pending.append((histogram, xs))
+        self._values += len(xs)
+        if self._values >= POOL_VALUES:  # bounded, however long nobody reads
+            self.settle()
+
+    def settle(self) -> None:
+        """Every pending value into its histogram's buckets."""
+        if not self._pending:
+            return
+        owners, arrays = zip(*self._pending, strict=True)
+        self._pending, self._values = [], 0
+        xs = np.concatenate(arrays)
+        sizes = [len(x) for x in arrays]
+        starts = np.cumsum([0, *sizes[:-1]])
+        # Each batch's own sum (numpy's order within it, as add_many alone), min and max.
+        totals = np.add.reduceat(xs, starts).tolist()
+        lows = np.minimum.reduceat(xs, starts).tolist()
+        highs = np.maximum.reduceat(xs, starts).tolist()
+        for h, total, lo, hi in zip(owners, totals, lows, highs, strict=True):
+            h.total += total
+            h.min = min(h.min, lo)
+            h.max = max(h.max, hi)
+        b = _buckets(xs)
+        low = int(b.min())
+        width = int(b.max()) - low + 1
+        which = np.repeat(np.arange(len(arrays)), sizes)
+        keys, seen = np.unique(which * width + (b - low), return_counts=True)
+        whose, bucket = np.divmod(keys, width)
+        for o, k, n in zip(whose.tolist(), (bucket + low).tolist(), seen.tolist(), strict=True):
+            counts = owners[o].counts
+            counts[k] = counts.get(k, 0) + n
+
+
+POOL_VALUES = 1 << 16  # pending values at most (512 KiB of float64)
+
+
 @dataclass
 class Histogram:
-    """Signed values in log buckets, with exact count, sum, minimum and maximum."""
+    """Signed values in log buckets, with exact count, sum, minimum and maximum.
+
+    ``pool``: a shared :class:`HistogramPool` takes ``add_many``'s values into the
+    buckets, sum, minimum and maximum later, in one pass with the others' (``count`` and
+    ``last`` are current at once); read those through :meth:`quantile`, :meth:`summary`
+    or :func:`merge`, which settle the pool first."""
 
     counts: dict[int, int] = field(default_factory=dict)
     count: int = 0
@@ -59,6 +131,7 @@ class Histogram:
     min: float = math.inf
     max: float = -math.inf
     last: float = math.nan
+    pool: HistogramPool | None = field(default=None, repr=False, compare=False)
 
     def add(self, x: float) -> None:
         b = _bucket(x)
@@ -74,28 +147,35 @@ class Histogram:
     def add_many(self, xs: np.ndarray) -> None:
         """``add`` for each of ``xs`` in turn, in numpy (the total summed in numpy's order):
         a realtime batch's 100 lags took 247 us as 100 ``add`` calls and take 128 us so
-        (this machine, 2026-12-24), once per agent per simulated second."""
+        (this machine, 2026-12-24), once per agent per simulated second; fewer with a
+        ``pool``."""
         if not len(xs):
             return
-        a = np.abs(xs)
-        tiny = a < FLOOR_S
-        b = 1 + (np.log(np.where(tiny, FLOOR_S, a) / FLOOR_S) / _LOG_GROWTH).astype(np.int64)
-        b = np.where(tiny, 0, np.where(xs > 0, b, -b))
+        self.count += len(xs)
+        self.last = float(xs[-1])
+        if self.pool is not None:
+            self.pool.defer(self, xs)
+            return
+        b = _buckets(xs)
         low = int(b.min())
         seen = np.bincount(b - low)
         counts = self.counts
         for k in np.flatnonzero(seen).tolist():
             counts[k + low] = counts.get(k + low, 0) + int(seen[k])
-        self.count += len(xs)
         self.total += float(xs.sum())
-        self.last = float(xs[-1])
         self.min = min(self.min, float(xs.min()))
         self.max = max(self.max, float(xs.max()))
+
+    def settle(self) -> None:
+        """The buckets complete (the pool's pending values in)."""
+        if self.pool is not None:
+            self.pool.settle()
 
     def quantile(self, q: float) -> float | None:
         """The ``q``-quantile (0..1) within the bucket width; the exact ends at 0 and 1."""
         if not self.count:
             return None
+        self.settle()
         if q <= 0:
             return self.min
         if q >= 1:
@@ -112,6 +192,7 @@ class Histogram:
         """``{p50, p99, max, min, mean, count}`` (seconds), or None when empty."""
         if not self.count:
             return None
+        self.settle()
         return {
             "p50": self.quantile(0.5),
             "p99": self.quantile(0.99),
@@ -126,6 +207,7 @@ def merge(histograms: Iterable[Histogram]) -> Histogram:
     """One histogram of all the values of ``histograms`` (the run's, from the agents')."""
     out = Histogram()
     for h in histograms:
+        h.settle()
         for b, c in h.counts.items():
             out.counts[b] = out.counts.get(b, 0) + c
         out.count += h.count

@@ -36,6 +36,7 @@ from etoc_agent.runtime.contracts import (
     REALTIME_HEARTBEAT,
     START_REPORT_S,
 )
+from etoc_agent.runtime.lag import Histogram, HistogramPool
 from etoc_agent.runtime.overload import OverloadWatch
 from etoc_agent.runtime.protocol import FINAL, READY, WAITING
 from etoc_agent.runtime.watch import AgentWatch, backlog, clock_fault, diagnose_stall
@@ -143,7 +144,12 @@ class RunClock:
     overload: OverloadWatch = field(default_factory=OverloadWatch)  # realtime
 
     def __post_init__(self) -> None:
-        self.agents = {i: AgentWatch(last_heard=self.started) for i in self.ids}
+        # The agents' lag histograms bucket their batches together (runtime/lag.py).
+        self.lag_pool = HistogramPool()
+        self.agents = {
+            i: AgentWatch(last_heard=self.started, lag=Histogram(pool=self.lag_pool))
+            for i in self.ids
+        }
         self._tick_started = self.started
         self._tick_sent = self.started  # realtime: when the last tick message went out
 

@@ -8,7 +8,16 @@ import random
 import numpy as np
 import pytest
 
-from etoc_agent.runtime.lag import FLOOR_S, GROWTH, Histogram, SkewEstimator, merge, quantiles
+from etoc_agent.runtime.lag import (
+    FLOOR_S,
+    GROWTH,
+    POOL_VALUES,
+    Histogram,
+    HistogramPool,
+    SkewEstimator,
+    merge,
+    quantiles,
+)
 
 
 def test_quantiles_are_within_the_bucket_width_and_the_ends_exact():
@@ -84,3 +93,32 @@ def test_add_many_keeps_what_add_one_at_a_time_keeps():
     assert many.counts == one.counts and many.count == one.count
     assert (many.min, many.max, many.last) == (one.min, one.max, one.last)
     assert math.isclose(many.total, one.total, rel_tol=1e-12)
+
+
+def test_pooled_histograms_keep_what_each_keeps_alone():
+    """Batches of several agents pooled, read between batches and at the end: each
+    histogram's buckets, count and ends are those of its own batches bucketed one by one."""
+    rng = np.random.default_rng(5)
+    pool = HistogramPool()
+    pooled = [Histogram(pool=pool) for _ in range(4)]
+    alone = [Histogram() for _ in range(4)]
+    for turn in range(30):
+        for i in range(4):
+            xs = rng.normal(0.001 * (i + 1), 0.003, 100)
+            xs[turn % 100] = 0.0 if i == 0 else -4e-7  # below the floor
+            pooled[i].add_many(xs)
+            alone[i].add_many(xs)
+        if turn % 7 == 3:  # a reader in between settles the pool
+            assert pooled[2].quantile(0.99) == alone[2].quantile(0.99)
+    for p, a in zip(pooled, alone, strict=True):
+        assert p.summary() == a.summary() and p.counts == a.counts
+        assert (p.count, p.last, p.min, p.max) == (a.count, a.last, a.min, a.max)
+    assert merge(pooled).counts == merge(alone).counts
+
+
+def test_a_pool_nobody_reads_stays_bounded():
+    pool = HistogramPool()
+    h = Histogram(pool=pool)
+    for _ in range(POOL_VALUES // 100 + 1):
+        h.add_many(np.full(100, 0.002))
+    assert pool._values < POOL_VALUES and sum(h.counts.values()) >= POOL_VALUES
