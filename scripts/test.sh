@@ -9,4 +9,9 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck disable=SC1091
 source "$root/scripts/env.sh"
 cd "$root"
+# pytest keeps the test modules it rewrote (its assertion messages) only where Python may
+# write bytecode: with PYTHONDONTWRITEBYTECODE set (this machine's environment, and CI's)
+# each worker rewrote every module again, 11 s of collection against 6 s once kept
+# (tests/unit, 2026-12-25). __pycache__ is ignored by git.
+export PYTHONDONTWRITEBYTECODE=
 exec python -m pytest -n "${ETOC_TEST_WORKERS:-2}" --dist loadfile "$@"

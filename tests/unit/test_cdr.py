@@ -15,6 +15,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from etoc_msgs_schema import message_types
 from etoc_msgs_schema.cdr import cdr_length, decoder, field_names, fields, message_class
+from tests.support.marks import fast_first
 
 SETTINGS = settings(
     max_examples=60,
@@ -448,7 +449,7 @@ def test_the_hand_packed_diagnostic_array_is_what_rclpy_serializes(statuses, sta
     assert len(packed) == len(serialize_message(msg))
 
 
-@pytest.mark.parametrize("order", [0, 1, 3, 4])
+@pytest.mark.parametrize("order", fast_first([3, 0, 1, 4]))
 @pytest.mark.parametrize("sensed", [False, True])
 def test_the_hand_packed_trajectory_is_what_rclpy_reads(order: int, sensed: bool) -> None:
     """trajectory_bytes against rclpy's own deserializer: every column's

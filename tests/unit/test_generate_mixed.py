@@ -52,6 +52,7 @@ def test_substeps_follow_the_curvature_now_not_the_worst_of_the_range():
     assert batch._substeps(lost, alpha, hessians, 0.01) == 1
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_a_lane_that_runs_away_is_lost_and_the_others_are_unchanged():
     sc = _mixed(20.0)
     own = {n: float(getattr(sc.params, n)) for n in batch._PARAMS}
@@ -93,6 +94,7 @@ def test_fast_evaluator_agrees_with_the_reference_on_mixed_costs():
     assert settled >= 8 and agree >= 0.7 * settled, (agree, settled)
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_per_agent_threshold_scales_of_one_change_nothing_and_others_do():
     """bench/message_floor.py's instrument: a multiplier per agent on each threshold."""
     sc = scenario_from_dict(random_scenario_dict(6, seed=2, h=0.01, params=SETTLING))

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from etoc_plant_sim.kernels import PINNED, _cpuinfo, describe, pin_for_search
 from tests.support.deploy import ROOT
 
@@ -63,6 +65,7 @@ def test_describe_names_the_cpu_simd_and_blas():
     assert got["blas"] and got["blas"][0]["internal_api"] == "openblas"
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_tune_records_its_kernels(tmp_path: Path):
     cmd = [sys.executable, "-m", "etoc_agent.cli.main", "tune", str(FAST), "--tol", "0.1"]
     cmd += ["--horizon", "6", "--budget", "6", "--json"]

@@ -126,6 +126,7 @@ def test_the_supervisors_plan_says_where_it_came_from_and_bad_input_still_fails(
     assert os.listdir(cache) and len(os.listdir(cache)) == 1  # nothing kept of the bad file
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_a_supervisor_on_a_kept_plan_imports_no_scenario_machinery(tmp_path):
     """The point of the cache: sympy, scipy and networkx were 1.2-1.6 s of the 2.3-2.7 s of
     CPU a supervisor took for the tuned example (docs/deployment.md#the-plan-cache)."""

@@ -15,6 +15,7 @@ from etoc_plant_sim.plan import RunPlan, make_step, plan_from_scenario
 from etoc_plant_sim.scenario import load_scenario, scenario_from_dict
 from etoc_plant_sim.step import StepOutput
 from tests.support.deploy import PAPER
+from tests.support.marks import fast_first
 from tests.unit.test_protocol import Wire, _agents
 
 START = 1000.0
@@ -75,8 +76,8 @@ def _run(plan: RunPlan, fault: str, together: bool, walls: list[float]) -> Wire:
     return wire
 
 
-@pytest.mark.parametrize("case", ["paper", "orders1to4"])
-@pytest.mark.parametrize("fault", ["", "skew:2:-0.05", "drop", "delay"])
+@pytest.mark.parametrize("case", fast_first(["orders1to4", "paper"]))
+@pytest.mark.parametrize("fault", fast_first(["", "skew:2:-0.05", "drop", "delay"], keep=2))
 def test_ticking_together_publishes_what_each_agent_publishes(case, fault):
     plan = _plan(case)
     i = plan.ids[1]

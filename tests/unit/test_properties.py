@@ -67,6 +67,7 @@ def _scenario(plant_list, edges, quads, params):
 quad = st.tuples(st.floats(0.5, 2.0), st.floats(-3, 3))
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 @SETTINGS
 @given(data=st.data(), n=st.integers(2, 5))
 def test_periodic_modes_converge(data, n):

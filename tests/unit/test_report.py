@@ -58,6 +58,7 @@ def test_twin_report_matches_simulate_json(twin_dir, tmp_path, capsys):
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".")]
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_time_to_tolerance_of_report_equals_the_twins(tmp_path, capsys):
     """A run that converges: the report's times equal those computed on the twin result."""
     twin = tmp_path / "fast"
@@ -79,6 +80,7 @@ def _fault_section(md: str) -> str:
     return md.split("## Faults and message accounting", 1)[1].split("\n## ", 1)[0]
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_fault_section_says_a_drift_of_sum_v_does_not_move_the_optimum(twin_dir, tmp_path):
     """The correction of issue 10: sum v drifts under loss, the optimum does not move."""
     md = report(read_frames(twin_dir), tmp_path / "r")

@@ -17,6 +17,7 @@ from etoc_plant_sim.scenario import load_scenario, scenario_from_dict
 from etoc_plant_sim.schema import SCENARIO_SCHEMA
 from etoc_plant_sim.template import MAX_TEMPLATE_AGENTS, starter_scenario
 from etoc_plant_sim.twin import run_twin, run_twin_vectorised
+from tests.support.marks import fast_first
 
 ROOT = Path(__file__).resolve().parents[2]
 BAD = ROOT / "tests" / "bad_scenarios"
@@ -90,7 +91,7 @@ def test_every_bad_file_the_schema_accepts_is_one_the_reader_refuses_for_a_seman
                 load_scenario(path)
 
 
-@pytest.mark.parametrize("n", [2, 3, 5, 8, MAX_TEMPLATE_AGENTS])
+@pytest.mark.parametrize("n", fast_first([3, 2, 5, 8, MAX_TEMPLATE_AGENTS]))
 def test_etoc_new_writes_a_valid_scenario_that_settles_within_its_duration(n, tmp_path, capsys):
     out = tmp_path / "new.yaml"
     assert main(["new", str(n), "--out", str(out)]) == 0

@@ -9,6 +9,7 @@ from etoc_plant_sim.generate import random_scenario_dict
 from etoc_plant_sim.scenario import load_scenario, scenario_from_dict
 from etoc_plant_sim.stack import StepStack
 from etoc_plant_sim.step import AgentStep
+from tests.support.marks import fast_first
 
 FIELDS = ("tick", "t", "y", "z", "v", "u", "broadcast", "seq", "control")
 FIELDS += ("comm_error", "comm_threshold", "control_error", "control_threshold")
@@ -27,7 +28,7 @@ def _same(a, b) -> bool:
     return a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b))
 
 
-@pytest.mark.parametrize("case", ["paper", "theorem", "random24", "periodic"])
+@pytest.mark.parametrize("case", fast_first(["random24", "paper", "theorem", "periodic"]))
 def test_a_stack_of_some_agents_is_their_scalar_steps(case, root):
     """Both runs tick every agent, each from the broadcasts in effect; the stack holds
     every other agent (the rest take scalar ticks, as the agents of another process):

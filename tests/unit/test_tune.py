@@ -99,6 +99,7 @@ def test_theorem_refuses_a_fixed_parameter_that_breaks_it(root, capsys):
     assert rc == 2 and err.count("\n") == 1 and "params.gamma" in err and "Theorem 1" in err
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_theorem_output_names_lemma1_bounds(capsys):
     doc = _tune_json(capsys, "--budget", "6", "--theorem")
     assert doc["theorem"] is True
@@ -291,6 +292,7 @@ def test_time_limit_stops_the_search_early(capsys):
     assert doc["best"]["evaluator"] == "reference"
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_max_control_ratio_caps_the_control_updates(capsys):
     doc = _tune_json(capsys, "--budget", "24", "--max-control-ratio", "1")
     cap = doc["control_cap"]
@@ -298,6 +300,7 @@ def test_max_control_ratio_caps_the_control_updates(capsys):
     assert doc["best"]["control_updates"] <= cap
 
 
+@pytest.mark.slow  # left out of the fast subset (README: Tests)
 def test_pareto_front_is_not_dominated_and_is_plotted(tmp_path, capsys):
     doc = _tune_json(capsys, "--budget", "24", "--pareto", "--plot", str(tmp_path))
     front = doc["pareto"]

@@ -6,6 +6,7 @@ import pytest
 from etoc_plant_sim.generate import random_scenario_dict
 from etoc_plant_sim.scenario import load_scenario, scenario_from_dict
 from etoc_plant_sim.twin import run_twin, run_twin_vectorised
+from tests.support.marks import fast_first
 
 PERIODIC = {"communication": "periodic", "control": "periodic"}
 
@@ -64,10 +65,10 @@ def _agreement_case(name, paper_dict, root):
     return scenario_from_dict(random_scenario_dict(16, seed=0, duration=10.0)), 10.0
 
 
-AGREEMENT_CASES = ("paper", "fast_consensus", "random16", "orders1to4")
+AGREEMENT_CASES = ("orders1to4", "paper", "fast_consensus", "random16")
 
 
-@pytest.mark.parametrize("name", AGREEMENT_CASES)
+@pytest.mark.parametrize("name", fast_first(AGREEMENT_CASES))
 def test_vectorised_is_the_reference_bit_for_bit(name, paper_dict, root):
     """Same formulas, same order, the same exact update for the quadratic costs: every
     event, every sample equal to the last bit."""
