@@ -142,13 +142,29 @@ class Inbox:
         first = values[min(values)]
         return first[1], first[2]
 
-    def latest(self, j: int, k: int) -> tuple[float, float]:
-        """Realtime mode: whatever has arrived from ``j`` (and is due, under a delay)."""
-        last = self.links[j].last_seq
-        got = self._values[j].get(last)  # the common case, every tick: the newest is due
-        if got is not None and got[0] <= k - self._delay.get(j, 0):
-            return got[1], got[2]
-        return self.value(j, last, k) or (math.nan, math.nan)
+    def in_effect(self, k: int) -> dict[int, tuple[float, float]] | None:
+        """Realtime: ``(z, v)`` of every in-neighbour in effect on tick ``k``, whatever has
+        arrived (and is due, under a delay), in their order; None while one has nothing
+        yet (respawned: its broadcast is on its way). One call a tick, not one a link."""
+        out = {}
+        links, delay = self.links, self._delay
+        for j, values in self._values.items():
+            last = links[j].last_seq
+            got = values.get(last)
+            if got is not None and got[0] <= k - delay.get(j, 0):  # the common case
+                out[j] = (got[1], got[2])
+                continue
+            zv = self.value(j, last, k)
+            if zv is None:
+                return None
+            out[j] = zv
+        return out
+
+    def prune_all(self, k: int) -> None:
+        """:meth:`prune` of every in-neighbour after tick ``k``."""
+        for j, values in self._values.items():
+            if len(values) >= 2:
+                self.prune(j, k)
 
     def newest(self, j: int) -> tuple[int, float, float] | None:
         """``(tick, z, v)`` of the newest broadcast of ``j`` taken in (a checkpoint's)."""

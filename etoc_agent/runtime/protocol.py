@@ -314,15 +314,11 @@ class AgentProtocol:
         k = self.step.tick
         if (k + 1) * self.h > clock + 1e-9:
             return None
-        values = {j: self.inbox.latest(j, k) for j in self.neighbours}
-        for zv in values.values():
-            if zv[0] != zv[0]:  # nan: respawned, a neighbour's broadcast is on its way
-                return None
-        return k, values, clock
+        values = self.inbox.in_effect(k)  # None: respawned, a broadcast is on its way
+        return None if values is None else (k, values, clock)
 
     def took_tick(self, k: int) -> None:
-        for j in self.neighbours:
-            self.inbox.prune(j, k)
+        self.inbox.prune_all(k)
 
     def clock_end(self, wall: float) -> list[Publish]:
         """The end of a realtime wake: the batch, once (a catch-up after a respawn ends in

@@ -86,7 +86,7 @@ def test_receivers_order_incarnation_then_seq():
     assert "incarnation 0 after 1" in box.offer(1, 1, 5, 7, 0.0, 0.0, incarnation=0)
     link = box.links[1]
     assert (link.received, link.gaps, link.invalid, link.restarts) == (6, 0, 1, 1)
-    assert box.latest(1, 7) == (9.5, 0.0)
+    assert box.in_effect(7) == {1: (9.5, 0.0)}
 
 
 @pytest.mark.parametrize(
