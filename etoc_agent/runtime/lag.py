@@ -132,6 +132,7 @@ class Histogram:
     max: float = -math.inf
     last: float = math.nan
     pool: HistogramPool | None = field(default=None, repr=False, compare=False)
+    _keys: list[int] = field(default_factory=list, repr=False, compare=False)  # sorted
 
     def add(self, x: float) -> None:
         b = _bucket(x)
@@ -181,11 +182,25 @@ class Histogram:
         if q >= 1:
             return self.max
         rank = q * (self.count - 1)
-        seen = 0
-        for b in sorted(self.counts):
-            seen += self.counts[b]
-            if seen > rank:
-                return min(max(_value(b), self.min), self.max)
+        counts = self.counts
+        if len(self._keys) != len(counts):  # buckets are only ever added
+            self._keys = sorted(counts)
+        # The first bucket whose count with all below it exceeds the rank. The live view
+        # asks each agent's p99 every second, of some 350 buckets between 10 us and 10 ms:
+        # from the top that is a few of them.
+        if q > 0.5:
+            above = 0
+            for b in reversed(self._keys):
+                c = counts[b]
+                if self.count - above - c <= rank:  # all below b: not past the rank
+                    return min(max(_value(b), self.min), self.max)
+                above += c
+        else:
+            seen = 0
+            for b in self._keys:
+                seen += counts[b]
+                if seen > rank:
+                    return min(max(_value(b), self.min), self.max)
         return self.max
 
     def summary(self) -> dict[str, float | int | None] | None:

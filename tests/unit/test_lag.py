@@ -15,6 +15,7 @@ from etoc_agent.runtime.lag import (
     Histogram,
     HistogramPool,
     SkewEstimator,
+    _value,
     merge,
     quantiles,
 )
@@ -122,3 +123,21 @@ def test_a_pool_nobody_reads_stays_bounded():
     for _ in range(POOL_VALUES // 100 + 1):
         h.add_many(np.full(100, 0.002))
     assert pool._values < POOL_VALUES and sum(h.counts.values()) >= POOL_VALUES
+
+
+def test_every_quantile_is_the_first_bucket_past_its_rank():
+    """From the top (q > 0.5) or the bottom, with buckets added between reads: the bucket
+    a plain walk over the sorted buckets finds, for every q in steps of 0.001."""
+    rng = np.random.default_rng(11)
+    h = Histogram()
+    for part in range(3):
+        h.add_many(rng.lognormal(-7 + part, 1.0, 500) * rng.choice([1, -1], 500))
+        ordered = sorted(h.counts)
+        ranks = [i / (h.count - 1) for i in range(0, h.count, 7)]  # ranks on a count
+        for q in np.linspace(0.0005, 0.9995, 1000).tolist() + ranks:
+            rank, seen = q * (h.count - 1), 0
+            for b in ordered:
+                seen += h.counts[b]
+                if seen > rank:
+                    break
+            assert h.quantile(q) == min(max(_value(b), h.min), h.max), (part, q)
