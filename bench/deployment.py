@@ -732,6 +732,9 @@ def realtime_only(args: argparse.Namespace) -> int:
     if not sizes and out.exists():  # --realtime "": the soak alone; the file keeps its rows
         rows = json.loads(out.read_text()).get("realtime", [])
         print(f"kept the {len(rows)} realtime rows of {out}")
+    if not soaks and out.exists():  # no --soak-seconds: the rows alone; the file keeps its soak
+        soaks = json.loads(out.read_text()).get("soak", [])
+        print(f"kept the soak of {out}")
     doc = {"benchmark": "realtime", **machine(), "realtime": rows, "soak": soaks}
     doc["stack_step_warm"] = warm
     write_json(doc, out, indent=2)
