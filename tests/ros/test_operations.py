@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from etoc_agent.records.inspect import inspect_summary
-from etoc_agent.records.reader import read_bag
+from etoc_agent.records.reader import Recording, read_bag
 from etoc_agent.runtime.health import ERROR, OK, WARN
 from etoc_msgs_schema import definition
 from etoc_plant_sim.scenario import load_scenario
@@ -186,8 +186,8 @@ def test_under_an_auto_server_lockstep_equals_the_twin_and_an_impostor_is_named(
     twin = run_twin(load_scenario(PAPER), duration=duration)
     counts = {a["id"]: (a["comm_events"], a["control_events"]) for a in summary["agents"]}
     assert counts == {i: (twin.comm_counts[i], twin.control_counts[i]) for i in twin.agent_ids}
-    run = summary["health"]["etoc/run"]
-    assert run["worst"] == "WARN" and "unexpected publishers" in run["message"], run
+    assert summary["health"]["etoc/run"]["worst"] == "WARN", summary["health"]
+    assert_run_warned(rec, "unexpected publishers")
     server_pid = int((out / "discovery_server.pid").read_text())
     assert not Path(f"/proc/{server_pid}").exists()  # stopped by pid at the end
 
@@ -211,8 +211,8 @@ def test_a_server_lost_mid_run_is_named_and_the_run_goes_on(tmp_path: Path):
     lost = rec.result["discovery"]["lost_at_s"]
     assert lost is not None and 0 < lost < 8.0, rec.result["discovery"]
     assert rec.result["ended"] == "normal" and rec.result["ticks_completed"] == 800
-    run = rec.result["health"]["etoc/run"]
-    assert run["worst"] == "WARN" and "lost" in run["message"], run
+    assert rec.result["health"]["etoc/run"]["worst"] == "WARN", rec.result["health"]
+    assert_run_warned(rec, "lost")
 
 
 @pytest.mark.slow
@@ -254,6 +254,19 @@ def free_tcp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def assert_run_warned(rec: Recording, words: str) -> None:
+    """The run's recorded statuses say ``words`` at WARN. Not the health log's message: it
+    keeps the first at the worst level, and on a starved host a slow start ("still
+    starting after 11 s", CI 2026-12-25) was a WARN before the concern under test."""
+    said = [
+        (s.level[0] if isinstance(s.level, bytes) else int(s.level), s.message)
+        for array in rec.messages["/diagnostics"]
+        for s in array.status
+        if s.name == "etoc/run"
+    ]
+    assert any(level == WARN and words in message for level, message in said), said[-5:]
 
 
 def _decoder(channel: dict):

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from sensor_msgs.msg import JointState
 
 from etoc_agent.records.inspect import inspect_summary
@@ -95,8 +96,16 @@ def test_the_tuned_example_with_external_plants_ends_at_the_optimum(tmp_path: Pa
 
 
 def test_a_killed_plant_ends_the_run_within_its_sensor_timeout(tmp_path: Path):
+    # Agent 2's plant keeps the default 0.5 s; the others' stand-ins get 3 s. On a starved
+    # CI host (2026-12-25) agent 1's stand-in went 0.54 s without a sample and was named
+    # first: a true fault, but not the one this test makes.
+    data = yaml.safe_load(TUNED.read_text())
+    for agent in data["agents"]:
+        agent["plant"] = {"mode": "external", "sensor_timeout": 0.5 if agent["id"] == 2 else 3.0}
+    scenario = tmp_path / "killed_plant.yaml"
+    scenario.write_text(yaml.safe_dump(data))
     out = tmp_path / "run"
-    proc = start(TUNED, out, *EXTERNAL, "--duration", "60")
+    proc = start(scenario, out, *EXTERNAL, "--duration", "60")
     try:
         wait_mid_run(out, ticks=3, timeout=120, proc=proc)
         plant_2 = pids(out)[-3]  # supervisor, agents 1-4, then the stand-ins of 1-4
