@@ -301,11 +301,11 @@ def realtime(
         return max((max(abs(s["max"]), abs(s["min"])) for s in spreads), default=None)
 
     figures = result.get("realtime") or {}
-    agent_cpu = sum(
-        float(m[-1])
-        for log in (out / "logs").glob("agent_*.log")
-        if (m := TICKING_CPU.findall(log.read_text()))
-    )
+    logs = sorted((out / "logs").glob("agent_*.log"))
+    ticking = [m[-1] for log in logs if (m := TICKING_CPU.findall(log.read_text()))]
+    # A process that never wrote its CPU line (a faulted run's starved ones) leaves the
+    # figure unknown: a sum of the others' read 0.0 us per agent-tick (2026-12-25).
+    agent_cpu = sum(map(float, ticking)) if logs and len(ticking) == len(logs) else None
     done = int(result.get("ticks_completed") or 0)
     return {
         "agents": n,
@@ -327,7 +327,7 @@ def realtime(
         "skew_s": figures.get("skew_s"),
         # The agent processes' CPU seconds while ticking, per agent and tick; and the
         # supervisor's per agent-tick.
-        "cpu_s_per_agent_tick": agent_cpu / (n * done) if done else None,
+        "cpu_s_per_agent_tick": agent_cpu / (n * done) if done and agent_cpu else None,
         "supervisor_cpu_s_per_agent_tick": (
             result.get("supervisor_cpu_s_ticking", 0.0) / (n * done) if done else None
         ),

@@ -9,9 +9,10 @@ tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 run_smoke() {  # run_smoke BENCH: its --smoke version into $tmp; its log's tail if it fails
   # (with its runs' own log tails: discovery.launch_to_end)
+  local began=$SECONDS
   python "$root/bench/$1.py" --smoke --out "$tmp/$1.json" >"$tmp/$1.log" 2>&1 \
     || { tail -120 "$tmp/$1.log" >&2; echo "bench smoke: $1 failed" >&2; return 1; }
-  echo "bench smoke: $1 ok"
+  echo "bench smoke: $1 ok ($((SECONDS - began)) s)"
 }
 # The benches that start no DDS participant run beside those that launch nodes.
 ( for bench in twin_throughput communication peer_disropt message_floor; do run_smoke "$bench" || exit 1; done ) &

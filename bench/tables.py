@@ -880,7 +880,11 @@ def headline(results: Path) -> str:
             f"{_range([r['lag_s']['p99'] for r in ok], 1e3)} / "
             f"{_range([r['lag_s']['max'] for r in ok], 1e3)} ms | {targets.get(n, '-')} |"
         )
-        cpu = [r for r in ok if r.get("supervisor_cpu_s_per_agent_tick")]
+        cpu = [
+            r
+            for r in ok
+            if r.get("supervisor_cpu_s_per_agent_tick") and r.get("cpu_s_per_agent_tick")
+        ]
         if n == 128 and cpu:
             rows.append(
                 f"| realtime CPU per agent-tick, N = 128, agents / supervisor "

@@ -62,6 +62,8 @@ def close_checkpoints() -> list[str]:
 class AgentIO:
     """Agent ``agent_id``'s publishers on ``node``; ``protocol`` is set once the plan came."""
 
+    taken = 0  # messages every agent of this process took from DDS (agent_loop drains on it)
+
     def __init__(self, node: Node, agent_id: int, bus: LocalBus, run: dict[str, Any]) -> None:
         self.node, self.agent_id, self.bus, self.run = node, agent_id, bus, run
         self.protocol: AgentProtocol | None = None
@@ -124,6 +126,7 @@ class AgentIO:
     def receive(self, topic: str, data: bytes, sender: int, decode: Callable[[bytes], Any]) -> Any:
         """``data`` decoded once it is checked, or None (counted and logged): malformed
         bytes fail like a bad tag, so nothing a process on the domain sends stops a node."""
+        AgentIO.taken += 1
         try:
             msg = decode(data)
         except ValueError as exc:

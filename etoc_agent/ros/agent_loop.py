@@ -18,13 +18,14 @@ from typing import TYPE_CHECKING
 import rclpy
 from rclpy.executors import Executor
 
-from etoc_agent.ros.agent_io import close_checkpoints
+from etoc_agent.ros.agent_io import AgentIO, close_checkpoints
 from etoc_agent.ros.executor import (
     STOPPED,
     cpu_seconds,
     interrupted,
     make_executor,
     peak_rss_mib,
+    serve_ready,
     tight_timer_slack,
 )
 from etoc_agent.ros.qos import use_dds_profile
@@ -43,7 +44,15 @@ from etoc_plant_sim.errors import EtocError
 if TYPE_CHECKING:
     from etoc_agent.ros.agent_node import AgentNode
 
-__all__ = ["run_agents"]
+__all__ = ["SERVE_BUDGET_S", "run_agents"]
+
+# After each wait, the process serves what else DDS has queued for at most this long: a
+# flood of forged messages leaves the ticks their turn (executor.serve_ready).
+SERVE_BUDGET_S = 0.02
+
+
+def _taken() -> int:
+    return AgentIO.taken
 
 
 def stack_min_lanes() -> int:
@@ -145,7 +154,10 @@ def _spin(
         due = min((d for d in dues if d is not None), default=None)
         wait = 0.5 if due is None else due - time.time()
         books.mark("due")
+        before = AgentIO.taken
         executor.spin_once(timeout_sec=max(0.0, min(wait, beat - time.monotonic())))
+        if AgentIO.taken != before:  # a wait that ended on a message: others may wait too
+            serve_ready(executor, _taken, SERVE_BUDGET_S)
         books.mark("receive")
         # Only callbacks post to the bus: empty it before waiting on DDS again. A
         # ring of co-located agents runs here until it needs a message from outside

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import resource
 import time
+from collections.abc import Callable
 from typing import Any
 
 import rclpy
@@ -18,6 +19,7 @@ __all__ = [
     "make_executor",
     "peak_rss_mib",
     "rss_mib",
+    "serve_ready",
     "tight_timer_slack",
 ]
 
@@ -50,14 +52,32 @@ def tight_timer_slack(ns: int = 1) -> bool:
         return False
 
 
-def make_executor() -> Executor:
+def make_executor(context: rclpy.Context | None = None) -> Executor:
     """rclpy's C++ events executor: several times less overhead per callback than the
     Python ``SingleThreadedExecutor``, which dominates the lockstep tick cost."""
     try:
         from rclpy.experimental import EventsExecutor
     except ImportError:  # an rclpy without it
-        return SingleThreadedExecutor()
-    return EventsExecutor()
+        return SingleThreadedExecutor(context=context)
+    return EventsExecutor(context=context)
+
+
+def serve_ready(executor: Executor, taken: Callable[[], int], budget_s: float) -> int:
+    """Serve what DDS has already queued, after a ``spin_once``: the events executor's
+    ``spin_once`` serves one subscription's messages, so a loop with work between its
+    spins (an agent process's ticks) served one subscription per round. Overloaded at
+    N = 256, the tick topic then waited behind every state topic, and no tick, not even
+    the stop, reached the agents for 30 s. Spins until one takes nothing (``taken``, a
+    count of messages taken, does not move) or ``budget_s`` has passed (a flood).
+    Returns the extra spins."""
+    spins, until = 0, time.perf_counter() + budget_s
+    while time.perf_counter() < until:
+        before = taken()
+        executor.spin_once(timeout_sec=0.0)
+        spins += 1
+        if taken() == before:
+            break
+    return spins
 
 
 def rss_mib() -> float:

@@ -19,7 +19,13 @@ from rclpy.executors import ExternalShutdownException
 from etoc_agent.ros.discovery import become_super_client
 from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
 from etoc_agent.ros.qos import use_dds_profile
-from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_SUSPECT
+from etoc_agent.runtime.contracts import (
+    EXIT_BAD_INPUT,
+    EXIT_INTERRUPTED,
+    EXIT_SUSPECT,
+    STOP_LINGER_MAX_S,
+    STOP_LINGER_S,
+)
 from etoc_plant_sim.errors import EtocError
 
 if TYPE_CHECKING:
@@ -57,9 +63,12 @@ def run_supervisor(make_node: Callable[[], SupervisorNode], args: Sequence[str] 
                 node.clock.respawn_grace = 0.0
         if interrupted and node.exit_code is None:
             node.close(EXIT_INTERRUPTED, f"interrupted by {interrupted[0]}")
-        # Let the stop tick and the last messages reach everyone before leaving.
-        deadline = time.monotonic() + 0.3
-        while time.monotonic() < deadline:
+        # Let the stop tick and the last messages reach everyone before leaving: after a
+        # fault, longer while live agents have not said FINAL (contracts.STOP_LINGER_S).
+        began = time.monotonic()
+        while (spent := time.monotonic() - began) < STOP_LINGER_S or (
+            spent < STOP_LINGER_MAX_S and node.clock.awaiting_final(time.monotonic())
+        ):
             executor.spin_once(timeout_sec=0.05)
         node.close()
         return _report(node)

@@ -31,6 +31,8 @@ __all__ = [
     "RUN_DEFAULTS",
     "SETTLE_S",
     "START_REPORT_S",
+    "STOP_LINGER_MAX_S",
+    "STOP_LINGER_S",
     "SUPERVISOR_DEFAULTS",
     "SUPERVISOR_NODE",
     "agent_node_name",
@@ -134,6 +136,12 @@ HEARTBEAT_S = 0.25
 START_REPORT_S = 1.0
 # After the stop tick, how long to wait for neighbours' last broadcasts before FINAL.
 FINAL_WAIT_S = 2.0
+# A supervisor that ended the run stays at least STOP_LINGER_S for the stop tick to go
+# out; after a fault, up to STOP_LINGER_MAX_S while agents heard within agent_timeout have
+# not said FINAL. At N = 256, agents of starved processes missed a stop sent 0.3 s before
+# the supervisor left, and waited out their whole patience (30 s) for a tick.
+STOP_LINGER_S = 0.3
+STOP_LINGER_MAX_S = FINAL_WAIT_S + 2.0
 # At the end, how long an agent process waits for its readers to acknowledge its last
 # messages (the FINAL report above all) before it leaves.
 SETTLE_S = 2.0

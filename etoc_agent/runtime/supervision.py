@@ -357,6 +357,15 @@ class RunClock:
                 return self._fault(f"agents {stale} did not report the last tick")
         return self._heartbeat(now)
 
+    def awaiting_final(self, now: float) -> list[int]:
+        """Agents heard within ``agent_timeout`` that have not sent FINAL: alive, and
+        perhaps without the stop tick yet (a dead agent, the fault itself, is not)."""
+        return [
+            i
+            for i, a in self.agents.items()
+            if a.final is None and now - a.last_heard < self.agent_timeout
+        ]
+
     def _not_starting(self, now: float) -> str | None:
         """Why the run cannot start, once it cannot: the start-up timeout has passed, or
         agents that reported (every START_REPORT_S until tick 0) have been silent for as

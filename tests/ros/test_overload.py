@@ -52,5 +52,9 @@ def test_an_overloaded_run_names_the_process_its_lag_and_its_cpu(tmp_path):
     )
     assert "OVERLOADED: agents 1-4 (process 1)" in shown.stdout, shown.stdout
     # Stopped mid-catch-up, an agent once printed rcl's "publisher's context is invalid".
+    # A fault's stop tick reaches the starved agents too: the supervisor stays while live
+    # agents lack FINAL (contracts.STOP_LINGER_S); none waits out its patience.
     for log in (out / "logs").glob("agent_*.log"):
-        assert "Traceback" not in log.read_text(), log.read_text()[-2000:]
+        text = log.read_text()
+        assert "Traceback" not in text, text[-2000:]
+        assert "no tick from the supervisor" not in text, text[-2000:]

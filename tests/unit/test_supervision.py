@@ -270,3 +270,13 @@ def test_an_agent_whose_first_batch_comes_after_an_overload_fault_is_named_in_it
     (episode,) = c.overload.episodes()
     assert episode["agents"] == [1, 2, 3] and episode["pid"] == 77
     assert c.overload.sentence().startswith("overloaded: agents 1-3 (process 1) fell ")
+
+
+def test_after_the_end_the_supervisor_waits_only_for_live_agents_without_final():
+    c = _started(n_ticks=3)
+    assert c.awaiting_final(1.0) == [1, 2, 3]
+    c.on_report(2, _report(FINAL), 1.1, 100.0, True)
+    c.on_batch(1, _batch(0, 2), 1.5, 100.0)  # heard at 1.5; agent 3 last at 0.2
+    assert c.awaiting_final(1.6) == [1, 3]
+    assert c.awaiting_final(0.2 + 2.0 + 0.01) == [1]  # 3 silent for agent_timeout: dead
+    assert c.awaiting_final(1.5 + 2.0 + 0.01) == []
