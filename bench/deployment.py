@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import machine_pauses  # noqa: E402
-from results_io import machine, use_own_domain, write_json  # noqa: E402
+from results_io import log_tails, machine, use_own_domain, write_json  # noqa: E402
 
 from etoc_agent.records.inspect import traffic  # noqa: E402
 from etoc_agent.records.reader import read_bag  # noqa: E402
@@ -239,7 +239,9 @@ def _launch(
         text=True,
     )
     if proc.returncode != 0 and not (may_fail and (out / "bag").exists()):
-        raise RuntimeError(f"N={n}: launch.sh exited {proc.returncode}: {proc.stderr[-2000:]}")
+        raise RuntimeError(
+            f"N={n}: launch.sh exited {proc.returncode}: {proc.stderr[-2000:]}{log_tails(out)}"
+        )
     return out, began_unix, time.perf_counter() - began
 
 

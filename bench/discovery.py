@@ -31,7 +31,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from results_io import machine, use_own_domain, write_json  # noqa: E402
+from results_io import log_tails, machine, use_own_domain, write_json  # noqa: E402
 
 from etoc_agent.records.reader import read_bag  # noqa: E402
 from etoc_plant_sim.generate import random_scenario_dict  # noqa: E402
@@ -81,17 +81,6 @@ def launch_to_end(scenario: Path, out: Path, *options: str, watch=None) -> tuple
             f"{out.name}: launch.sh exited {proc.returncode}: {stderr[-2000:]}{log_tails(out)}"
         )
     return began_unix, time.perf_counter() - began
-
-
-def log_tails(out: Path, lines: int = 12, most: int = 8) -> str:
-    """The last ``lines`` of each process's log of a failed run: the run's folder goes with
-    its temporary one, and a CI smoke that failed on discovery (2026-12-25, "never
-    discovered") left nothing to say why."""
-    logs = sorted((out / "logs").glob("*.log"))[:most]
-    return "".join(
-        f"\n--- {log.name}:\n" + "\n".join(log.read_text(errors="replace").splitlines()[-lines:])
-        for log in logs
-    )
 
 
 def one_host(n: int, mode: str, workdir: Path, k: int) -> dict:

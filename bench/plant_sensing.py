@@ -42,7 +42,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import machine_pauses  # noqa: E402
 from deployment import TICKING_CPU, _start_unix, per_process, wait_idle  # noqa: E402
-from results_io import machine, write_json  # noqa: E402
+from results_io import log_tails, machine, write_json  # noqa: E402
 
 from etoc_agent.records.reader import read_bag  # noqa: E402
 from etoc_plant_sim.generate import random_scenario_dict  # noqa: E402
@@ -132,6 +132,7 @@ def _launch(
     if proc.returncode != 0 and not (out / "bag").exists():
         raise RuntimeError(
             f"{scenario.name}: launch.sh exited {proc.returncode}: {log.read_text()[-2000:]}"
+            f"{log_tails(out)}"
         )
     return samples, wall
 

@@ -13,7 +13,7 @@ import numpy as np
 from etoc_agent.atomic import write_atomic
 from etoc_plant_sim.kernels import describe
 
-__all__ = ["machine", "use_own_domain", "write_json"]
+__all__ = ["log_tails", "machine", "use_own_domain", "write_json"]
 
 
 def machine() -> dict:
@@ -57,3 +57,14 @@ def write_json(doc: dict, out: Path, indent: int = 1) -> None:
     """Write ``doc`` to ``out`` through a temp file, so a failed run leaves the old one."""
     write_atomic(out, json.dumps(doc, indent=indent) + "\n")
     print(f"wrote {out}")
+
+
+def log_tails(out: Path, lines: int = 12, most: int = 8) -> str:
+    """The last ``lines`` of each process's log of a failed run: the run's folder goes with
+    its temporary one, and a CI smoke that failed on discovery (2026-12-25, "never
+    discovered") left nothing to say why; a deployment smoke did again the same day."""
+    logs = sorted((out / "logs").glob("*.log"))[:most]
+    return "".join(
+        f"\n--- {log.name}:\n" + "\n".join(log.read_text(errors="replace").splitlines()[-lines:])
+        for log in logs
+    )

@@ -347,11 +347,15 @@ if [ -n "$discovery" ]; then
   echo "launch.sh: discovery server ${discovery_pid:+(started here, pid $discovery_pid) }at $discovery" >&2
 fi
 mapfile -t own_keys < <(keystore_of supervisor)
+# SIGUSR1 (an agent process died for good, below) kills a process that has no handler: the
+# supervisor starts with it ignored, until it sets its own (supervisor_loop.py).
+trap '' USR1
 $(in_netns supervisor) etoc-supervisor --ros-args "${params[@]}" ${own_keys[@]+"${own_keys[@]}"} \
   "${supervisor_params[@]}" \
-  -p "scenario_file:=$scenario" -p "bag_dir:=$out/bag" \
+  -p "scenario_file:=$scenario" -p "bag_dir:=$out/bag" -p "died_file:=$out/died" \
   >"$out/logs/supervisor.log" 2>&1 &
 supervisor=$!
+trap - USR1
 pids+=("$supervisor")
 # The supervisor resolves the scenario (the slow part of start-up) while the agents start:
 # grouping them (above) needs only their ids.
@@ -395,48 +399,72 @@ write_pids() {  # the supervisor, the agent processes, then the plant stand-ins
 }
 write_pids
 
-status=0
-if [ "$respawn" = 1 ]; then
-  # Wait for any child; restart a dead agent process (exit status not 0) while the
-  # supervisor runs, at most 3 times each; the supervisor's own end ends the loop.
-  declare -A restarts=()
-  supervisor_done=0
-  while [ "$supervisor_done" = 0 ]; do
-    live=()
-    for pid in "${pids[@]}"; do [ -n "$pid" ] && live+=("$pid"); done
-    ended="" code=0
-    wait -n -p ended "${live[@]}" || code=$?
-    [ -n "$ended" ] || continue
-    if [ "$ended" = "$supervisor" ]; then status=$code; supervisor_done=1; break; fi
-    for idx in "${!pids[@]}"; do
-      [ "${pids[$idx]}" = "$ended" ] || continue
-      pids[idx]=""
-      group="${groups[$((idx - 1))]}"
-      n="${restarts[$idx]:-0}"
-      if [ "$code" != 0 ] && [ "$n" -lt 3 ] && kill -0 "$supervisor" 2>/dev/null; then
-        restarts[$idx]=$((n + 1))
-        echo "launch.sh: agent process [$group] died (status $code); restart $((n + 1)) of 3" >&2
-        echo "launch.sh: restart $((n + 1)) (incarnation $((n + 1))) after status $code" \
-          >>"$out/logs/agent_${group//,/_}.log"
-        start_agents "$group" $((n + 1))
-        pids[idx]=$!
-      elif [ "$code" != 0 ]; then
-        echo "launch.sh: agent process [$group] died (status $code); no restart left" >&2
-        # The supervisor stops waiting out its respawn grace (supervisor_loop.py).
-        kill -USR1 "$supervisor" 2>/dev/null || true
-      fi
+ended_how() {  # ended_how STATUS: "status 139, SIGSEGV"
+  if [ "$1" -gt 128 ]; then
+    echo "status $1, SIG$(kill -l "$(($1 - 128))" 2>/dev/null || echo "$(($1 - 128))")"
+  else
+    echo "status $1"
+  fi
+}
+declare -A restarts=()
+agent_ended() {  # agent_ended INDEX STATUS: an agent process ended while the supervisor runs
+  local idx=$1 code=$2 group="${groups[$(($1 - 1))]}" n why
+  pids[idx]=""
+  if [ "$code" != 0 ]; then
+    n="${restarts[$idx]:-0}"
+    if [ "$respawn" = 1 ] && [ "$n" -lt 3 ] && kill -0 "$supervisor" 2>/dev/null; then
+      restarts[$idx]=$((n + 1))
+      echo "launch.sh: agent process [$group] died ($(ended_how "$code")); restart $((n + 1)) of 3" >&2
+      echo "launch.sh: restart $((n + 1)) (incarnation $((n + 1))) after status $code" \
+        >>"$out/logs/agent_${group//,/_}.log"
+      start_agents "$group" $((n + 1))
+      pids[idx]=$!
       write_pids
-    done
-  done
-elif [ -n "$progress" ]; then
-  # Display only (not synchronisation): redraw the line while the supervisor runs.
-  while kill -0 "$supervisor" 2>/dev/null; do
+    else
+      why="no restart left"
+      [ "$respawn" = 1 ] || why="not restarted (no --respawn)"
+      echo "launch.sh: agent process [$group] died ($(ended_how "$code")); $why" >&2
+      echo "launch.sh: died ($(ended_how "$code")); $why" >>"$out/logs/agent_${group//,/_}.log"
+      echo "$group" >>"$out/died"
+      # The supervisor names its silent agents after agent_timeout, not its longer waits
+      # (the respawn grace; at start-up 6 x agent_timeout): supervisor_loop.py.
+      kill -USR1 "$supervisor" 2>/dev/null || true
+    fi
+  fi
+}
+
+# Until the supervisor ends: an agent process that dies is named at once (and restarted
+# with --respawn, at most 3 times each). A CI run lost two at start-up, and nothing said
+# so until the supervisor gave up on them 180 s later.
+status=0 supervisor_done=0
+while kill -0 "$supervisor" 2>/dev/null; do
+  if [ -n "$progress" ]; then
+    # Display only (not synchronisation): redraw the line; look at the agents meanwhile.
     [ -f "$progress" ] && printf '\r\033[K%s' "$(cat "$progress" 2>/dev/null)" >&2
     sleep 0.5
+    for idx in "${!pids[@]}"; do
+      pid="${pids[$idx]}"
+      [ "$idx" -gt 0 ] && [ -n "$pid" ] && ! kill -0 "$pid" 2>/dev/null || continue
+      code=0
+      wait "$pid" 2>/dev/null || code=$?
+      agent_ended "$idx" "$code"
+    done
+    continue
+  fi
+  live=()
+  for pid in "${pids[@]}"; do [ -n "$pid" ] && live+=("$pid"); done
+  ended="" code=0
+  wait -n -p ended "${live[@]}" 2>/dev/null || code=$?  # launch.sh names it, not bash
+  [ -n "$ended" ] || continue
+  if [ "$ended" = "$supervisor" ]; then status=$code; supervisor_done=1; break; fi
+  for idx in "${!pids[@]}"; do
+    [ "${pids[$idx]}" = "$ended" ] && agent_ended "$idx" "$code"
   done
-  [ -f "$progress" ] && printf '\r\033[K%s\n' "$(cat "$progress" 2>/dev/null)" >&2
+done
+if [ "$supervisor_done" = 0 ]; then
+  [ -n "$progress" ] && [ -f "$progress" ] && printf '\r\033[K%s\n' "$(cat "$progress" 2>/dev/null)" >&2
+  wait "$supervisor" || status=$?
 fi
-[ "$respawn" = 1 ] || wait "$supervisor" || status=$?
 grep -h "etoc-supervisor: \(error\|warning\)" "$out/logs/supervisor.log" >&2 || true
 if [ "$status" = 3 ]; then
   echo "launch.sh: WARNING: the run completed but is not clean (rejected or invalid messages, an unaccounted link, an unexpected publisher or an agent restarted without its checkpoint): etoc inspect $out/bag" >&2

@@ -24,6 +24,7 @@ from etoc_agent.ros.executor import (
     cpu_seconds,
     interrupted,
     make_executor,
+    name_crashes,
     peak_rss_mib,
     serve_ready,
     tight_timer_slack,
@@ -86,6 +87,7 @@ def run_agents(
 ) -> int:
     """``etoc-agent``: bad input exits 2 with one line, a failed agent 1, a signal 130."""
     argv = list(sys.argv if args is None else ["etoc-agent", *args])
+    name_crashes()
     tight_timer_slack()  # realtime waits end on time (lag p50 0.31 -> 0.28 ms, N = 16)
     use_dds_profile()
     rclpy.init(args=argv)

@@ -35,22 +35,35 @@ def become_super_client() -> None:
         os.environ[SUPER_CLIENT_ENV] = "TRUE"
 
 
-def unfound(missing: list[int], discovered: Collection[str], server: str | None) -> str:
-    """What a start-up fault adds about agents whose nodes DDS never discovered: the
-    difference between a silent agent and one nobody could find (blocked multicast, an
-    unreachable server)."""
-    lost = [i for i in missing if agent_node_name(i) not in discovered]
-    if not lost:
-        return ""
-    if server:
-        return (
+def unfound(
+    missing: list[int],
+    discovered: Collection[str],
+    server: str | None,
+    seen: Collection[str] = (),
+) -> str:
+    """What a start-up fault adds about agents whose nodes DDS does not list now: never
+    discovered (blocked multicast, an unreachable server), or ``seen`` before and gone
+    since (the process ended, or stopped announcing itself: a frozen or crashed one)."""
+    absent = [i for i in missing if agent_node_name(i) not in discovered]
+    gone = [i for i in absent if agent_node_name(i) in seen]
+    lost = [i for i in absent if i not in gone]
+    words = ""
+    if gone:
+        words += (
+            f"; agents {gone} were discovered, then left the graph (their processes "
+            "ended, or stopped announcing themselves)"
+        )
+    if lost and server:
+        words += (
             f"; agents {lost} were never discovered through the discovery server {server}"
             " (is it running, and reachable from every host?)"
         )
-    return (
-        f"; agents {lost} were never discovered: multicast discovery found no node of "
-        "theirs (blocked between the hosts? --discovery-server, docs/deployment.md)"
-    )
+    elif lost:
+        words += (
+            f"; agents {lost} were never discovered: multicast discovery found no node of "
+            "theirs (blocked between the hosts? --discovery-server, docs/deployment.md)"
+        )
+    return words
 
 
 def _alive(pid: int) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import resource
 import time
 from collections.abc import Callable
@@ -17,6 +18,7 @@ __all__ = [
     "cpu_seconds",
     "interrupted",
     "make_executor",
+    "name_crashes",
     "peak_rss_mib",
     "rss_mib",
     "serve_ready",
@@ -36,6 +38,13 @@ def interrupted(exc: BaseException) -> bool:
     if isinstance(exc, rclpy_implementation.RCLError):
         return not rclpy.ok()
     return True
+
+
+def name_crashes() -> None:
+    """A crash in C (a segfault in the RMW or the executor) prints every thread's Python
+    stack to the process's log instead of ending it without a word: a CI run lost two
+    agent processes at start-up and nothing in its logs said how (2026-12-25)."""
+    faulthandler.enable(all_threads=True)
 
 
 def tight_timer_slack(ns: int = 1) -> bool:

@@ -53,6 +53,7 @@ DIAGNOSTICS_QOS = QoSProfile(
 )
 PUBLISH_S = 1.0  # a DiagnosticArray at least this often (wall time)
 EVALUATE_S = 0.5  # the levels are looked at this often; a change is published at once
+SEEN_EVERY_S = 1.0  # during the start-up, the graph's node names are noted this often
 RUN_STATUS = "etoc/run"
 HARDWARE_ID = "etoc"
 # A status as assessed: its level, its words, and (agent id, facts) for an agent's.
@@ -89,10 +90,13 @@ class Operations:
         self._evaluated = -math.inf
         self.cpu_s = 0.0  # what /diagnostics cost this thread (the result's diagnostics_cpu_s)
         self._next_publish = 0.0  # monotonic: the first array at once
-        lacks = clock.lacks  # the start-up fault: also the agents nobody ever discovered
+        # The start-up fault: also the agents nobody discovered, or that left since.
+        self.seen: set[str] = set()  # node names listed during the start-up
+        self._looked = -math.inf
+        lacks = clock.lacks
         clock.lacks = lambda missing: (
             lacks(missing)
-            + unfound(missing, set(node.get_node_names()), self.server.server)
+            + unfound(missing, set(node.get_node_names()), self.server.server, self.seen)
             + (f"; {self.server.words}" if self.server.words else "")
         )
 
@@ -111,6 +115,9 @@ class Operations:
 
     def _tick(self, now: float) -> None:
         self.server.check(now, self.node.clock.sim_now)
+        if self.node.clock.tick < 0 and now - self._looked >= SEEN_EVERY_S:
+            self._looked = now
+            self.seen.update(self.node.get_node_names())
         due = now >= self._next_publish
         if not due and now - self._evaluated < EVALUATE_S:
             return

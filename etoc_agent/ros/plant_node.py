@@ -34,7 +34,13 @@ from std_msgs.msg import Float64MultiArray
 
 from etoc_agent.ros.agent_loop import _agent_ids
 from etoc_agent.ros.auth import load_auth
-from etoc_agent.ros.executor import STOPPED, interrupted, make_executor, tight_timer_slack
+from etoc_agent.ros.executor import (
+    STOPPED,
+    interrupted,
+    make_executor,
+    name_crashes,
+    tight_timer_slack,
+)
 from etoc_agent.ros.params import declare
 from etoc_agent.ros.qos import COMMAND_QOS, READER_QOS, SENSOR_WRITER_QOS, use_dds_profile
 from etoc_agent.runtime.contracts import EXIT_BAD_INPUT, EXIT_INTERRUPTED, RUN_DEFAULTS
@@ -168,6 +174,7 @@ class PlantHost(Node):
 
 def main(args: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if args is None else ["etoc-plant", *args])
+    name_crashes()
     tight_timer_slack()
     use_dds_profile()
     rclpy.init(args=argv)

@@ -11,13 +11,14 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
 from etoc_agent.ros.discovery import become_super_client
-from etoc_agent.ros.executor import cpu_seconds, make_executor, peak_rss_mib
+from etoc_agent.ros.executor import cpu_seconds, make_executor, name_crashes, peak_rss_mib
 from etoc_agent.ros.qos import use_dds_profile
 from etoc_agent.runtime.contracts import (
     EXIT_BAD_INPUT,
@@ -37,14 +38,16 @@ __all__ = ["run_supervisor"]
 def run_supervisor(make_node: Callable[[], SupervisorNode], args: Sequence[str] | None) -> int:
     """``etoc-supervisor``: bad input exits 2 with one line, a signal ends the run cleanly."""
     argv = list(sys.argv if args is None else ["etoc-supervisor", *args])
+    name_crashes()
     use_dds_profile()
     become_super_client()
     rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     interrupted: list[str] = []
     signal.signal(signal.SIGINT, lambda *_: interrupted.append("SIGINT"))
     signal.signal(signal.SIGTERM, lambda *_: interrupted.append("SIGTERM"))
-    # launch.sh --respawn: an agent process died with no restart left. A silent agent is
-    # then named after agent_timeout, without the grace a restart gets (it waited 30 s).
+    # launch.sh: an agent process died with no restart to come. A silent agent is then
+    # named after agent_timeout, without the grace a restart gets (it waited 30 s) or the
+    # start-up's longer patience.
     given_up: list[int] = []
     signal.signal(signal.SIGUSR1, lambda *_: given_up.append(1))
     node = None
@@ -60,7 +63,9 @@ def run_supervisor(make_node: Callable[[], SupervisorNode], args: Sequence[str] 
         while node.exit_code is None and not interrupted:
             executor.spin_once(timeout_sec=0.2)
             if given_up:
+                given_up.clear()
                 node.clock.respawn_grace = 0.0
+                node.clock.died |= _died(str(node.run["died_file"]))
         if interrupted and node.exit_code is None:
             node.close(EXIT_INTERRUPTED, f"interrupted by {interrupted[0]}")
         # Let the stop tick and the last messages reach everyone before leaving: after a
@@ -85,6 +90,15 @@ def run_supervisor(make_node: Callable[[], SupervisorNode], args: Sequence[str] 
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def _died(path: str) -> set[int]:
+    """The agents of the processes launch.sh saw die for good (its ``died_file``)."""
+    try:
+        text = Path(path).read_text() if path else ""
+    except OSError:
+        return set()
+    return {int(i) for line in text.split() for i in line.split(",") if i.isdigit()}
 
 
 def _report(node: SupervisorNode) -> int:

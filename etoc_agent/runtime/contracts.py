@@ -112,6 +112,9 @@ SUPERVISOR_DEFAULTS: dict[str, object] = {
     # may die mid-run: ros/discovery.py); 0 = none of ours. The address is the process's
     # own ROS_DISCOVERY_SERVER.
     "discovery_server_pid": 0,
+    # launch.sh: where it appends the agents of a process that died for good ("2,3", a
+    # line each) before it sends SIGUSR1; "" = none (supervisor_loop.py).
+    "died_file": "",
     # launch.sh --live PORT: the run served to Foxglove over its WebSocket protocol
     # (ros/live_view.py) on live_host:live_port (0 = off), at most live_rate messages a
     # second per channel.

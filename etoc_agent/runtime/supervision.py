@@ -135,6 +135,9 @@ class RunClock:
     ended: bool = False
     # Realtime, launch.sh --respawn: extra seconds a silent agent has to come back.
     respawn_grace: float = 0.0
+    # Agents whose process launch.sh saw die with no restart to come (SIGUSR1): silent,
+    # they are named after agent_timeout, at start-up too.
+    died: set[int] = field(default_factory=set)
     # External plants (plant_watch.py): what else the start-up fault names of agents not
     # ready, and the fault of a sensor fallen silent while the run runs (or None).
     lacks: Callable[[list[int]], str] = lambda missing: ""
@@ -375,10 +378,11 @@ class RunClock:
         eager: a bench run at N = 64 had two agents silent for 30 s at start-up.)"""
         timed_out = now - self.started > self.startup_timeout
         patience = max(AGENT_PATIENCE * self.agent_timeout, 5 * START_REPORT_S)
-        left = [
+        left = [  # an agent of a dead process: after agent_timeout, also one never heard
             i
             for i, a in self.agents.items()
-            if a.last_heard > self.started and now - a.last_heard > patience
+            if (a.last_heard > self.started and now - a.last_heard > patience)
+            or (i in self.died and now - a.last_heard > self.agent_timeout)
         ]
         missing = [i for i, a in self.agents.items() if not (a.ready and a.state_seen)]
         if not timed_out and not left:
@@ -395,9 +399,11 @@ class RunClock:
             return f"agents {missing} {why}{lacking}{self.lacks(missing)}"
         if timed_out:
             return "agents do not all subscribe to the tick topic"
+        silent = self.agent_timeout if set(left) <= self.died else patience
+        died = " (launch.sh saw their process die; its log says how)" * bool(self.died)
         return (
             f"agents {left} stopped answering during start-up: no report for "
-            f"{patience:.1f} s{lacking}{self.lacks(named)}"
+            f"{silent:.1f} s{died}{lacking}{self.lacks(named)}"
         )
 
     def _heartbeat(self, now: float) -> list[Order]:

@@ -215,6 +215,8 @@ def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):
     assert proc.returncode == 1, stdout + stderr
     assert took < 2 + 8, f"took {took:.1f} s to notice"
     assert "agent 2 stopped answering" in stderr
+    # launch.sh names the process and how it ended, at once.
+    assert "agent process [2] died (status 137, SIGKILL); not restarted" in stderr, stderr
     summary = inspect_summary(read_bag(out / "bag"))
     assert summary["ended"] == "fault" and "agent 2" in summary["detail"]
     assert summary["file_complete"] and not summary["ended_normally"]
@@ -224,6 +226,29 @@ def test_a_killed_agent_ends_the_run_with_its_name_and_a_valid_bag(tmp_path):
         ticks = [m.tick for m in reports]
         assert ticks == list(range(-1, len(ticks) - 1)), f"agent {i}"
     assert not any(alive(p) for p in [supervisor, *agents])
+
+
+def test_an_agent_process_that_dies_at_start_up_is_named_after_agent_timeout(tmp_path):
+    """A CI run lost two agent processes before the start; nothing said so until the
+    supervisor gave up on them 6 x agent_timeout (180 s) later. The plants here are
+    external with no stand-in, so the run cannot start and the kill lands before it."""
+    out = tmp_path / "startup_death"
+    proc = start(PAPER, out, "--clock", "realtime", "--external-plants", "--no-plant-standins",
+                 "--agent-timeout", "3", "--startup-timeout", "120")  # fmt: skip
+    log = out / "logs" / "supervisor.log"
+    # The supervisor's first line comes after it handles SIGUSR1 (supervisor_loop.py).
+    wait_until(lambda: log.exists() and "etoc_supervisor" in log.read_text(), 60)
+    wait_until(lambda: (out / "pids").exists() and len(pids(out)) >= 5, 30)
+    os.kill(pids(out)[2], signal.SIGKILL)  # the supervisor, then agents 1, 2, ...
+    killed_at = time.monotonic()
+    stdout, stderr = proc.communicate(timeout=90)
+    took = time.monotonic() - killed_at
+    assert proc.returncode == 1, stdout + stderr
+    assert "agent process [2] died (status 137, SIGKILL); not restarted" in stderr, stderr
+    assert "agents [2] stopped answering during start-up: no report for 3.0 s" in stderr, stderr
+    assert "launch.sh saw their process die" in stderr, stderr
+    # 6 x agent_timeout is 18 s: the supervisor named it after agent_timeout instead.
+    assert took < 12, f"took {took:.1f} s"
 
 
 def test_ctrl_c_stops_every_child_and_finishes_the_bag(tmp_path):

@@ -107,7 +107,7 @@ def test_a_killed_agent_is_respawned_resumes_from_its_checkpoint_and_the_team_re
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert "agent process [2] died (status 137); restart 1 of 3" in stderr
+    assert "agent process [2] died (status 137, SIGKILL); restart 1 of 3" in stderr
     rec = read_bag(out / "bag")
     summary = inspect_summary(rec)
     # Clean, unless the host starved it: then it says so, and _accounted_unless_overloaded
@@ -236,7 +236,7 @@ def test_after_three_restarts_a_dead_agent_ends_the_run_naming_it(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 1, stdout + stderr
-    assert "restart 3 of 3" in stderr and "died (status 137); no restart left" in stderr
+    assert "restart 3 of 3" in stderr and "died (status 137, SIGKILL); no restart left" in stderr
     # Under load the detail may lead with an overload (a suite run beside other work:
     # "overloaded: agents ... fell ... behind; that process used 0.04 of a core; agent 2
     # stopped answering").

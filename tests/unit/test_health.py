@@ -97,6 +97,10 @@ def test_agents_never_discovered_are_named_with_the_way_discovery_went():
     assert "agents [2] were never discovered" in text and "multicast" in text
     text = unfound([1, 2], set(), "10.0.0.1:11811")
     assert "agents [1, 2]" in text and "discovery server 10.0.0.1:11811" in text
+    # Seen during the start-up and gone now: they left, they were not lost.
+    text = unfound([1, 2, 3], {"etoc_agent_1"}, None, {"etoc_agent_1", "etoc_agent_2"})
+    assert "agents [2] were discovered, then left the graph" in text
+    assert "agents [3] were never discovered" in text and "[2, 3]" not in text
 
 
 def test_the_server_watch_names_a_server_that_exited_once():

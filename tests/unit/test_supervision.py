@@ -249,6 +249,25 @@ def test_agents_that_fall_silent_before_the_start_are_named_before_the_timeout()
     ]
 
 
+def test_once_launch_sh_saw_a_process_die_a_silent_agent_is_named_after_agent_timeout():
+    """A CI run lost two agent processes at start-up and the supervisor waited 6 x
+    agent_timeout (180 s) before it named them. launch.sh's SIGUSR1 says a process died
+    for good: its agents, silent or never heard, are named after agent_timeout."""
+    c = _clock()  # agent_timeout 2 s
+    c.on_report(1, _report(WAITING, waiting_for=[2]), 0.2, 100.0, True)
+    for t in range(1, 4):  # agent 1 keeps reporting; 2 never did; 3 went silent at 0.3
+        c.on_report(3, _report(READY), 0.3, 100.0, True) if t == 1 else None
+        c.on_report(1, _report(WAITING, waiting_for=[2]), t + 0.1, 100.0 + t, True)
+        assert c.on_watchdog(t + 0.15, 100.0 + t, True) == []  # 6 x 2 s: not yet
+    c.died = {2, 3}  # their process died; agent 1's lives, waiting for agent 2
+    outs = c.on_watchdog(3.2, 103.2, True)
+    assert len(outs) == 1 and outs[0].code == 1
+    assert outs[0].detail.startswith(
+        "agents [2, 3] stopped answering during start-up: no report for 2.0 s "
+        "(launch.sh saw their process die; its log says how)"
+    )
+
+
 def test_an_agent_whose_first_batch_comes_after_an_overload_fault_is_named_in_its_process():
     """test_overload named "agents 2-4 (process 1)" in 1 of 2 runs: agent 1's first batch
     came after the run had ended on its process-mates' lag, and a batch after the end was
