@@ -16,6 +16,21 @@ for tool in cmake cc c++ make; do
   command -v "$tool" >/dev/null 2>&1 || die "missing system tool: $tool (e.g. apt-get install cmake build-essential)"
 done
 
+# The installer: uv, pinned in requirements.txt and installed by pip, took 31 s for the
+# pinned set on a fresh clone where pip took about 150 s (2026-12-25, this machine, both
+# with bytecode compiled). uv does not read pip's configuration (pip.conf, PIP_*): where uv
+# cannot be had or fails (an index only pip is configured for, say) pip does it, as before,
+# and the log says so. ETOC_INSTALLER=pip chooses pip.
+install() {  # install PIP-ARGS...: into .venv, by uv if it works, else by pip
+  local uv="$venv/bin/uv"
+  if [ "${ETOC_INSTALLER:-uv}" = uv ] && { [ -x "$uv" ] || "$venv/bin/python" -m pip install \
+      --disable-pip-version-check -q "$(grep -E '^uv==' requirements.txt)" >>"$log" 2>&1; }; then
+    "$uv" pip install --python "$venv/bin/python" --compile-bytecode -q "$@" >>"$log" 2>&1 && return 0
+    echo "setup.sh: uv pip install $* failed; pip installs instead" >>"$log"
+  fi
+  "$venv/bin/python" -m pip install --disable-pip-version-check -q "$@" >>"$log" 2>&1
+}
+
 hash_of() { cat "$@" | sha256sum | cut -d' ' -f1; }
 req_hash=$(hash_of requirements.txt pyproject.toml)
 build_hash=$(hash_of etoc_msgs_schema/msg/*.msg ros_ws/src/etoc_msgs/CMakeLists.txt ros_ws/src/etoc_msgs/package.xml requirements.txt)
@@ -27,10 +42,9 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 if [ "$(cat "$venv/.etoc-requirements" 2>/dev/null)" != "$req_hash" ]; then
   mkdir -p "$(dirname "$log")"
-  "$venv/bin/python" -m pip install --disable-pip-version-check -q -r requirements.txt >"$log" 2>&1 \
-    || { tail -5 "$log" >&2; die "pip install -r requirements.txt failed (full log: $log)"; }
-  "$venv/bin/python" -m pip install --disable-pip-version-check -q --no-deps -e . >>"$log" 2>&1 \
-    || { tail -5 "$log" >&2; die "pip install -e . failed (full log: $log)"; }
+  : >"$log"
+  install -r requirements.txt || { tail -5 "$log" >&2; die "installing requirements.txt failed (full log: $log)"; }
+  install --no-deps -e . || { tail -5 "$log" >&2; die "installing etoc itself (-e .) failed (full log: $log)"; }
   # The project's own modules, compiled once: an editable install leaves them to each
   # process, and with PYTHONDONTWRITEBYTECODE set (this machine's environment, and CI's)
   # every process compiled them again (a supervisor's imports: 2.0 -> 1.7 s). A module
