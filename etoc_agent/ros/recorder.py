@@ -135,12 +135,21 @@ class Recorder:
         parsed = agent_topic_id(topic)
         assert parsed is not None, topic  # only agents' topics are recorded raw
         sender = parsed[0]
+        # With keys, a good tag says the bytes are the sender's own serialisation: a message
+        # that no handler and no check reads is stored undecoded. The control updates of the
+        # paper's example (nearly one a tick per agent) took 17 % of the supervisor's
+        # samples in their decoding (py-spy, lockstep). Without keys, decoding is the only
+        # check that the bytes are a message at all.
+        decoded = handler is not None or validate is not None or not self.auth.on
 
         def receive(data: bytes) -> None:
             # The tag before decoding: a flood's forged messages cost a tag each.
             why = self.auth.check_raw(topic, data, sender)
             if why is not None:
                 self.reject(topic, type_name(cls), why, data)
+                return
+            if not decoded:
+                self.bag.write(topic, data)
                 return
             try:
                 msg = decode(data)
