@@ -281,7 +281,9 @@ def _over_mpi(row, ref, ref_k, iterations, spec, use_mpi, mpirun, name, log):
     return ref
 
 
-def run_case(case: dict, seeds, iterations, use_mpi, mpirun, log=print) -> dict:
+def run_case(
+    case: dict, seeds, iterations, use_mpi, mpirun, log=print, smoke: bool = False
+) -> dict:
     """Tune the stepsize, run DISROPT (or the faithful implementation), count messages."""
     from etoc_plant_sim.convergence import iterations_to_tolerance
     from etoc_plant_sim.cost import stacked_gradient
@@ -313,13 +315,21 @@ def run_case(case: dict, seeds, iterations, use_mpi, mpirun, log=print) -> dict:
     row.update(
         _settling(est, sc.y_star, lambda k: float(k), lambda k: 2 * k * outdeg, log, row["name"])
     )
-    row["admm"] = admm_case(sc, costs, grad, x0s, use_mpi, mpirun, log)
+    admm_iterations = 200 if smoke else 1000
+    row["admm"] = admm_case(sc, costs, grad, x0s, use_mpi, mpirun, log, admm_iterations, smoke)
     return row
 
 
-def admm_case(sc, costs, grad, x0s, use_mpi, mpirun, log, iterations: int = 1000) -> dict:
+def admm_case(
+    sc, costs, grad, x0s, use_mpi, mpirun, log, iterations: int = 1000, smoke: bool = False
+) -> dict:
     """Consensus ADMM on the same costs and initial values, the graph taken undirected;
-    the penalty is the grid's best median iterations to 1e-3 on the first 3 conditions."""
+    the penalty is the grid's best median iterations to 1e-3 on the first 3 conditions.
+    ``smoke``: three penalties tried for 100 iterations, then 200 (the grid took 54 of
+    the smoke's 61 s, each trial running its 400 iterations to the end)."""
+    penalties, trial_iterations = (0.5, 1.5, 5.0), 100
+    if not smoke:
+        penalties, trial_iterations = PENALTIES, 400
     from etoc_plant_sim.convergence import iterations_to_tolerance
 
     adj = undirected(sc.graph.L)
@@ -330,12 +340,17 @@ def admm_case(sc, costs, grad, x0s, use_mpi, mpirun, log, iterations: int = 1000
             return consensus_admm(adj, grad, hess, x0, rho, k)
 
     trials = {}
-    for rho in PENALTIES:
-        ks = [iterations_to_tolerance(run(x0, rho, 400), sc.y_star, 1e-3) for x0 in x0s[:3]]
+    for rho in penalties:
+        ks = [
+            iterations_to_tolerance(run(x0, rho, trial_iterations), sc.y_star, 1e-3)
+            for x0 in x0s[:3]
+        ]
         trials[str(rho)] = None if None in ks else float(np.median(ks))
     ok = {r: k for r, k in trials.items() if k is not None}
     if not ok:
-        raise RuntimeError(f"no ADMM penalty in {PENALTIES} converges within 400 iterations")
+        raise RuntimeError(
+            f"no ADMM penalty in {penalties} converges within {trial_iterations} iterations"
+        )
     rho = float(min(ok, key=ok.get))
     ref = np.stack([run(x0, rho, iterations) for x0 in x0s])
     ref_k = [iterations_to_tolerance(e, sc.y_star, 1e-3) for e in ref]
@@ -379,7 +394,8 @@ def main(argv: list[str] | None = None) -> int:
     for case in cases:
         n = len(case["data"]["agents"])
         print(f"peer: {case['name']} (N = {n})", flush=True)
-        rows.append(run_case(case, case_seeds(case, seeds), iterations, n <= MPI_MAX_N, mpirun))
+        seeds_of = case_seeds(case, seeds)
+        rows.append(run_case(case, seeds_of, iterations, n <= MPI_MAX_N, mpirun, smoke=args.smoke))
     doc = {
         "benchmark": "peer_disropt",
         "smoke": args.smoke,
