@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
-from etoc_msgs.msg import Ack, Plan, StateBroadcast, Tick
+from etoc_msgs.msg import Ack, ControlUpdate, Plan, StateBroadcast, Tick
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
@@ -211,6 +211,30 @@ def test_an_agent_host_and_an_outsider_cannot_speak_for_agent_1(attacked):
     reasons = summary["rejected_messages"][STATE_1]["reasons"]
     assert reasons.get(BAD_TAG) == 2, reasons
     assert (attacked.store / "agent_1.key").exists()  # a given keystore is the user's: kept
+
+
+def test_without_keys_malformed_bytes_on_a_topic_nothing_reads_are_rejected(tmp_path):
+    """With keys, the recorder stores a control update (read by nothing in the supervisor)
+    undecoded, its tag vouching for the bytes. Without keys (--no-auth), decoding is the
+    only check: malformed bytes on agent 1's control topic are rejected, not stored."""
+    control_1 = "/etoc/agent_1/control"
+    out, domain = tmp_path / "run", fresh_domain_id()
+    proc = start(PAPER, out, "--duration", str(PLAN_RUN), "--no-auth", domain=domain)
+    intruder = Intruder(domain)
+    try:
+        intruder.publisher(ControlUpdate, control_1)
+        wait_mid_run(out, ticks=5, proc=proc)
+        for data in MALFORMED:
+            intruder.send(ControlUpdate, control_1, data, 1)  # the recorder reads it
+        still_running(proc)  # sent mid-run
+    finally:
+        output = _finish(proc, [intruder])
+    assert proc.returncode == EXIT_SUSPECT, output
+    summary = inspect_summary(read_bag(out / "bag"))
+    assert summary["authenticated"] is False
+    reasons = summary["rejected_messages"][control_1]["reasons"]
+    assert sum(n for r, n in reasons.items() if r.startswith("malformed: ")) == 3, reasons
+    assert _counts(summary) == _twin(duration=PLAN_RUN)  # nothing of them stored as agent 1's
 
 
 def _plan_of(bag) -> bytes:
