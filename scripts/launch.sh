@@ -198,8 +198,11 @@ if [ "$auth" = 1 ]; then
     ephemeral_keys="$keys"
   fi
   [ -f "$keys/roster.json" ] || die "--keys: $keys/roster.json: no such file (make one with etoc keys)"
-  # Every process of this launch runs on this host: check all their keys before starting any.
-  etoc keys "$scenario" --check "$keys" ${keys_for[@]+"${keys_for[@]}"} >/dev/null || exit 2
+  # Every process of this launch runs on this host: check all their keys before starting any
+  # (a keystore made just now for this run alone holds them: 0.24 s a launch saved).
+  if [ -z "$ephemeral_keys" ] || [ ${#keys_for[@]} -gt 0 ]; then
+    etoc keys "$scenario" --check "$keys" ${keys_for[@]+"${keys_for[@]}"} >/dev/null || exit 2
+  fi
   keys="$(cd "$keys" && pwd)"
   [ -n "$run_id" ] || run_id=$(python -c 'import secrets; print(secrets.token_hex(16))')
   [[ "$run_id" =~ ^[A-Za-z0-9_-]+$ ]] || die "--run-id: letters, digits, _ and - only, got $run_id"
