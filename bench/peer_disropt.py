@@ -315,22 +315,20 @@ def run_case(
     row.update(
         _settling(est, sc.y_star, lambda k: float(k), lambda k: 2 * k * outdeg, log, row["name"])
     )
-    admm_iterations = 200 if smoke else 1000
-    row["admm"] = admm_case(sc, costs, grad, x0s, use_mpi, mpirun, log, admm_iterations, smoke)
+    row["admm"] = admm_case(sc, costs, grad, x0s, use_mpi, mpirun, log, smoke)
     return row
 
 
-def admm_case(
-    sc, costs, grad, x0s, use_mpi, mpirun, log, iterations: int = 1000, smoke: bool = False
-) -> dict:
+def admm_case(sc, costs, grad, x0s, use_mpi, mpirun, log, smoke: bool = False) -> dict:
     """Consensus ADMM on the same costs and initial values, the graph taken undirected;
     the penalty is the grid's best median iterations to 1e-3 on the first 3 conditions.
     ``smoke``: three penalties tried for 100 iterations, then 200 (the grid took 54 of
     the smoke's 61 s, each trial running its 400 iterations to the end)."""
-    penalties, trial_iterations = (0.5, 1.5, 5.0), 100
-    if not smoke:
-        penalties, trial_iterations = PENALTIES, 400
     from etoc_plant_sim.convergence import iterations_to_tolerance
+
+    penalties, trial_iterations, iterations = (
+        ((0.5, 1.5, 5.0), 100, 200) if smoke else (PENALTIES, 400, 1000)
+    )
 
     adj = undirected(sc.graph.L)
     hess = stacked_hessian(costs)

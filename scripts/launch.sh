@@ -199,7 +199,7 @@ if [ "$auth" = 1 ]; then
   fi
   [ -f "$keys/roster.json" ] || die "--keys: $keys/roster.json: no such file (make one with etoc keys)"
   # Every process of this launch runs on this host: check all their keys before starting any
-  # (a keystore made just now for this run alone holds them: 0.24 s a launch saved).
+  # (a keystore made just now for this run alone holds them: a short launch 4.30 -> 3.95 s).
   if [ -z "$ephemeral_keys" ] || [ ${#keys_for[@]} -gt 0 ]; then
     etoc keys "$scenario" --check "$keys" ${keys_for[@]+"${keys_for[@]}"} >/dev/null || exit 2
   fi
