@@ -25,6 +25,7 @@ import numpy as np
 __all__ = [
     "FLOOR_S",
     "GROWTH",
+    "SKEW_JUDGED_AFTER",
     "SKEW_WINDOW",
     "Histogram",
     "HistogramPool",
@@ -38,6 +39,12 @@ FLOOR_S = 1e-6  # |x| below this counts as 0 (a microsecond: below any clock's r
 SKEW_WINDOW = 30  # batches (one per simulated second in realtime) the skew minimum spans:
 # one batch in 30 s that came through without delay is enough (a loaded 2-core host
 # delayed every batch of one process by over 1 s for 8 s running at N = 128)
+# A clock behind the supervisor's is judged once the agent's window holds this many
+# batches: a delay has to last that long to look like a drift. An N = 128 run that
+# started overloaded (2026-12-25) delivered one agent's first batch 1.95 s after its
+# clock stamp while the others' latest had come 0.4-0.7 s after theirs; its next two came
+# 1.79 and 0.93 s after. On the first, the run ended naming a clock drift of +1.28 s.
+SKEW_JUDGED_AFTER = 3
 _LOG_GROWTH = math.log(GROWTH)
 
 
@@ -255,3 +262,8 @@ class SkewEstimator:
             self._recent.popleft()
         self.estimate = min(self._recent)
         return self.estimate
+
+    @property
+    def batches(self) -> int:
+        """How many batches the estimate spans (at most ``window``)."""
+        return len(self._recent)

@@ -15,7 +15,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-from etoc_agent.runtime.lag import Histogram, SkewEstimator, merge, quantiles
+from etoc_agent.runtime.lag import SKEW_JUDGED_AFTER, Histogram, SkewEstimator, merge, quantiles
 from etoc_agent.runtime.overload import OverloadWatch
 
 __all__ = ["AgentWatch", "backlog", "clock_fault", "diagnose_stall", "realtime_figures"]
@@ -63,12 +63,15 @@ def clock_fault(
     estimate less the ``common`` backlog), or whose latest tick lags its due time on its
     own clock, by more than ``tolerance`` simulated seconds. With ``common`` unknown
     (None: not every agent has reported yet) only a clock ahead of the supervisor's is
-    judged, which no delay can explain."""
-    skew = watch.skew_estimator.estimate
+    judged, which no delay can explain; a clock behind it, once the estimate spans
+    ``SKEW_JUDGED_AFTER`` batches."""
+    estimator = watch.skew_estimator
+    skew = estimator.estimate
     drift = None
+    lasted = estimator.batches >= SKEW_JUDGED_AFTER
     if skew is not None and skew < -tolerance:  # ahead: no delay makes that
         drift, also = skew, ""
-    elif skew is not None and common is not None and skew - common > tolerance:
+    elif skew is not None and common is not None and lasted and skew - common > tolerance:
         drift = skew - common
         also = f", less {common:.3f} s common to all agents" if common else ""
     if drift is not None:

@@ -9,6 +9,7 @@ from types import SimpleNamespace
 import pytest
 
 from etoc_agent.runtime.contracts import LOCKSTEP_LEAD_TICKS
+from etoc_agent.runtime.lag import SKEW_JUDGED_AFTER
 from etoc_agent.runtime.protocol import FINAL, READY, WAITING
 from etoc_agent.runtime.supervision import ClockTo, RunClock, RunEnd, Running, SendTick
 
@@ -113,11 +114,13 @@ def test_realtime_names_a_drifting_clock_and_stops_after_the_last_tick():
     assert c.on_batch(2, late, 1.0, 100.2 + 0.03) == []  # judged once all have reported
     assert c.on_batch(3, batch, 1.0, 100.2 + 0.021) == []
     late = SimpleNamespace(tick=[1], latest_seq=[1], clock_seen=[0.02], clock_now=-2.96)
-    outs = c.on_batch(2, late, 1.0, 100.2 + 0.04)
+    assert c.on_batch(2, late, 1.0, 100.2 + 0.04) == []  # two batches: not yet judged
+    late = SimpleNamespace(tick=[2], latest_seq=[1], clock_seen=[0.03], clock_now=-2.95)
+    outs = c.on_batch(2, late, 1.0, 100.2 + 0.05)  # the third (SKEW_JUDGED_AFTER)
     # +3 s less what agent 1's batch shows the supervisor's delivery delay to be (1 ms)
     assert outs[0].code == 1 and "agent 2's clock drifts: +2.999 s" in outs[0].detail
     # when, by the supervisor's clock (its once-a-second /clock update has not run yet)
-    assert outs[0].detail.endswith("(t = 0.040 s)") and c.sim_now == 0.0, outs[0].detail
+    assert outs[0].detail.endswith("(t = 0.050 s)") and c.sim_now == 0.0, outs[0].detail
     # Once the last tick is due (100 ticks of 10 ms), a batch that comes late is no fault.
     c = _started("realtime", n_ticks=100)
     for i, stamp in ((1, 1.04), (3, 1.04), (2, -2.0)):
@@ -195,11 +198,34 @@ def test_the_supervisors_own_backlog_is_not_an_agents_drift():
         assert c.on_batch(i, later, 3.0, start + 0.02 + 0.001) == []
     assert max(a.skew_estimator.estimate for a in c.agents.values()) == pytest.approx(0.001)
     c = _started("realtime", n_ticks=1000)
-    for i in IDS:
-        skewed = 1.8 if i == 3 else 0.0
-        first = SimpleNamespace(tick=[0], latest_seq=[1], clock_seen=[0.01], clock_now=0.01)
-        outs = c.on_batch(i, first, 2.0, start + 0.01 + 0.002 + skewed)
+    for k in range(SKEW_JUDGED_AFTER):  # a drift lasts: named once it spans those batches
+        for i in IDS:
+            skewed = 1.8 if i == 3 else 0.0
+            stamp = 0.01 * (k + 1)
+            batch = SimpleNamespace(tick=[k], latest_seq=[1], clock_seen=[stamp], clock_now=stamp)
+            outs = c.on_batch(i, batch, 2.0 + k, start + stamp + 0.002 + skewed)
+        assert (outs != []) == (k == SKEW_JUDGED_AFTER - 1), (k, outs)
     assert outs[0].code == 1 and "agent 3's clock drifts: +1.800 s" in outs[0].detail
+
+
+def test_one_agents_batches_delayed_while_a_backlog_grows_are_no_drift():
+    """An N = 128 run that started overloaded (2026-12-25): agent 91's first batches came
+    1.95, 1.79 and 0.93 s after their clock stamps, while the others' latest had come
+    0.4-0.7 s after theirs (their next ones were 1.25-1.48 s late too). On the first, the
+    run ended naming agent 91's clock +1.28 s adrift. These are the bag's figures."""
+    c = _started("realtime", n_ticks=1000)
+    start = c.start_unix
+    # (agent, receipt - start, offset = receipt - clock stamp), in the order they came
+    came = [(1, 0.86, 0.52), (2, 1.34, 0.48), (1, 1.82, 0.66), (3, 2.54, 1.95),
+            (3, 3.12, 1.79), (2, 3.19, 1.48), (1, 3.27, 1.11), (3, 3.29, 0.93),
+            (2, 3.32, 0.61), (3, 3.36, 0.33), (1, 3.40, 0.16)]  # fmt: skip
+    for i, received, offset in came:
+        stamp = received - offset  # each tick taken on time, up to the stamp
+        ticks = list(range(c.agents[i].acked_tick + 1, round(stamp / 0.01)))
+        seen = [(k + 1) * 0.01 for k in ticks]
+        batch = SimpleNamespace(tick=ticks, latest_seq=[1] * len(ticks), clock_seen=seen,
+                                clock_now=stamp)  # fmt: skip
+        assert c.on_batch(i, batch, received, start + received) == [], (i, received)
 
 
 def test_a_growing_backlog_is_no_drift_of_an_agent_whose_window_spans_less_time():
