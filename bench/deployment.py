@@ -391,8 +391,44 @@ def stack_step_warm(lanes: int = 16, ticks: int = 2000) -> dict:
         "lanes": lanes,
         "advance_us_per_lane": took * per,
         "stack_tick_us_per_lane": arithmetic[0] * per,
+        **_after_sleep(stacked, values, 200 + ticks, max(20, ticks // 8), took * per),
         # Where the stack pays (process_clock.STACK_MIN_LANES): per lane, by lanes.
         "by_lanes": [_stack_against_scalar(plan, n, ticks // 2) for n in (2, 4, 8, 12, 16, 32)],
+    }
+
+
+def _after_sleep(stacked, values, k0: int, ticks: int, warm_us: float) -> dict:
+    """The same ``advance`` each right after a sleep of one tick (h = 10 ms), as a realtime
+    agent process takes it: what the caches and branch predictors lost meanwhile. The
+    loop's own work (DDS, the protocol, the publishes) pays the same on every wake."""
+    took = 0.0
+    for k in range(k0, k0 + ticks):
+        time.sleep(H)
+        began = time.thread_time()
+        stacked.advance(k, values)
+        took += time.thread_time() - began
+    after = took * 1e6 / (ticks * len(stacked.steps))
+    # The same for plain Python (a loop of 200 additions), without numpy or the step.
+    plain_warm = plain_after = 0.0
+    for k in range(2 * ticks):
+        if k >= ticks:
+            time.sleep(H)
+        began = time.thread_time()
+        total = 0
+        for i in range(200):
+            total += i
+        spent = time.thread_time() - began
+        if k >= ticks:
+            plain_after += spent
+        else:
+            plain_warm += spent
+    return {
+        "advance_after_sleep_us_per_lane": after,
+        "after_sleep_ratio": after / warm_us if warm_us else None,
+        "plain_loop_us": {
+            "warm": plain_warm * 1e6 / ticks,
+            "after_sleep": plain_after * 1e6 / ticks,
+        },
     }
 
 

@@ -446,6 +446,7 @@ def _realtime_table(doc: dict) -> list[str]:
         )
     out.append("")
     out += _cpu_split_table(doc.get("realtime", []))
+    out += _after_sleep(doc.get("stack_step_warm") or {})
 
     def _work(window: dict | None) -> str:
         if not window or "broadcasts" not in window:
@@ -524,6 +525,23 @@ def _cpu_split_table(runs: list[dict]) -> list[str]:
         cells = " | ".join(_fmt(split.get(c), 1) for c in cols)
         out.append(f"| {r['agents']} | {r['agents_per_process']} | {cells} |")
     return [*out, ""]
+
+
+def _after_sleep(warm: dict) -> list[str]:
+    """What a wake costs the step: ``stack_step_warm``'s advance warm and right after a
+    sleep of one tick (files from before it was measured have neither)."""
+    after = warm.get("advance_after_sleep_us_per_lane")
+    if after is None:
+        return []
+    plain = warm.get("plain_loop_us") or {}
+    return [
+        f"The stacked step of {warm['lanes']} lanes (`stack_step_warm`): "
+        f"{warm['advance_us_per_lane']:.1f} us per lane in a warm loop, {after:.1f} right "
+        f"after a sleep of one tick ({warm['after_sleep_ratio']:.1f}x); a plain Python loop "
+        f"of 200 additions {plain.get('warm', 0.0):.1f} -> {plain.get('after_sleep', 0.0):.1f} "
+        "us. Every realtime wake starts that cold.",
+        "",
+    ]
 
 
 def _plant_sensing(doc: dict) -> list[str]:
