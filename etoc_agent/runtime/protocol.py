@@ -437,8 +437,12 @@ class AgentProtocol:
                     return out
                 values[j] = value
             self._waiting_since = None
-            out += self.advance(k, values, math.nan, math.nan)
-            out.append(Publish("ack", (k, self.step.seq)))
+            took = self.advance(k, values, math.nan, math.nan)
+            # The ack right after the broadcast it names, before the control update and
+            # the batch, which only the supervisor reads: the out-neighbours' next tick
+            # waits for the ack alone.
+            ahead = 1 if took and took[0].kind == "state" else 0
+            out += [*took[:ahead], Publish("ack", (k, self.step.seq)), *took[ahead:]]
             for j in self.neighbours:
                 self.inbox.prune(j, k)
                 self._acks[j].pop(k - 1, None)
