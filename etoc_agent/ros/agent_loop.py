@@ -21,6 +21,7 @@ from rclpy.executors import Executor
 from etoc_agent.ros.agent_io import AgentIO, close_checkpoints
 from etoc_agent.ros.executor import (
     STOPPED,
+    batch_scheduling,
     cpu_seconds,
     interrupted,
     make_executor,
@@ -106,6 +107,8 @@ def run_agents(
             node = make_node(agent_id, bus)
             nodes.append(node)
             executor.add_node(node)
+        if nodes[0].run["clock_mode"] == "lockstep":  # realtime waits must end on time
+            batch_scheduling()
         split = _spin(nodes, executor, bus, min_lanes)
         settled = time.monotonic() + SETTLE_S
         for node in nodes:

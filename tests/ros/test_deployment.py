@@ -24,7 +24,17 @@ from etoc_agent.runtime.contracts import LOCKSTEP_BATCH_TICKS
 from etoc_plant_sim.scenario import load_scenario
 from etoc_plant_sim.step import threshold
 from etoc_plant_sim.twin import run_twin
-from tests.support.deploy import FAST, LAUNCH, PAPER, alive, launch, pids, start, wait_mid_run
+from tests.support.deploy import (
+    FAST,
+    LAUNCH,
+    PAPER,
+    alive,
+    launch,
+    pids,
+    scheduling_policies,
+    start,
+    wait_mid_run,
+)
 from tests.support.rosenv import wait_until
 
 pytestmark = pytest.mark.ros
@@ -257,6 +267,9 @@ def test_ctrl_c_stops_every_child_and_finishes_the_bag(tmp_path):
     proc = start(PAPER, out, "--duration", "600")
     wait_mid_run(out, proc=proc)
     children = pids(out)
+    # Lockstep agents give up the core to whom they woke only once they block
+    # (executor.batch_scheduling); the supervisor keeps the normal policy.
+    assert [scheduling_policies(p) for p in children] == [{0}] + [{3}] * (len(children) - 1)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stdout + stderr

@@ -25,6 +25,7 @@ from tests.support.deploy import (
     alive,
     launch,
     pids,
+    scheduling_policies,
     start,
     still_running,
     wait_mid_run,
@@ -78,6 +79,7 @@ def _kill_agent_mid_run(out, proc, agent_index: int, drop_checkpoint: bool) -> i
     process is stopped meanwhile, so it cannot write another). Returns the killed pid."""
     wait_mid_run(out, ticks=KILLED_AT, timeout=120, proc=proc)
     pid = pids(out)[agent_index]
+    assert scheduling_policies(pid) == {0}  # realtime waits end on time: no SCHED_BATCH
     if drop_checkpoint:
         os.kill(pid, signal.SIGSTOP)
         (out / "checkpoints" / f"agent_{agent_index}.json").unlink()

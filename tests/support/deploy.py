@@ -58,6 +58,18 @@ def pids(out: Path) -> list[int]:
     return [int(p) for p in path.read_text().split()]
 
 
+def scheduling_policies(pid: int) -> set[int]:
+    """The scheduling policies of ``pid``'s threads (0 normal, 3 ``SCHED_BATCH``)."""
+    policies = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            stat = (task / "stat").read_text()
+        except OSError:  # the thread ended meanwhile
+            continue
+        policies.add(int(stat[stat.rindex(")") + 2 :].split()[38]))  # field 41, policy
+    return policies
+
+
 def alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
