@@ -278,6 +278,7 @@ def _deployment(doc: dict, before: dict | None = None) -> list[str]:
                 f"{wake['step_cpu_s_after_wake'] * 1e6:.0f} us right after a wake-up.",
                 "",
             ]
+        out += _after_sleep(doc.get("stack_step_warm") or {})
     mem = doc.get("memory")
     if mem:
         out += [
