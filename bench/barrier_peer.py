@@ -1,10 +1,11 @@
 """One peer of the DDS-only lockstep barrier: the floor under the deployment's tick.
 
 It does what an agent process does on the wire each lockstep tick and nothing else: it
-publishes a raw ``Ack`` (id, tick, seq) on its own topic with the agents' QoS and
-executor, and goes on to the next tick once every in-neighbour's acknowledgement of this
-tick is in. No plan, no step, no batches, no supervisor. ``bench/deployment.py`` runs one
-per agent of its N = 4 scenario; the time per tick is what DDS and rclpy alone cost.
+publishes a raw ``Ack`` (id, tick, seq) on its own topic with the agents' QoS, executor
+and scheduling policy (``SCHED_BATCH``), and goes on to the next tick once every
+in-neighbour's acknowledgement of this tick is in. No plan, no step, no batches, no
+supervisor. ``bench/deployment.py`` runs one per agent of its N = 4 scenario; the time per
+tick is what DDS and rclpy alone cost.
 
     python bench/barrier_peer.py --id 2 --in 1,3 --ticks 3000 --warmup 200
                                  [--work-us 35 | --scenario FILE]
@@ -29,7 +30,7 @@ import rclpy
 from etoc_msgs.msg import Ack
 
 sys.path.insert(0, __file__.rsplit("/", 2)[0])
-from etoc_agent.ros.executor import cpu_seconds, make_executor
+from etoc_agent.ros.executor import batch_scheduling, cpu_seconds, make_executor
 from etoc_agent.ros.qos import ACK_QOS
 from etoc_msgs_schema.encode import ack_bytes, ack_tick
 from etoc_plant_sim.scenario import load_scenario
@@ -67,6 +68,7 @@ def main() -> int:
     executor = make_executor()
     node = rclpy.create_node(f"etoc_bench_barrier_{options.id}")
     executor.add_node(node)
+    batch_scheduling()  # as a lockstep agent process runs (agent_loop.py)
     publisher = node.create_publisher(Ack, TOPIC.format(options.id), ACK_QOS)
     acked = dict.fromkeys(senders, -1)
 
