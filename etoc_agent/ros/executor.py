@@ -72,11 +72,11 @@ def batch_scheduling() -> bool:
     1.60-2.06 ms a tick (median 1.71) against 1.85-2.02 (median 1.92). Not for realtime,
     whose waits must end on time. False where the kernel or a thread refused."""
     policy = getattr(os, "SCHED_BATCH", None)
+    if policy is None:  # not Linux
+        return False
     try:
         tids = [int(t) for t in os.listdir("/proc/self/task")]
     except OSError:
-        return False
-    if policy is None:
         return False
     done = True
     for tid in tids:
